@@ -1,0 +1,539 @@
+"""Scenario model: the TOML file that describes a world, a formation, a mission and a controller.
+
+The simulator reads the world and sensor sections; a vehicle reads its start, the mission, the
+formation, the controller and its own sensors' datasheet values (noise levels, sonar geometry), never
+the obstacles. The format is documented in ``docs/scenario.md``.
+
+Every problem in a file raises :class:`ScenarioError` naming the file, the field and the reason.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+
+
+class ScenarioError(ValueError):
+    """A scenario file is unreadable or invalid: ``file``, ``field`` and ``reason`` say where and why."""
+
+    def __init__(self, file: str, field_name: str, reason: str) -> None:
+        super().__init__(f"{file}: {field_name}: {reason}")
+        self.file = file
+        self.field = field_name
+        self.reason = reason
+
+
+class ObstacleKind(Enum):
+    SPHERE = "sphere"
+    CYLINDER = "cylinder"  # vertical, from the seafloor to the surface
+
+
+class ControllerKind(Enum):
+    APF = "apf"  # classic field: attraction plus repulsion
+    IAPF = "iapf"  # improved field: plus the auxiliary field of eqs. 21-23
+
+
+class ClockMode(Enum):
+    LOCKSTEP = "lockstep"
+    REALTIME = "realtime"
+
+
+class FormationShape(Enum):
+    LINE = "line"  # line abreast, across the direction of travel
+    COLUMN = "column"  # in trail, along the direction of travel
+    WEDGE = "wedge"
+
+
+class CommGraph(Enum):
+    COMPLETE = "complete"
+    RING = "ring"
+    LINE = "line"
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    kind: ObstacleKind
+    center: tuple[float, float, float]  # NED m; a cylinder uses north, east (down ignored)
+    radius: float  # m
+
+
+@dataclass(frozen=True)
+class RandomObstacles:
+    count: int
+    seed: int
+    region: tuple[tuple[float, float], tuple[float, float]]  # ((n_min, e_min), (n_max, e_max)), m
+    radius: tuple[float, float]  # m, uniform range
+    kind: ObstacleKind = ObstacleKind.CYLINDER
+    clearance: float = 4.0  # m, minimum free gap between generated obstacles
+
+
+@dataclass(frozen=True)
+class World:
+    origin_lat: float = 59.9  # deg
+    origin_lon: float = 10.7  # deg
+    seafloor_depth: float = 60.0  # m
+    current: tuple[float, float, float] = (0.0, 0.0, 0.0)  # NED m/s
+    obstacles: tuple[Obstacle, ...] = ()
+    random_obstacles: RandomObstacles | None = None
+
+
+@dataclass(frozen=True)
+class Formation:
+    shape: FormationShape = FormationShape.LINE
+    spacing: float = 10.0  # m
+    graph: CommGraph = CommGraph.COMPLETE
+
+
+@dataclass(frozen=True)
+class VehicleStart:
+    start: tuple[float, float, float]  # NED m
+    heading: float = 0.0  # rad, 0 = north
+
+
+@dataclass(frozen=True)
+class Mission:
+    waypoints: tuple[tuple[float, float, float], ...]  # NED m, route of the formation centre
+    acceptance_radius: float = 5.0  # m
+
+
+@dataclass(frozen=True)
+class Controller:
+    """Gains of the APF-consensus law; the laws and corrections are documented in ``vehicle/``."""
+
+    kind: ControllerKind = ControllerKind.IAPF
+    gamma: float = 1.0  # repulsive coefficient of eq. (19), paper value
+    kappa: float = 0.1  # attractive coefficient of eq. (25), m/s^2, paper value
+    lam: float = 1.0  # lambda of eq. (25), m, paper value
+    threat_k: float = 0.002  # K_i = threat_k * I of the threat map, eq. (17), 1/m^2, paper value
+    repulsion_k: float = 0.02  # K of the repulsive potential, eq. (19), 1/m^2 (correction 2)
+    repulsion_scale: float = 10.0  # multiplies gamma^2 in eq. (19) (correction 2)
+    influence_radius: float = 30.0  # d of eq. (19), m
+    k_o: float = 0.1  # auxiliary-field gain, g_v = k_o^2 (1 + r_n), eq. (21)
+    cruise_speed: float = 1.5  # m/s, free-field speed
+    max_speed: float = 2.0  # m/s, cap on the commanded velocity
+    omega: float = 0.5  # 1/s, velocity damping (the omega of eq. 30)
+    accel_max: float = 0.4  # m/s^2, cap on the horizontal double-integrator input
+    brake_accel: float = 0.05  # m/s^2, deceleration used to approach the target
+    k_p: float = 0.05  # consensus position gain (K_1 of eq. 33), 1/s^2
+    k_v: float = 0.3  # consensus velocity gain (K_2 of eq. 33), 1/s
+    formation_correction: float = 20.0  # c_F, s^2: H = D + c_F F_obstacle
+    separation_radius: float = 6.0  # m, range of the inter-vehicle repulsion F_in
+    model_mismatch: float = 1.0  # controller's hydrodynamic coefficients / plant's
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    physics_rate: float = 50.0  # Hz
+    control_rate: float = 10.0  # Hz, one lockstep tick
+    clock: ClockMode = ClockMode.LOCKSTEP
+    speed: float = 1.0  # realtime speed factor
+    duration: float = 600.0  # s, sim time limit
+    seed: int = 0
+    vehicle_timeout: float = 5.0  # s wall, a silent vehicle is declared dead (lockstep)
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """One sensor's datasheet: rate (Hz), white noise (1 sigma) and constant-bias spread (1 sigma)."""
+
+    rate: float
+    noise: float
+    bias: float = 0.0
+
+
+@dataclass(frozen=True)
+class Sonar:
+    rate: float = 5.0  # Hz
+    fov_horizontal: float = math.radians(120.0)  # rad
+    fov_vertical: float = math.radians(20.0)  # rad
+    beams: int = 64
+    layers: int = 4
+    max_range: float = 80.0  # m
+    range_noise: float = 0.1  # m, 1 sigma
+    miss_probability: float = 0.05
+
+    def azimuths(self) -> NDArray[np.float64]:
+        """Beam azimuths (beams,), rad, positive to starboard, centred on the bow."""
+        half = 0.5 * self.fov_horizontal
+        return np.linspace(-half, half, self.beams) if self.beams > 1 else np.zeros(1)
+
+    def elevations(self) -> NDArray[np.float64]:
+        """Layer depression angles (layers,), rad, positive down (body z)."""
+        half = 0.5 * self.fov_vertical
+        return np.linspace(-half, half, self.layers) if self.layers > 1 else np.zeros(1)
+
+    def directions(self) -> NDArray[np.float64]:
+        """Unit beam vectors in the body frame (layers, beams, 3): x forward, y starboard, z down."""
+        az = self.azimuths()[None, :]
+        el = self.elevations()[:, None]
+        return np.stack(
+            np.broadcast_arrays(np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)), axis=-1
+        )
+
+
+@dataclass(frozen=True)
+class Sensors:
+    imu_accel: SensorNoise = SensorNoise(rate=50.0, noise=0.02, bias=0.01)  # m/s^2
+    imu_gyro: SensorNoise = SensorNoise(rate=50.0, noise=0.002, bias=0.0005)  # rad/s
+    dvl: SensorNoise = SensorNoise(rate=5.0, noise=0.01, bias=0.002)  # m/s
+    dvl_max_altitude: float = 80.0  # m, bottom lock range
+    dvl_dropout: float = 0.02  # probability a ping is lost
+    depth: SensorNoise = SensorNoise(rate=10.0, noise=0.05)  # m
+    ahrs: SensorNoise = SensorNoise(rate=10.0, noise=0.005, bias=0.002)  # rad
+    gps: SensorNoise = SensorNoise(rate=1.0, noise=1.5)  # m horizontal, only at the surface
+    gps_max_depth: float = 0.5  # m
+    usbl: SensorNoise = SensorNoise(rate=0.1, noise=1.0)  # m; rate 0 disables
+    sonar: Sonar = Sonar()
+
+
+@dataclass(frozen=True)
+class Comms:
+    loss_probability: float = 0.0  # per neighbour message
+    rate: float = 10.0  # Hz, neighbour state broadcasts
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    world: World
+    formation: Formation
+    vehicles: tuple[VehicleStart, ...]
+    mission: Mission
+    controller: Controller = Controller()
+    sim: SimSettings = SimSettings()
+    sensors: Sensors = Sensors()
+    comms: Comms = Comms()
+    source: str = "<memory>"
+
+    @property
+    def n_vehicles(self) -> int:
+        return len(self.vehicles)
+
+    def with_seed(self, seed: int) -> Scenario:
+        """The same scenario with every seeded draw (obstacles, sensors, controller) re-seeded."""
+        world = self.world
+        if world.random_obstacles is not None:
+            world = replace(world, random_obstacles=replace(world.random_obstacles, seed=seed))
+        return replace(
+            self,
+            world=world,
+            sim=replace(self.sim, seed=seed),
+            controller=replace(self.controller, seed=seed),
+        )
+
+
+# --------------------------------------------------------------------------------------------- loading
+
+
+class _Reader:
+    """Typed access to one TOML table with errors that name the file and the dotted field."""
+
+    def __init__(self, file: str, table: dict[str, Any], prefix: str) -> None:
+        self.file, self.table, self.prefix = file, table, prefix
+        self.used: set[str] = set()
+
+    def error(self, key: str, reason: str) -> ScenarioError:
+        name = f"{self.prefix}.{key}" if self.prefix else key
+        return ScenarioError(self.file, name, reason)
+
+    def get(self, key: str, default: Any = None) -> Any:
+        self.used.add(key)
+        return self.table.get(key, default)
+
+    def number(self, key: str, default: float | None = None, *, lo: float | None = None,
+               hi: float | None = None, positive: bool = False) -> float:
+        val = self.get(key, default)
+        if val is None:
+            raise self.error(key, "is required")
+        if isinstance(val, bool) or not isinstance(val, int | float) or not math.isfinite(val):
+            raise self.error(key, f"must be a finite number, got {val!r}")
+        val = float(val)
+        if positive and val <= 0:
+            raise self.error(key, f"must be > 0, got {val}")
+        if lo is not None and val < lo:
+            raise self.error(key, f"must be >= {lo}, got {val}")
+        if hi is not None and val > hi:
+            raise self.error(key, f"must be <= {hi}, got {val}")
+        return val
+
+    def integer(self, key: str, default: int | None = None, *, lo: int | None = None) -> int:
+        val = self.get(key, default)
+        if val is None:
+            raise self.error(key, "is required")
+        if isinstance(val, bool) or not isinstance(val, int):
+            raise self.error(key, f"must be an integer, got {val!r}")
+        if lo is not None and val < lo:
+            raise self.error(key, f"must be >= {lo}, got {val}")
+        return val
+
+    def boolean(self, key: str, default: bool) -> bool:
+        val = self.get(key, default)
+        if not isinstance(val, bool):
+            raise self.error(key, f"must be true or false, got {val!r}")
+        return val
+
+    def vector(self, key: str, n: int, default: Any = None, *, value: Any = None) -> tuple[float, ...]:
+        val = self.get(key, default) if value is None else value
+        if val is None:
+            raise self.error(key, "is required")
+        if (
+            not isinstance(val, list | tuple)
+            or len(val) != n
+            or any(isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x)
+                   for x in val)
+        ):
+            raise self.error(key, f"must be a list of {n} finite numbers, got {val!r}")
+        return tuple(float(x) for x in val)
+
+    def enum(self, key: str, kind: type[Enum], default: Enum) -> Any:
+        val = self.get(key, default.value)
+        try:
+            return kind(val)
+        except ValueError:
+            allowed = ", ".join(repr(k.value) for k in kind)
+            raise self.error(key, f"must be one of {allowed}, got {val!r}") from None
+
+    def sub(self, key: str, *, required: bool = False) -> _Reader:
+        val = self.get(key)
+        if val is None:
+            if required:
+                raise self.error(key, "section is required")
+            val = {}
+        if not isinstance(val, dict):
+            raise self.error(key, "must be a table")
+        return _Reader(self.file, val, f"{self.prefix}.{key}" if self.prefix else key)
+
+    def tables(self, key: str) -> list[_Reader]:
+        val = self.get(key, [])
+        if not isinstance(val, list) or any(not isinstance(x, dict) for x in val):
+            raise self.error(key, "must be an array of tables ([[...]])")
+        name = f"{self.prefix}.{key}" if self.prefix else key
+        return [_Reader(self.file, x, f"{name}[{i}]") for i, x in enumerate(val)]
+
+    def finish(self) -> None:
+        """Reject unknown keys: a typo must not silently fall back to a default."""
+        unknown = sorted(set(self.table) - self.used)
+        if unknown:
+            raise self.error(unknown[0], "unknown field")
+
+
+def _obstacle(r: _Reader) -> Obstacle:
+    kind = r.enum("kind", ObstacleKind, ObstacleKind.SPHERE)
+    raw = r.get("center")
+    if kind is ObstacleKind.CYLINDER and isinstance(raw, list) and len(raw) == 2:
+        n, e = r.vector("center", 2)
+        center = (n, e, 0.0)
+    else:
+        center = r.vector("center", 3)  # type: ignore[assignment]
+    radius = r.number("radius", positive=True)
+    r.finish()
+    return Obstacle(kind, center, radius)  # type: ignore[arg-type]
+
+
+def _random_obstacles(r: _Reader) -> RandomObstacles:
+    region = r.get("region")
+    if (
+        not isinstance(region, list)
+        or len(region) != 2
+        or any(not isinstance(c, list) or len(c) != 2 for c in region)
+    ):
+        raise r.error("region", "must be [[north_min, east_min], [north_max, east_max]]")
+    lo = r.vector("region", 2, value=region[0])
+    hi = r.vector("region", 2, value=region[1])
+    if hi[0] <= lo[0] or hi[1] <= lo[1]:
+        raise r.error("region", "max corner must be north and east of min corner")
+    rad = r.vector("radius", 2)
+    if not 0 < rad[0] <= rad[1]:
+        raise r.error("radius", f"must be [min, max] with 0 < min <= max, got {list(rad)}")
+    out = RandomObstacles(
+        count=r.integer("count", lo=0),
+        seed=r.integer("seed", 0),
+        region=(lo, hi),  # type: ignore[arg-type]
+        radius=rad,  # type: ignore[arg-type]
+        kind=r.enum("kind", ObstacleKind, ObstacleKind.CYLINDER),
+        clearance=r.number("clearance", 4.0, lo=0.0),
+    )
+    r.finish()
+    return out
+
+
+def _noise(r: _Reader, default: SensorNoise) -> SensorNoise:
+    out = SensorNoise(
+        rate=r.number("rate", default.rate, lo=0.0),
+        noise=r.number("noise", default.noise, lo=0.0),
+        bias=r.number("bias", default.bias, lo=0.0),
+    )
+    r.finish()
+    return out
+
+
+def _sensors(r: _Reader) -> Sensors:
+    d = Sensors()
+    kw: dict[str, Any] = {}
+    for f in fields(Sensors):
+        if f.name == "sonar" or f.name not in r.table:
+            continue
+        if isinstance(getattr(d, f.name), SensorNoise):
+            kw[f.name] = _noise(r.sub(f.name), getattr(d, f.name))
+        else:
+            kw[f.name] = r.number(f.name, getattr(d, f.name), lo=0.0)
+    s = r.sub("sonar")
+    ds = Sonar()
+    sonar = Sonar(
+        rate=s.number("rate", ds.rate, positive=True),
+        fov_horizontal=math.radians(s.number("fov_horizontal_deg", math.degrees(ds.fov_horizontal),
+                                             positive=True, hi=360.0)),
+        fov_vertical=math.radians(s.number("fov_vertical_deg", math.degrees(ds.fov_vertical),
+                                           lo=0.0, hi=180.0)),
+        beams=s.integer("beams", ds.beams, lo=1),
+        layers=s.integer("layers", ds.layers, lo=1),
+        max_range=s.number("max_range", ds.max_range, positive=True),
+        range_noise=s.number("range_noise", ds.range_noise, lo=0.0),
+        miss_probability=s.number("miss_probability", ds.miss_probability, lo=0.0, hi=1.0),
+    )
+    s.finish()
+    r.finish()
+    return replace(d, sonar=sonar, **kw)
+
+
+def _controller(r: _Reader) -> Controller:
+    d = Controller()
+    kw: dict[str, Any] = {"kind": r.enum("kind", ControllerKind, d.kind)}
+    for f in fields(Controller):
+        if f.name == "kind":
+            continue
+        key = "lambda" if f.name == "lam" else f.name
+        default = getattr(d, f.name)
+        if f.name == "seed":
+            kw[f.name] = r.integer(key, default)
+        else:
+            kw[f.name] = r.number(key, default, lo=0.0)
+    r.finish()
+    return Controller(**kw)
+
+
+def _sim(r: _Reader) -> SimSettings:
+    d = SimSettings()
+    out = SimSettings(
+        physics_rate=r.number("physics_rate", d.physics_rate, positive=True),
+        control_rate=r.number("control_rate", d.control_rate, positive=True),
+        clock=r.enum("clock", ClockMode, d.clock),
+        speed=r.number("speed", d.speed, positive=True),
+        duration=r.number("duration", d.duration, positive=True),
+        seed=r.integer("seed", d.seed),
+        vehicle_timeout=r.number("vehicle_timeout", d.vehicle_timeout, positive=True),
+    )
+    ratio = out.physics_rate / out.control_rate
+    if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
+        raise r.error("physics_rate", "must be a whole multiple of control_rate")
+    r.finish()
+    return out
+
+
+def parse_scenario(data: dict[str, Any], file: str = "<memory>", name: str = "scenario") -> Scenario:
+    """Validate a decoded TOML document and build a :class:`Scenario`."""
+    top = _Reader(file, data, "")
+    w = top.sub("world", required=True)
+    origin = w.sub("origin")
+    world = World(
+        origin_lat=origin.number("lat", 59.9, lo=-90.0, hi=90.0),
+        origin_lon=origin.number("lon", 10.7, lo=-180.0, hi=180.0),
+        seafloor_depth=w.number("seafloor_depth", 60.0, positive=True),
+        current=w.vector("current", 3, [0.0, 0.0, 0.0]),  # type: ignore[arg-type]
+        obstacles=tuple(_obstacle(o) for o in w.tables("obstacles")),
+        random_obstacles=_random_obstacles(w.sub("random_obstacles"))
+        if "random_obstacles" in w.table
+        else None,
+    )
+    origin.finish()
+    w.finish()
+
+    f = top.sub("formation")
+    formation = Formation(
+        shape=f.enum("shape", FormationShape, FormationShape.LINE),
+        spacing=f.number("spacing", 10.0, positive=True),
+        graph=f.enum("graph", CommGraph, CommGraph.COMPLETE),
+    )
+    f.finish()
+
+    vehicles = []
+    for v in top.tables("vehicles"):
+        start = v.vector("start", 3)
+        if start[2] < 0 or start[2] >= world.seafloor_depth:
+            raise v.error("start", f"depth {start[2]} m is outside the water column")
+        vehicles.append(VehicleStart(start, math.radians(v.number("heading_deg", 0.0))))  # type: ignore[arg-type]
+        v.finish()
+    if not vehicles:
+        raise ScenarioError(file, "vehicles", "at least one [[vehicles]] table is required")
+
+    m = top.sub("mission", required=True)
+    wps = m.get("waypoints")
+    if not isinstance(wps, list) or not wps:
+        raise m.error("waypoints", "must be a non-empty list of [north, east, down] points")
+    waypoints = tuple(m.vector(f"waypoints[{i}]", 3, value=wp) for i, wp in enumerate(wps))
+    for i, wp in enumerate(waypoints):
+        if not 0.0 <= wp[2] < world.seafloor_depth:
+            raise m.error(f"waypoints[{i}]", f"depth {wp[2]} m is outside the water column")
+    mission = Mission(waypoints, m.number("acceptance_radius", 5.0, positive=True))  # type: ignore[arg-type]
+    m.finish()
+
+    c = top.sub("comms")
+    comms = Comms(
+        loss_probability=c.number("loss_probability", 0.0, lo=0.0, hi=1.0),
+        rate=c.number("rate", 10.0, positive=True),
+    )
+    c.finish()
+
+    scenario = Scenario(
+        name=str(top.get("name", name)),
+        world=world,
+        formation=formation,
+        vehicles=tuple(vehicles),
+        mission=mission,
+        controller=_controller(top.sub("controller")),
+        sim=_sim(top.sub("sim")),
+        sensors=_sensors(top.sub("sensors")),
+        comms=comms,
+        source=file,
+    )
+    top.get("description")
+    top.finish()
+    return scenario
+
+
+def resolve_scenario_path(name_or_path: str) -> Path:
+    """A shipped scenario name (``paper``, ``traps/line``) or a path to a TOML file."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        return p
+    return SCENARIO_DIR / f"{name_or_path}.toml"
+
+
+def shipped_scenarios() -> list[str]:
+    return sorted(str(p.relative_to(SCENARIO_DIR).with_suffix("")) for p in SCENARIO_DIR.rglob("*.toml"))
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load and validate a scenario; raises :class:`ScenarioError` with file, field and reason."""
+    path = resolve_scenario_path(str(name_or_path))
+    if not path.exists():
+        known = ", ".join(shipped_scenarios()) or "none"
+        raise ScenarioError(str(path), "-", f"no such file (shipped scenarios: {known})")
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(str(path), "-", f"not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise ScenarioError(str(path), "-", f"cannot read: {exc.strerror}") from None
+    return parse_scenario(data, str(path), path.stem)

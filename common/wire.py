@@ -1,0 +1,288 @@
+"""Wire schema shared by ``shoal-sim`` and ``shoal-vehicle``: Zenoh key expressions and a compact,
+versioned binary encoding (little-endian ``struct``; no JSON on the hot path).
+
+Key expressions (``P`` is the fleet prefix, default ``shoal``; ``I`` the vehicle id, 1-based)::
+
+    P/sim/clock               sim -> all      Clock         every tick
+    P/sim/truth               sim -> logger   Truth         every tick (evaluation only, never a vehicle)
+    P/sim/alive               liveliness token of the simulator
+    P/vehicle/I/sensors       sim -> I        SensorBundle  every tick: every sample taken in the tick
+    P/vehicle/I/actuators     I -> sim        ActuatorCommand, answers the bundle of the same step
+    P/vehicle/I/nav           I -> fleet      NavState      neighbour-state exchange (eq. 33)
+    P/vehicle/I/alive         liveliness token of vehicle I
+
+Every payload starts with the 8-byte header ``magic(2s) version(B) kind(B) vehicle(H) reserved(H)``.
+:func:`decode` raises :class:`WireError` for anything malformed, truncated, of an unknown kind or of
+another version; receivers drop such payloads and count them.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+from numpy.typing import NDArray
+
+MAGIC = b"SH"
+VERSION = 1
+DEFAULT_PREFIX = "shoal"
+
+_HEADER = struct.Struct("<2sBBHH")
+
+
+class WireError(ValueError):
+    """A payload that is not a valid message of this wire version."""
+
+
+class Kind(IntEnum):
+    CLOCK = 1
+    SENSORS = 2
+    ACTUATORS = 3
+    NAV = 4
+    TRUTH = 5
+
+
+class Sample(IntEnum):
+    """Record types inside a :class:`SensorBundle`."""
+
+    IMU = 1  # t, specific force f_b (3) m/s^2, angular rate (p, q, r) rad/s
+    DVL = 2  # t, valid, body velocity over ground (3) m/s, altitude m
+    DEPTH = 3  # t, depth m
+    AHRS = 4  # t, pitch, yaw rad
+    GPS = 5  # t, lat deg, lon deg, horizontal sigma m
+    USBL = 6  # t, north, east, down m, sigma m
+    SONAR = 7  # t, layers, beams, ranges float32 (layers*beams) m, NaN = no return
+
+
+# ------------------------------------------------------------------------------------------ keys
+
+
+def key_clock(prefix: str = DEFAULT_PREFIX) -> str:
+    return f"{prefix}/sim/clock"
+
+
+def key_truth(prefix: str = DEFAULT_PREFIX) -> str:
+    return f"{prefix}/sim/truth"
+
+
+def key_sim_alive(prefix: str = DEFAULT_PREFIX) -> str:
+    return f"{prefix}/sim/alive"
+
+
+def key_sensors(vehicle: int, prefix: str = DEFAULT_PREFIX) -> str:
+    return f"{prefix}/vehicle/{vehicle}/sensors"
+
+
+def key_actuators(vehicle: int | str, prefix: str = DEFAULT_PREFIX) -> str:
+    return f"{prefix}/vehicle/{vehicle}/actuators"
+
+
+def key_nav(vehicle: int | str, prefix: str = DEFAULT_PREFIX) -> str:
+    return f"{prefix}/vehicle/{vehicle}/nav"
+
+
+def key_vehicle_alive(vehicle: int | str, prefix: str = DEFAULT_PREFIX) -> str:
+    return f"{prefix}/vehicle/{vehicle}/alive"
+
+
+def vehicle_from_key(key: str) -> int:
+    """The vehicle id in ``P/vehicle/I/...``; raises :class:`WireError` if there is none."""
+    parts = key.split("/")
+    try:
+        return int(parts[parts.index("vehicle") + 1])
+    except (ValueError, IndexError):
+        raise WireError(f"no vehicle id in key {key!r}") from None
+
+
+# -------------------------------------------------------------------------------------- messages
+
+
+@dataclass(frozen=True)
+class Clock:
+    step: int
+    t: float  # s sim time
+    running: bool = True
+
+
+@dataclass(frozen=True)
+class SensorBundle:
+    """Everything vehicle ``vehicle`` sensed during the tick that ended at ``step``/``t``."""
+
+    vehicle: int
+    step: int
+    t: float
+    imu: NDArray[np.float64]  # (k, 7): t, fx, fy, fz, p, q, r
+    dvl: NDArray[np.float64]  # (k, 6): t, valid, u, v, w, altitude
+    depth: NDArray[np.float64]  # (k, 2): t, depth
+    ahrs: NDArray[np.float64]  # (k, 3): t, pitch, yaw
+    gps: NDArray[np.float64]  # (k, 4): t, lat, lon, sigma
+    usbl: NDArray[np.float64]  # (k, 5): t, n, e, d, sigma
+    sonar_t: float | None = None  # time of the sonar scan in this tick, if any
+    sonar: NDArray[np.float32] | None = None  # (layers, beams) m, NaN = no return
+
+
+@dataclass(frozen=True)
+class ActuatorCommand:
+    vehicle: int
+    step: int  # the sensor step this answers
+    tau: tuple[float, float, float, float, float]  # body X, Y, Z (N), M, N (N m)
+
+
+@dataclass(frozen=True)
+class NavState:
+    """A vehicle's own estimate, broadcast to its neighbours (the D_j - H_j of eq. 33)."""
+
+    vehicle: int
+    step: int
+    t: float
+    position: tuple[float, float, float]  # NED m (estimate)
+    velocity: tuple[float, float, float]  # NED m/s (estimate)
+    offset: tuple[float, float, float]  # corrected desired formation offset h_j, NED m
+    flags: int = 0  # bit 0 arrived, bit 1 obstacle in view
+
+
+@dataclass(frozen=True)
+class Truth:
+    step: int
+    t: float
+    eta: NDArray[np.float64]  # (N, 5)
+    nu: NDArray[np.float64]  # (N, 5)
+    tau: NDArray[np.float64]  # (N, 5), after saturation
+
+
+Message = Clock | SensorBundle | ActuatorCommand | NavState | Truth
+
+# ---------------------------------------------------------------------------------------- codec
+
+_CLOCK = struct.Struct("<IdB")
+_BUNDLE = struct.Struct("<Id")
+_REC = struct.Struct("<BH")  # record type, row count
+_SONAR = struct.Struct("<dHH")
+_ACT = struct.Struct("<I5d")
+_NAV = struct.Struct("<Id9dI")
+_TRUTH = struct.Struct("<IdH")
+
+_SAMPLE_WIDTH = {Sample.IMU: 7, Sample.DVL: 6, Sample.DEPTH: 2, Sample.AHRS: 3, Sample.GPS: 4,
+                 Sample.USBL: 5}
+_SAMPLE_FIELD = {Sample.IMU: "imu", Sample.DVL: "dvl", Sample.DEPTH: "depth", Sample.AHRS: "ahrs",
+                 Sample.GPS: "gps", Sample.USBL: "usbl"}
+
+
+def empty_samples(kind: Sample) -> NDArray[np.float64]:
+    return np.zeros((0, _SAMPLE_WIDTH[kind]))
+
+
+def _header(kind: Kind, vehicle: int) -> bytes:
+    return _HEADER.pack(MAGIC, VERSION, kind, vehicle, 0)
+
+
+def encode(msg: Message) -> bytes:
+    """Serialise a message to bytes."""
+    if isinstance(msg, Clock):
+        return _header(Kind.CLOCK, 0) + _CLOCK.pack(msg.step, msg.t, msg.running)
+    if isinstance(msg, ActuatorCommand):
+        return _header(Kind.ACTUATORS, msg.vehicle) + _ACT.pack(msg.step, *msg.tau)
+    if isinstance(msg, NavState):
+        return _header(Kind.NAV, msg.vehicle) + _NAV.pack(
+            msg.step, msg.t, *msg.position, *msg.velocity, *msg.offset, msg.flags
+        )
+    if isinstance(msg, SensorBundle):
+        parts = [_header(Kind.SENSORS, msg.vehicle), _BUNDLE.pack(msg.step, msg.t)]
+        for kind, name in _SAMPLE_FIELD.items():
+            rows = np.ascontiguousarray(getattr(msg, name), dtype="<f8")
+            if rows.shape[0]:
+                parts += [_REC.pack(kind, rows.shape[0]), rows.tobytes()]
+        if msg.sonar is not None and msg.sonar_t is not None:
+            ranges = np.ascontiguousarray(msg.sonar, dtype="<f4")
+            parts += [_REC.pack(Sample.SONAR, 1), _SONAR.pack(msg.sonar_t, *ranges.shape),
+                      ranges.tobytes()]
+        return b"".join(parts)
+    if isinstance(msg, Truth):
+        n = msg.eta.shape[0]
+        block = np.concatenate([msg.eta, msg.nu, msg.tau], axis=1).astype("<f8")
+        return _header(Kind.TRUTH, 0) + _TRUTH.pack(msg.step, msg.t, n) + block.tobytes()
+    raise TypeError(f"cannot encode {type(msg).__name__}")
+
+
+def _unpack(s: struct.Struct, buf: bytes, offset: int) -> tuple:  # type: ignore[type-arg]
+    if len(buf) < offset + s.size:
+        raise WireError("truncated payload")
+    return s.unpack_from(buf, offset)
+
+
+def decode(buf: bytes) -> Message:
+    """Parse bytes produced by :func:`encode`; raises :class:`WireError` on anything else."""
+    magic, version, kind, vehicle, _ = _unpack(_HEADER, buf, 0)
+    if magic != MAGIC:
+        raise WireError("bad magic")
+    if version != VERSION:
+        raise WireError(f"wire version {version}, expected {VERSION}")
+    off = _HEADER.size
+    try:
+        kind = Kind(kind)
+    except ValueError:
+        raise WireError(f"unknown message kind {kind}") from None
+    if kind is Kind.CLOCK:
+        step, t, running = _unpack(_CLOCK, buf, off)
+        _expect_end(buf, off + _CLOCK.size)
+        return Clock(step, t, bool(running))
+    if kind is Kind.ACTUATORS:
+        step, *tau = _unpack(_ACT, buf, off)
+        _expect_end(buf, off + _ACT.size)
+        if not all(np.isfinite(tau)):
+            raise WireError("non-finite actuator command")
+        return ActuatorCommand(vehicle, step, tuple(tau))  # type: ignore[arg-type]
+    if kind is Kind.NAV:
+        step, t, *vals, flags = _unpack(_NAV, buf, off)
+        _expect_end(buf, off + _NAV.size)
+        if not all(np.isfinite(vals)):
+            raise WireError("non-finite navigation state")
+        return NavState(vehicle, step, t, tuple(vals[0:3]), tuple(vals[3:6]),  # type: ignore[arg-type]
+                        tuple(vals[6:9]), flags)  # type: ignore[arg-type]
+    if kind is Kind.TRUTH:
+        step, t, n = _unpack(_TRUTH, buf, off)
+        off += _TRUTH.size
+        _expect_end(buf, off + n * 15 * 8)
+        block = np.frombuffer(buf, dtype="<f8", count=n * 15, offset=off).reshape(n, 15)
+        return Truth(step, t, block[:, 0:5].copy(), block[:, 5:10].copy(), block[:, 10:15].copy())
+    return _decode_bundle(buf, off, vehicle)
+
+
+def _decode_bundle(buf: bytes, off: int, vehicle: int) -> SensorBundle:
+    step, t = _unpack(_BUNDLE, buf, off)
+    off += _BUNDLE.size
+    rows: dict[str, NDArray[np.float64]] = {n: empty_samples(k) for k, n in _SAMPLE_FIELD.items()}
+    sonar_t: float | None = None
+    sonar: NDArray[np.float32] | None = None
+    while off < len(buf):
+        rec, count = _unpack(_REC, buf, off)
+        off += _REC.size
+        if rec == Sample.SONAR:
+            sonar_t, layers, beams = _unpack(_SONAR, buf, off)
+            off += _SONAR.size
+            size = layers * beams * 4
+            if len(buf) < off + size:
+                raise WireError("truncated sonar record")
+            sonar = np.frombuffer(buf, dtype="<f4", count=layers * beams, offset=off).reshape(
+                layers, beams).astype(np.float32)
+            off += size
+            continue
+        try:
+            kind = Sample(rec)
+        except ValueError:
+            raise WireError(f"unknown sample type {rec}") from None
+        width = _SAMPLE_WIDTH[kind]
+        size = count * width * 8
+        if len(buf) < off + size:
+            raise WireError(f"truncated {kind.name} record")
+        data = np.frombuffer(buf, dtype="<f8", count=count * width, offset=off).reshape(count, width)
+        rows[_SAMPLE_FIELD[kind]] = data.copy()
+        off += size
+    return SensorBundle(vehicle, step, t, sonar_t=sonar_t, sonar=sonar, **rows)
+
+
+def _expect_end(buf: bytes, end: int) -> None:
+    if len(buf) != end:
+        raise WireError(f"payload of {len(buf)} bytes, expected {end}")

@@ -1,0 +1,82 @@
+"""One place that turns command-line flags into a Zenoh session configuration.
+
+Every Shoal process (simulator, vehicles, fleet launcher, tests) uses it, so they all speak the same
+dialect: peer mode, explicit endpoints, multicast scouting off unless asked for. Endpoints are Zenoh
+locators such as ``tcp/127.0.0.1:7447``; give ``--connect`` several times to reach several peers or a
+router, and ``--listen`` so that peers gossiped to you can connect back.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import dataclass, field
+
+import zenoh
+
+from common.wire import DEFAULT_PREFIX
+
+DEFAULT_SIM_ENDPOINT = "tcp/127.0.0.1:7447"
+#: Peers listen on loopback with an OS-chosen port unless told otherwise: never on every interface.
+DEFAULT_PEER_LISTEN = "tcp/127.0.0.1:0"
+
+
+@dataclass(frozen=True)
+class ZenohSettings:
+    mode: str = "peer"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    multicast_scouting: bool = False
+    prefix: str = DEFAULT_PREFIX
+    extra: tuple[tuple[str, str], ...] = field(default=())
+
+    def config(self) -> zenoh.Config:
+        cfg = zenoh.Config()
+        cfg.insert_json5("mode", json.dumps(self.mode))
+        cfg.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        if self.listen:
+            cfg.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        if self.connect:
+            cfg.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        for key, value in self.extra:
+            cfg.insert_json5(key, value)
+        return cfg
+
+    def open(self) -> zenoh.Session:
+        return zenoh.open(self.config())
+
+
+def add_zenoh_args(parser: argparse.ArgumentParser, *, listen: list[str], connect: list[str]) -> None:
+    """Add the Zenoh flags, with this process's default endpoints shown in ``--help``."""
+    g = parser.add_argument_group("zenoh")
+    g.add_argument("--zenoh-mode", choices=["peer", "client"], default="peer",
+                   help="Zenoh session mode (default: %(default)s)")
+    g.add_argument("--listen", action="append", metavar="ENDPOINT", default=None,
+                   help=f"endpoint to listen on, repeatable (default: {' '.join(listen) or 'none'})")
+    g.add_argument("--connect", action="append", metavar="ENDPOINT", default=None,
+                   help=f"endpoint to connect to, repeatable (default: {' '.join(connect) or 'none'})")
+    g.add_argument("--multicast-scouting", action="store_true",
+                   help="enable Zenoh multicast scouting (default: off)")
+    g.add_argument("--prefix", default=DEFAULT_PREFIX,
+                   help="key-expression prefix of this fleet (default: %(default)s)")
+    g.add_argument("--zenoh-config", action="append", metavar="KEY=JSON5", default=[],
+                   help="extra Zenoh configuration entry, e.g. 'transport/shared_memory/enabled=false'")
+    parser.set_defaults(_zenoh_listen_default=listen, _zenoh_connect_default=connect)
+
+
+def zenoh_settings_from_args(args: argparse.Namespace) -> ZenohSettings:
+    """Build :class:`ZenohSettings` from parsed flags; raises ``ValueError`` on a bad ``--zenoh-config``."""
+    extra = []
+    for item in args.zenoh_config:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--zenoh-config expects KEY=JSON5, got {item!r}")
+        extra.append((key, value))
+    return ZenohSettings(
+        mode=args.zenoh_mode,
+        listen=tuple(args.listen if args.listen is not None else args._zenoh_listen_default),
+        connect=tuple(args.connect if args.connect is not None else args._zenoh_connect_default),
+        multicast_scouting=args.multicast_scouting,
+        prefix=args.prefix,
+        extra=tuple(extra),
+    )

@@ -1,0 +1,171 @@
+"""In-process lab runner: the simulator and every vehicle's estimator, perception and autopilot in one
+process, through the same classes the process stack runs, minus Zenoh and MAVLink.
+
+Timing matches the lockstep process stack: at tick ``k`` each vehicle sees its own sensor bundle of
+tick ``k`` and its neighbours' navigation messages of tick ``k - 1`` (a one-tick communication delay),
+each lost with probability ``[comms] loss_probability``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from common.auv_model import FloatArray, VehicleParams, body_to_ned
+from common.scenario import Scenario
+from common.wire import SensorBundle
+from lab.metrics import summarize
+from sim.engine import SimEngine
+from vehicle.autopilot import AutopilotOutput, FleetView, FormationAutopilot
+from vehicle.estimator import NavigationEstimator, to_eta_nu
+from vehicle.perception import ObstacleMemory
+
+_COMMS_STREAM = 31
+_SETTLE_S = 5.0  # s every vehicle must report arrival before the run ends early
+
+
+@dataclass
+class RunRecord:
+    """Time series of a run, preallocated for the scenario's duration and trimmed at the end."""
+
+    t: FloatArray
+    eta: FloatArray  # (T, N, 5) truth
+    nu: FloatArray  # (T, N, 5) truth
+    tau: FloatArray  # (T, N, 5)
+    est_pos: FloatArray  # (T, N, 3) estimate
+    offset: FloatArray  # (T, N, 3) corrected desired offsets
+    obstacle_in_view: FloatArray  # (T, N) bool
+    rows: int = 0
+    contacts: list[object] = field(default_factory=list)
+
+    @classmethod
+    def allocate(cls, steps: int, n: int) -> RunRecord:
+        return cls(np.zeros(steps), np.zeros((steps, n, 5)), np.zeros((steps, n, 5)),
+                   np.zeros((steps, n, 5)), np.zeros((steps, n, 3)), np.zeros((steps, n, 3)),
+                   np.zeros((steps, n), dtype=bool))
+
+    def trimmed(self) -> RunRecord:
+        k = self.rows
+        return RunRecord(self.t[:k], self.eta[:k], self.nu[:k], self.tau[:k], self.est_pos[:k],
+                         self.offset[:k], self.obstacle_in_view[:k], k, self.contacts)
+
+
+@dataclass(frozen=True)
+class LabResult:
+    summary: dict[str, object]
+    record: RunRecord
+    engine: SimEngine
+
+
+class VehicleNav:
+    """One vehicle's navigation and perception: the estimator (or truth when ``ideal``) and its map."""
+
+    def __init__(self, scenario: Scenario, index: int, ideal: bool) -> None:
+        v = scenario.vehicles[index]
+        self.ideal = ideal
+        self.estimator = None if ideal else NavigationEstimator(
+            scenario.sensors, scenario.world.origin_lat, scenario.world.origin_lon,
+            np.asarray(v.start, dtype=float), v.heading)
+        self.memory = ObstacleMemory(scenario.sensors.sonar)
+        self.radius = scenario.controller.influence_radius
+
+    def update(self, bundle: SensorBundle, truth_eta: FloatArray, truth_nu: FloatArray
+               ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Ingest a bundle; return ``eta`` (5,), ``nu`` (5,), NED velocity (3,), reference points (K, 3)."""
+        if self.estimator is None:
+            eta, nu = truth_eta, truth_nu
+            vel = body_to_ned(eta[None, 3], eta[None, 4], nu[None, :3])[0]
+        else:
+            self.estimator.ingest(bundle)
+            est = self.estimator.state
+            eta, nu = to_eta_nu(est)
+            vel = est.velocity_ned
+        if bundle.sonar is not None and bundle.sonar_t is not None:
+            self.memory.add_scan(bundle.sonar_t, bundle.sonar, eta[:3], eta[3], eta[4])
+        return eta, nu, vel, self.memory.reference_points(bundle.t, eta[:3], self.radius)
+
+
+def run_lab(
+    scenario: Scenario,
+    *,
+    ideal_nav: bool = False,
+    params: VehicleParams | None = None,
+    progress: Callable[[float, float], None] | None = None,
+) -> LabResult:
+    """Run ``scenario`` to arrival or its duration; returns the summary, the record and the engine."""
+    wall0 = time.perf_counter()
+    params = params or VehicleParams.from_toml()
+    engine = SimEngine(scenario, params)
+    n = engine.n
+    rows = np.arange(n)
+    autopilot = FormationAutopilot(scenario, rows, params)
+    navs = [VehicleNav(scenario, i, ideal_nav) for i in range(n)]
+    comms_rng = np.random.default_rng(np.random.SeedSequence([engine.seed, _COMMS_STREAM]))
+    loss = scenario.comms.loss_probability
+    steps = int(round(scenario.sim.duration * scenario.sim.control_rate)) + 1
+    rec = RunRecord.allocate(steps, n)
+    # Last navigation message of every vehicle, as its neighbours receive it.
+    msg_pos = np.array([v.start for v in scenario.vehicles], dtype=float)
+    msg_vel = np.zeros((n, 3))
+    msg_off = autopilot.slots[0].copy()
+    msg_wp = np.zeros(n, dtype=int)
+    msg_known = np.zeros(n, dtype=bool)
+    result = engine.initial()
+    settled_since: float | None = None
+    eta = np.zeros((n, 5))
+    nu = np.zeros((n, 5))
+    vel = np.zeros((n, 3))
+    collisions = 0
+    for k in range(steps):
+        tr = result.truth
+        collisions += len(result.contacts)
+        rec.contacts.extend(result.contacts)
+        points = []
+        for i in range(n):
+            eta[i], nu[i], vel[i], pts = navs[i].update(result.bundles[i], tr.eta[i], tr.nu[i])
+            points.append(pts)
+        # Each receiver hears each sender with probability 1 - loss; a vehicle always knows itself.
+        heard = comms_rng.random(n) >= loss if loss > 0 else np.ones(n, dtype=bool)
+        fleet = FleetView(msg_pos, msg_vel, msg_off, msg_wp, msg_known & heard)
+        out: AutopilotOutput = autopilot.step(eta, nu, vel, fleet, points)
+        rec.t[k], rec.eta[k], rec.nu[k], rec.tau[k] = tr.t, tr.eta, tr.nu, out.tau
+        rec.est_pos[k], rec.offset[k], rec.obstacle_in_view[k] = eta[:, :3], out.offset, out.obstacle_in_view
+        rec.rows = k + 1
+        msg_pos, msg_vel, msg_off, msg_wp = eta[:, :3].copy(), vel.copy(), out.offset, out.waypoint
+        msg_known = np.ones(n, dtype=bool)
+        if out.arrived.all():
+            settled_since = tr.t if settled_since is None else settled_since
+            if tr.t - settled_since >= _SETTLE_S:
+                break
+        else:
+            settled_since = None
+        if progress is not None and k % 200 == 0:
+            progress(tr.t, scenario.sim.duration)
+        if k + 1 < steps:
+            result = engine.tick(out.tau)
+    rec = rec.trimmed()
+    nav_err = None
+    if not ideal_nav:
+        err = rec.est_pos - rec.eta[:, :, :3]
+        nav_err = float(np.sqrt(np.mean(np.sum(err * err, axis=-1))))
+    summary = summarize(scenario, engine.obstacles, params.hull_radius, rec.t, rec.eta, rec.nu,
+                        collisions, time.perf_counter() - wall0, nav_err)
+    return LabResult(summary, rec, engine)
+
+
+def save_run(result: LabResult, run_dir: Path) -> None:
+    """Write ``summary.json``, the time series (``record.npz``) and the world of a lab run."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "summary.json").write_text(json.dumps(result.summary, indent=2))
+    r = result.record
+    np.savez_compressed(run_dir / "record.npz", t=r.t, eta=r.eta, nu=r.nu, tau=r.tau, est_pos=r.est_pos,
+                        offset=r.offset, obstacle_in_view=r.obstacle_in_view)
+    e = result.engine
+    world = {"spheres": e.spheres.tolist(), "cylinders": e.cylinders.tolist(),
+             "seafloor_depth": e.scenario.world.seafloor_depth, "hull_radius": e.params.hull_radius}
+    (run_dir / "world.json").write_text(json.dumps(world, indent=1))

@@ -1,0 +1,84 @@
+"""``shoal-sim``: host every vehicle's plant, the world and the sensors, and serve them over Zenoh."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+from dataclasses import replace
+from pathlib import Path
+
+from common.scenario import ClockMode, ScenarioError, load_scenario
+from common.zenoh_config import DEFAULT_SIM_ENDPOINT, add_zenoh_args, zenoh_settings_from_args
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="shoal-sim", description=__doc__)
+    p.add_argument("--scenario", required=True, metavar="NAME|PATH",
+                   help="shipped scenario name (e.g. paper) or path to a TOML file")
+    p.add_argument("--clock", choices=[c.value for c in ClockMode], default=None,
+                   help="lockstep or realtime (default: the scenario's [sim] clock)")
+    p.add_argument("--speed", type=float, default=None,
+                   help="realtime speed factor (default: the scenario's [sim] speed)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="re-seed obstacles, sensors and controller (default: the scenario's seeds)")
+    p.add_argument("--duration", type=float, default=None,
+                   help="sim-time limit in s (default: the scenario's [sim] duration)")
+    p.add_argument("--run-dir", type=Path, default=None,
+                   help="write the truth log and world here (default: no log)")
+    p.add_argument("--start-timeout", type=float, default=30.0,
+                   help="s to wait for vehicles before declaring the missing ones dead (default: %(default)s)")
+    p.add_argument("--no-stop-when-arrived", dest="stop_when_arrived", action="store_false",
+                   help="keep running after every vehicle reports arrival")
+    p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    add_zenoh_args(p, listen=[DEFAULT_SIM_ENDPOINT], connect=[])
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        scenario = load_scenario(args.scenario)
+        if args.seed is not None:
+            scenario = scenario.with_seed(args.seed)
+        if args.duration is not None:
+            scenario = replace(scenario, sim=replace(scenario.sim, duration=args.duration))
+        settings = zenoh_settings_from_args(args)
+    except (ScenarioError, ValueError) as exc:
+        print(f"shoal-sim: error: {exc}", file=sys.stderr)
+        return 2
+    # Imported late so that --help and argument errors stay fast.
+    from sim.engine import SimEngine
+    from sim.server import SimServer
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    if args.run_dir is not None:
+        args.run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        session = settings.open()
+    except Exception as exc:  # zenoh raises its own ZError for bad endpoints / busy ports
+        print(f"shoal-sim: error: cannot open Zenoh session: {exc}", file=sys.stderr)
+        return 2
+    try:
+        server = SimServer(
+            SimEngine(scenario), session, prefix=settings.prefix, run_dir=args.run_dir,
+            clock=ClockMode(args.clock) if args.clock else None, speed=args.speed,
+            start_timeout=args.start_timeout, stop_when_arrived=args.stop_when_arrived,
+        )
+        stats = server.run(stop)
+    finally:
+        session.close()
+    logging.getLogger("shoal.sim").info(
+        "ended (%s): %d steps, %.1f s sim in %.1f s wall, %d contacts, %d payloads dropped",
+        stats.ended_by, stats.steps, stats.sim_time_s, stats.wall_time_s, stats.contacts,
+        stats.dropped_payloads)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,121 @@
+"""The simulation engine: plant, world, sensors and sonar advanced one control tick at a time.
+
+No I/O here. The Zenoh server (:mod:`sim.server`) and the in-process lab runner both drive this
+class, so a run through the process stack and a run in the lab share one physics.
+
+Timing: tick ``k`` ends at ``t_k = k / control_rate``. :meth:`SimEngine.tick` applies the commands
+answering tick ``k`` over ``(t_k, t_k+1]`` in ``physics_rate / control_rate`` RK4 substeps, sampling
+the navigation sensors at every substep (each fires on its own rate grid) and the sonar at its rate,
+and returns what each vehicle sensed during the tick.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from common.auv_model import FloatArray, VehicleParams
+from common.scenario import Scenario
+from common.wire import SensorBundle, Truth
+from sim.dynamics import PlantState, apply_water_column, rk4_step, saturate
+from sim.sensors import NavigationSensors
+from sim.sonar import measured_ranges, true_ranges
+from sim.world import CollisionMonitor, Contact, Obstacles, build_obstacles
+
+#: Seed-sequence stream ids: keep each random source independent of the others.
+_SONAR_STREAM = 7
+
+
+@dataclass(frozen=True)
+class TickResult:
+    bundles: list[SensorBundle]  # one per vehicle, 1-based ids
+    truth: Truth
+    contacts: list[Contact]
+
+
+class SimEngine:
+    """Ground truth of a whole scenario, stepped by control ticks."""
+
+    def __init__(self, scenario: Scenario, params: VehicleParams | None = None,
+                 seed: int | None = None) -> None:
+        self.scenario = scenario
+        self.params = params or VehicleParams.from_toml()
+        self.seed = scenario.sim.seed if seed is None else seed
+        self.n = scenario.n_vehicles
+        starts = np.array([v.start for v in scenario.vehicles], dtype=float)
+        headings = np.array([v.heading for v in scenario.vehicles], dtype=float)
+        self.state = PlantState.at_rest(starts, headings)
+        keep_out = np.concatenate([starts, np.array(scenario.mission.waypoints)])
+        self.obstacles: Obstacles = build_obstacles(scenario.world, keep_out)
+        self.current = np.asarray(scenario.world.current, dtype=float)
+        self.tau_max = np.asarray(self.params.tau_max)
+        self.substeps = round(scenario.sim.physics_rate / scenario.sim.control_rate)
+        self.dt = 1.0 / scenario.sim.physics_rate
+        self.step = 0
+        self.t = 0.0
+        self.tau = np.zeros((self.n, 5))
+        self.sensors = NavigationSensors(scenario.sensors, scenario.world, self.n, self.seed)
+        self.sonar_cfg = scenario.sensors.sonar
+        self._sonar_dirs = self.sonar_cfg.directions()
+        self._sonar_rng = np.random.default_rng(np.random.SeedSequence([self.seed, _SONAR_STREAM]))
+        self._sonar_due = 0  # index on the sonar's own time grid
+        self.collisions = CollisionMonitor(self.obstacles, self.n, self.params.hull_radius)
+        self._floor = np.zeros(self.n, dtype=bool)
+        self._pending = self._collect(self.collisions.update(0.0, self.state.eta[:, :3], self._floor))
+
+    @property
+    def spheres(self) -> FloatArray:
+        return self.obstacles.spheres
+
+    @property
+    def cylinders(self) -> FloatArray:
+        return self.obstacles.cylinders
+
+    def initial(self) -> TickResult:
+        """What the vehicles sensed at ``t = 0``, before the first command."""
+        return self._pending
+
+    def scan(self) -> NDArray[np.float32]:
+        """One sonar fan for every vehicle (N, layers, beams), m, NaN = no return."""
+        eta = self.state.eta
+        rng = true_ranges(eta[:, :3], eta[:, 3], eta[:, 4], self._sonar_dirs, self.spheres,
+                          self.cylinders, self.scenario.world.seafloor_depth, self.sonar_cfg.max_range)
+        return measured_ranges(rng, self.sonar_cfg.range_noise, self.sonar_cfg.miss_probability,
+                               self._sonar_rng)
+
+    def tick(self, tau: FloatArray) -> TickResult:
+        """Apply ``tau`` (N, 5) over one control period and return what happened during it."""
+        self.tau = saturate(np.asarray(tau, dtype=float), self.tau_max)
+        world = self.scenario.world
+        floor = np.zeros(self.n, dtype=bool)
+        for i in range(self.substeps):
+            nu_dot = rk4_step(self.params, self.state, self.tau, self.current, self.dt)
+            floor |= apply_water_column(self.state, world.seafloor_depth, self.params.hull_radius)
+            # Integer step counts keep sample times exact on long runs.
+            t = (self.step * self.substeps + i + 1) * self.dt
+            self.sensors.sample(t, self.state.eta, self.state.nu, nu_dot)
+        self.step += 1
+        self.t = self.step * self.substeps * self.dt
+        contacts = self.collisions.update(self.t, self.state.eta[:, :3], floor)
+        return self._collect(contacts)
+
+    def _collect(self, contacts: list[Contact]) -> TickResult:
+        samples = self.sensors.drain()
+        sonar = None
+        sonar_t = None
+        if self.t + 1e-9 >= self._sonar_due / self.sonar_cfg.rate:
+            sonar = self.scan()
+            sonar_t = self.t
+            self._sonar_due = int(np.floor(self.t * self.sonar_cfg.rate + 1e-9)) + 1
+        bundles = [
+            SensorBundle(
+                vehicle=i + 1, step=self.step, t=self.t,
+                sonar_t=sonar_t, sonar=None if sonar is None else sonar[i],
+                **samples[i],
+            )
+            for i in range(self.n)
+        ]
+        truth = Truth(self.step, self.t, self.state.eta.copy(), self.state.nu.copy(), self.tau.copy())
+        return TickResult(bundles, truth, contacts)

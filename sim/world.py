@@ -1,0 +1,178 @@
+"""The world: obstacles, the probabilistic threat map of eq. (17), and collision detection.
+
+Ground truth lives here and only here; vehicles learn about obstacles through their sonar.
+
+Obstacles are held as two arrays so that every query is vectorised:
+
+* ``spheres``   (S, 4): ``[north, east, down, radius]`` m
+* ``cylinders`` (C, 3): ``[north, east, radius]`` m, vertical, from the surface to the seafloor
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from common.auv_model import FloatArray
+from common.scenario import ObstacleKind, RandomObstacles, World
+
+
+class ContactKind(Enum):
+    OBSTACLE = "obstacle"
+    VEHICLE = "vehicle"
+    SEAFLOOR = "seafloor"
+
+
+@dataclass(frozen=True)
+class Obstacles:
+    spheres: FloatArray = field(default_factory=lambda: np.zeros((0, 4)))
+    cylinders: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
+
+    @property
+    def count(self) -> int:
+        return self.spheres.shape[0] + self.cylinders.shape[0]
+
+    def centres_horizontal(self) -> FloatArray:
+        """(S + C, 2) north, east of every obstacle centre, spheres first."""
+        return np.concatenate([self.spheres[:, :2], self.cylinders[:, :2]])
+
+    def radii(self) -> FloatArray:
+        return np.concatenate([self.spheres[:, 3], self.cylinders[:, 2]])
+
+
+def generate_obstacles(
+    spec: RandomObstacles,
+    seafloor_depth: float,
+    keep_out: FloatArray,
+    keep_out_radius: float,
+    depth: float = 5.0,
+) -> Obstacles:
+    """Draw ``spec.count`` non-overlapping obstacles uniformly in ``spec.region`` with ``spec.seed``.
+
+    Obstacles keep ``spec.clearance`` m of free water between each other and ``keep_out_radius`` m
+    from the ``keep_out`` points (N, 2 or 3; vehicle starts and the goal), so a map is never
+    unsolvable by construction. Spheres are centred at ``depth`` m, in the vehicles' plane as the
+    paper places its obstacle reference points. Rejection sampling with a bounded number of draws:
+    a crowded region yields fewer obstacles rather than an endless loop.
+    """
+    rng = np.random.default_rng(spec.seed)
+    (n0, e0), (n1, e1) = spec.region
+    rmin, rmax = spec.radius
+    centres = np.zeros((spec.count, 2))
+    radii = np.zeros(spec.count)
+    placed = 0
+    keep = np.asarray(keep_out, dtype=float).reshape(-1, keep_out.shape[-1])[:, :2]
+    for _ in range(200 * max(spec.count, 1)):
+        if placed == spec.count:
+            break
+        c = rng.uniform((n0, e0), (n1, e1))
+        r = rng.uniform(rmin, rmax)
+        if keep.size and np.min(np.hypot(*(keep - c).T)) < r + keep_out_radius:
+            continue
+        if placed and np.any(
+            np.hypot(*(centres[:placed] - c).T) < radii[:placed] + r + spec.clearance
+        ):
+            continue
+        centres[placed], radii[placed] = c, r
+        placed += 1
+    centres, radii = centres[:placed], radii[:placed]
+    if spec.kind is ObstacleKind.CYLINDER:
+        return Obstacles(cylinders=np.column_stack([centres, radii]))
+    d = np.full(placed, min(depth, seafloor_depth))
+    return Obstacles(spheres=np.column_stack([centres, d, radii]))
+
+
+def build_obstacles(world: World, keep_out: FloatArray, keep_out_radius: float = 15.0) -> Obstacles:
+    """The scenario's explicit obstacles plus its seeded random field."""
+    spheres = [list(o.center) + [o.radius] for o in world.obstacles if o.kind is ObstacleKind.SPHERE]
+    cyl = [[o.center[0], o.center[1], o.radius] for o in world.obstacles
+           if o.kind is ObstacleKind.CYLINDER]
+    fixed = Obstacles(np.array(spheres, dtype=float).reshape(-1, 4),
+                      np.array(cyl, dtype=float).reshape(-1, 3))
+    if world.random_obstacles is None:
+        return fixed
+    # Random obstacles also keep clear of the explicit ones.
+    extra = generate_obstacles(world.random_obstacles, world.seafloor_depth, keep_out,
+                               keep_out_radius)
+    if fixed.count:
+        keep = np.concatenate([fixed.centres_horizontal(), extra.centres_horizontal()])
+        rad = np.concatenate([fixed.radii(), extra.radii()])
+        ok = np.ones(extra.count, dtype=bool)
+        for i in range(extra.count):
+            d = np.hypot(*(keep[: fixed.count] - keep[fixed.count + i]).T)
+            ok[i] = bool(np.all(d >= rad[: fixed.count] + rad[fixed.count + i]
+                                + world.random_obstacles.clearance))
+        ns = extra.spheres.shape[0]
+        extra = Obstacles(extra.spheres[ok[:ns]], extra.cylinders[ok[ns:]])
+    return Obstacles(np.concatenate([fixed.spheres, extra.spheres]),
+                     np.concatenate([fixed.cylinders, extra.cylinders]))
+
+
+def obstacle_clearance(obstacles: Obstacles, positions: FloatArray) -> FloatArray:
+    """Distance (N, K) m from each vehicle centre (N, 3) NED to the surface of each obstacle.
+
+    Negative inside. Columns: spheres first, then cylinders.
+    """
+    sph, cyl = obstacles.spheres, obstacles.cylinders
+    ds = np.linalg.norm(positions[:, None, :] - sph[None, :, :3], axis=-1) - sph[None, :, 3]
+    dc = np.hypot(positions[:, None, 0] - cyl[None, :, 0],
+                  positions[:, None, 1] - cyl[None, :, 1]) - cyl[None, :, 2]
+    return np.concatenate([ds, dc], axis=1)
+
+
+def separations(positions: FloatArray) -> FloatArray:
+    """Pairwise centre distances (N, N) m with ``inf`` on the diagonal."""
+    d = np.linalg.norm(positions[:, None, :] - positions[None, :, :], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    return d
+
+
+def threat_map(points: FloatArray, centres: FloatArray, k: float) -> FloatArray:
+    """Probabilistic threat of eq. (17) at ``points`` (..., D) from ``centres`` (m, D), ``K_i = k I``.
+
+    ``threat(r) = sum_i 1/(2 pi) exp(-1/2 (r - r_i)^T K_i (r - r_i))``; D = 2 evaluates it in the
+    horizontal plane (cylinders, plots), D = 3 in space.
+    """
+    diff = points[..., None, :] - centres
+    return np.sum(np.exp(-0.5 * k * np.sum(diff * diff, axis=-1)), axis=-1) / (2.0 * np.pi)
+
+
+@dataclass(frozen=True)
+class Contact:
+    t: float
+    kind: ContactKind
+    vehicle: int  # 0-based index
+    other: int  # obstacle index (spheres first), other vehicle index, or -1 for the seafloor
+    distance: float  # m, centre to surface (obstacle) or centre to centre (vehicle)
+
+
+class CollisionMonitor:
+    """Edge-triggered contact detection: one event when a contact starts, none while it lasts."""
+
+    def __init__(self, obstacles: Obstacles, n_vehicles: int, hull_radius: float) -> None:
+        self.obstacles = obstacles
+        self.hull_radius = hull_radius
+        self._obstacle = np.zeros((n_vehicles, obstacles.count), dtype=bool)
+        self._vehicle = np.zeros((n_vehicles, n_vehicles), dtype=bool)
+        self._floor = np.zeros(n_vehicles, dtype=bool)
+
+    def update(self, t: float, positions: FloatArray, floor_contact: FloatArray) -> list[Contact]:
+        """Check contacts at time ``t`` for positions (N, 3); return the contacts that just began."""
+        events: list[Contact] = []
+        clear = obstacle_clearance(self.obstacles, positions)
+        touching = clear < self.hull_radius
+        for i, k in zip(*np.nonzero(touching & ~self._obstacle), strict=True):
+            events.append(Contact(t, ContactKind.OBSTACLE, int(i), int(k), float(clear[i, k])))
+        self._obstacle = touching
+        sep = separations(positions)
+        close = sep < 2.0 * self.hull_radius
+        for i, j in zip(*np.nonzero(np.triu(close & ~self._vehicle)), strict=True):
+            events.append(Contact(t, ContactKind.VEHICLE, int(i), int(j), float(sep[i, j])))
+        self._vehicle = close
+        floor = np.asarray(floor_contact, dtype=bool)
+        events.extend(Contact(t, ContactKind.SEAFLOOR, int(i), -1, 0.0)
+                      for i in np.nonzero(floor & ~self._floor)[0])
+        self._floor = floor
+        return events

@@ -1,0 +1,104 @@
+"""Consensus ("consistency") protocol of eqs. (30) and (33), and the desired formation.
+
+For vehicle ``i`` with neighbours ``N_i`` and weights ``w_ij``, the formation term of eq. (33) is::
+
+    u_in,i = sum_j w_ij [ k_p ((x_j - h_j) - (x_i - h_i)) + k_v (v_j - v_i) ]
+
+where ``h_i`` is the corrected desired offset ``H = D + F``: the nominal slot ``delta_i`` of the shape
+plus ``c_F`` times the obstacle part of the field force of vehicle ``i``. When every ``x_i - h_i`` is
+the same vector ``C(t)`` (the central function of section 3.3) the term vanishes: the formation holds.
+Shifting ``h_i`` with the obstacle force lets a vehicle that an obstacle pushes aside keep its new
+place without the protocol pulling it back into the obstacle -- the formation splits, and re-forms
+as the force decays.
+
+*Correction.* Eq. (33) writes ``+K_1 (D_i - H_i)``; a positive gain on the deviation from the desired
+state is unstable, and an absolute desired state contradicts the central function ``C(t)``. Shoal's
+``K_1`` term is the velocity damping ``-omega v`` (see :mod:`vehicle.autopilot`), and the position
+agreement is the neighbour sum above, the form of eq. (30) that section 4's Laplacian argument uses.
+Weights are row-normalised (``w_ij = a_ij / sum_j a_ij``) so the gains do not depend on fleet size.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from common.auv_model import FloatArray
+from common.scenario import CommGraph, FormationShape
+
+
+def adjacency(n: int, graph: CommGraph) -> FloatArray:
+    """Adjacency matrix ``a_ij`` (n, n) of the communication graph, zero diagonal."""
+    a = np.zeros((n, n))
+    if graph is CommGraph.COMPLETE:
+        a[:] = 1.0
+    else:
+        idx = np.arange(n - 1)
+        a[idx, idx + 1] = a[idx + 1, idx] = 1.0
+        if graph is CommGraph.RING and n > 2:
+            a[0, n - 1] = a[n - 1, 0] = 1.0
+    np.fill_diagonal(a, 0.0)
+    return a
+
+
+def laplacian(a: FloatArray) -> FloatArray:
+    """Graph Laplacian ``L = diag(a 1) - a`` (n, n)."""
+    return np.diag(a.sum(axis=1)) - a
+
+
+def formation_offsets(n: int, shape: FormationShape, spacing: float, course: float) -> FloatArray:
+    """Nominal slots ``delta_i`` (n, 3) NED m about the formation centre, for travel along ``course``.
+
+    ``line``: abreast, across the course, vehicle 1 on the port wing; ``column``: in trail;
+    ``wedge``: a V opening astern. Centred so that the slots sum to zero.
+    """
+    along = np.array([np.cos(course), np.sin(course), 0.0])
+    across = np.array([-np.sin(course), np.cos(course), 0.0])  # starboard of the course
+    k = np.arange(n) - 0.5 * (n - 1)
+    if shape is FormationShape.LINE:
+        slots = k[:, None] * spacing * across
+    elif shape is FormationShape.COLUMN:
+        slots = -k[:, None] * spacing * along
+    else:
+        slots = k[:, None] * spacing * across - np.abs(k)[:, None] * spacing * along
+    return slots - slots.mean(axis=0)
+
+
+def consensus_input(
+    rows: FloatArray,
+    position: FloatArray,
+    velocity: FloatArray,
+    offset: FloatArray,
+    known: FloatArray,
+    a: FloatArray,
+    k_p: float,
+    k_v: float,
+) -> FloatArray:
+    """Formation term ``u_in`` of eq. (33) (R, 3) for the vehicles ``rows`` (R,) of the fleet.
+
+    Parameters
+    ----------
+    rows : (R,) int, fleet indices of the vehicles being controlled
+    position, velocity : (N, 3) NED m, m/s -- own estimates and the neighbours' last messages
+    offset : (N, 3) corrected desired offsets ``h_j``, NED m
+    known : (N,) bool, whose state is known now (lost or silent neighbours are left out)
+    a : (N, N) adjacency
+    """
+    w = a[rows] * known[None, :]
+    w[np.arange(rows.shape[0]), rows] = 0.0
+    deg = w.sum(axis=1, keepdims=True)
+    w = np.divide(w, deg, out=np.zeros_like(w), where=deg > 0)
+    e = position - offset  # x_j - h_j: each vehicle's estimate of the centre C(t)
+    pos = w @ e - w.sum(axis=1, keepdims=True) * e[rows]
+    vel = w @ velocity - w.sum(axis=1, keepdims=True) * velocity[rows]
+    return k_p * pos + k_v * vel
+
+
+def formation_error(position: FloatArray, slots: FloatArray) -> float:
+    """RMS deviation (m) of the relative positions (N, 3) from the desired shape ``slots`` (N, 3).
+
+    The common offset (the centre) is removed first: a formation that holds its shape anywhere has
+    zero error.
+    """
+    dev = position - slots
+    dev = dev - dev.mean(axis=0)
+    return float(np.sqrt(np.mean(np.sum(dev * dev, axis=-1))))

@@ -1,0 +1,87 @@
+"""Feedback linearisation of the 5-DOF model (the paper's eqs. 11-16), vectorised.
+
+With outputs ``y = h(x) = [x, y, z, theta, psi]`` (eq. 6) the model has relative degree two in every
+output, so ``y'' = B(x) + Gamma(x) tau`` (eq. 14) and the control (eq. 15)::
+
+    tau = Gamma^-1 (u_tilde - B)
+
+turns the plant into five double integrators ``y'' = u_tilde`` (eq. 16). We compute it in the
+equivalent body-frame form instead of inverting ``Gamma`` numerically: from ``eta' = J(eta) nu``,
+``y'' = J nu' + J' nu``, so
+
+    nu'_des = J^-1 (u_tilde - J' nu),         tau = M nu'_des + C(nu) nu + D(nu) nu + g(eta)
+
+which is eq. (15) with ``Gamma = J M^-1`` and ``B = J' nu - J M^-1 (C nu + D nu + g)``. ``J'`` for
+zero roll (``J = diag(R_z(psi) R_y(theta), [1, 1/cos theta])``)::
+
+    R' v = psi' R_z [-w_y, w_x, 0] + theta' R_z [-s_th u + c_th w, 0, -c_th u - s_th w],  w = R_y v
+    d/dt (r / cos theta) = r'/cos theta + r tan(theta) theta' / cos theta
+
+The controller uses its own :class:`~common.auv_model.VehicleParams` copy, which may differ from the
+plant's (``[controller] model_mismatch``); it does not know the current, so it linearises about the
+velocity over ground and leaves the current to the outer loop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from common.auv_model import FloatArray, VehicleParams, body_to_ned, hydrodynamic_forces, ned_to_body
+
+
+def output_rate_bias(eta: FloatArray, nu: FloatArray) -> FloatArray:
+    """``J'(eta) nu`` (N, 5): the part of ``y''`` that does not come from ``nu'``."""
+    th, psi = eta[:, 3], eta[:, 4]
+    u, v, w, q, r = nu.T
+    cth, sth = np.cos(th), np.sin(th)
+    theta_dot = q
+    psi_dot = r / cth
+    # w = R_y(theta) [u, v, w]
+    wx = cth * u + sth * w
+    wy = v
+    zero = np.zeros_like(u)
+    d_psi = np.column_stack([-wy, wx, zero])
+    d_th = np.column_stack([-sth * u + cth * w, zero, -cth * u - sth * w])
+    # R_z only: body_to_ned with theta = 0 applies R_z(psi).
+    lin = body_to_ned(zero, psi, psi_dot[:, None] * d_psi + theta_dot[:, None] * d_th)
+    out = np.empty_like(nu)
+    out[:, :3] = lin
+    out[:, 3] = 0.0
+    out[:, 4] = r * np.tan(th) * theta_dot / cth
+    return out
+
+
+def desired_body_acceleration(eta: FloatArray, nu: FloatArray, y_ddot: FloatArray) -> FloatArray:
+    """``nu'_des = J^-1 (y''_des - J' nu)`` (N, 5) for desired output accelerations ``y_ddot`` (N, 5).
+
+    ``y_ddot = [x'', y'', z'' (NED m/s^2), theta'', psi'' (rad/s^2)]``.
+    """
+    rhs = y_ddot - output_rate_bias(eta, nu)
+    out = np.empty_like(nu)
+    out[:, :3] = ned_to_body(eta[:, 3], eta[:, 4], rhs[:, :3])
+    out[:, 3] = rhs[:, 3]
+    out[:, 4] = rhs[:, 4] * np.cos(eta[:, 3])
+    return out
+
+
+def linearising_thrust(p: VehicleParams, eta: FloatArray, nu: FloatArray, y_ddot: FloatArray) -> FloatArray:
+    """Eq. (15): body forces and moments ``tau`` (N, 5) that give ``y'' = y_ddot``, before saturation."""
+    nu_dot = desired_body_acceleration(eta, nu, y_ddot)
+    return nu_dot @ p.M.T + hydrodynamic_forces(p, eta, nu)
+
+
+def attitude_acceleration(
+    eta: FloatArray, nu: FloatArray, psi_des: FloatArray, theta_des: FloatArray,
+    omega_n: float = 0.8, zeta: float = 1.0,
+) -> tuple[FloatArray, FloatArray]:
+    """PD laws on the pitch and yaw double integrators: ``(theta'', psi'')`` (N,) each, rad/s^2.
+
+    Critically damped second-order response with natural frequency ``omega_n`` rad/s; the yaw error
+    is wrapped so the vehicle turns the short way.
+    """
+    th, psi = eta[:, 3], eta[:, 4]
+    theta_dot = nu[:, 3]
+    psi_dot = nu[:, 4] / np.cos(th)
+    kp, kd = omega_n**2, 2.0 * zeta * omega_n
+    e_psi = np.angle(np.exp(1j * (psi_des - psi)))
+    return kp * (theta_des - th) - kd * theta_dot, kp * e_psi - kd * psi_dot

@@ -1,0 +1,142 @@
+"""Improved artificial potential field of the paper's section 3 (eqs. 17-29), vectorised.
+
+Every function takes N vehicles at once; positions are NED metres, forces are accelerations in
+m/s^2 (the double-integrator input of eq. 32). A "gradient" is the gradient of a potential with
+respect to the vehicle position; the control input is its negative (eqs. 24 and 29).
+
+Repulsion (eqs. 19-20)::
+
+    U_req(Delta) = gamma^2 exp(-1/2 Delta^T K Delta)          for |Delta| <= d,   Delta = p_l - p_t
+    grad U_req   = -gamma^2 K Delta exp(-1/2 Delta^T K Delta)
+
+evaluated in the horizontal plane (eq. 20 differentiates only in Delta x, Delta y: the reference points
+lie "in the same plane as the AUV"), summed over the obstacle reference points within ``d``.
+
+*Correction 1 -- continuity.* The paper's potential jumps by ``gamma^2 exp(-K d^2 / 2)`` at ``|Delta|
+= d``; we subtract that constant inside ``d`` (the gradient is unchanged), so the potential used in
+the energy function of section 4 is continuous.
+
+*Correction 2 -- strength.* With the paper's ``gamma = 1`` and ``K_i = 0.002 I`` the repulsive
+gradient peaks at ``|Delta| = 1/sqrt(0.002) = 22 m`` with ``0.027 m/s^2``, a quarter of the far-field
+attraction ``kappa / lambda^2 = 0.1 m/s^2``: a vehicle heading for an obstacle is never stopped (the
+issue predicted it; ``tests/test_potential_field.py`` and the README show the collisions). Shoal keeps
+the Gaussian form and the paper's ``K = 0.002 I`` for the threat map (eq. 17), but gives the repulsion
+its own intensity ``repulsion_k`` (default ``0.02``, peak at 7 m from the obstacle surface) and gain
+``repulsion_scale`` (multiplies ``gamma^2``, default 10), so that the repulsion exceeds the attraction
+everywhere between 0.5 m and 19 m from an obstacle.
+
+Auxiliary field (eqs. 21-23): a force perpendicular to the direction of travel ``theta_1``, of
+magnitude ``g_v (1 + v)^2`` with the random gain ``g_v = k_o^2 (1 + r_n)``, pointing away from the
+side of the obstacle reference point (bearing ``theta_2``), eq. (22)::
+
+    beta = theta_1 + pi/2   if 0 < theta_1 - theta_2 <= pi/2
+           theta_1 - pi/2   if -pi/2 < theta_1 - theta_2 <= 0
+           (no field)       otherwise: the obstacle is astern
+
+The force direction is the unit vector at angle ``beta``. (Eq. 23 writes ``R(beta) n_v``; applying a
+rotation by the absolute angle ``theta_1 + pi/2`` to ``n_v``, itself at angle ``theta_1``, would turn it
+by ``2 theta_1 + pi/2``, so we read ``n_v`` there as the reference axis and ``R(beta) n_v`` as the unit
+vector at ``beta``.) Angles are measured in the horizontal NED plane, ``atan2(east, north)``.
+
+Attraction (eqs. 25-29)::
+
+    U_att(rho) = kappa / lambda^2 rho + kappa / (rho + lambda),      rho = |p_l - x_tar|
+    dU_att/drho = kappa / lambda^2 - kappa / (rho + lambda)^2
+
+The gradient is zero at the target and tends to ``kappa / lambda^2`` far from it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from common.auv_model import FloatArray
+
+_EPS = 1e-9
+
+
+def attractive_potential(position: FloatArray, target: FloatArray, kappa: float, lam: float) -> FloatArray:
+    """``U_att`` of eq. (25) (N,) for positions and targets (N, 3)."""
+    rho = np.linalg.norm(position - target, axis=-1)
+    return kappa / lam**2 * rho + kappa / (rho + lam)
+
+
+def attractive_gradient(position: FloatArray, target: FloatArray, kappa: float, lam: float) -> FloatArray:
+    """``grad U_att`` of eqs. (26)-(28) (N, 3); ``u_t = -grad U_att`` points at the target."""
+    diff = position - target
+    rho = np.linalg.norm(diff, axis=-1, keepdims=True)
+    n_att = diff / np.maximum(rho, _EPS)
+    return (kappa / lam**2 - kappa / (rho + lam) ** 2) * n_att
+
+
+def repulsive_potential(
+    position: FloatArray, points: FloatArray, mask: FloatArray, gamma2: float, k: float, d: float
+) -> FloatArray:
+    """``U_req`` of eq. (19), made continuous at ``d`` (correction 1), summed over reference points.
+
+    Parameters
+    ----------
+    position : (N, 3) vehicle positions, NED m
+    points : (N, M, 3) obstacle reference points per vehicle, NED m (only north, east are used)
+    mask : (N, M) bool, which reference points exist
+    gamma2 : gain ``gamma^2`` (times ``repulsion_scale``)
+    k : threat intensity, ``K = k I``, 1/m^2
+    d : influence radius, m
+
+    Returns
+    -------
+    (N,) potential, (m/s)^2
+    """
+    delta = position[:, None, :2] - points[..., :2]
+    r2 = np.sum(delta * delta, axis=-1)
+    inside = mask & (r2 <= d * d)
+    u = gamma2 * (np.exp(-0.5 * k * r2) - np.exp(-0.5 * k * d * d))
+    return np.sum(np.where(inside, u, 0.0), axis=-1)
+
+
+def repulsive_gradient(
+    position: FloatArray, points: FloatArray, mask: FloatArray, gamma2: float, k: float, d: float
+) -> FloatArray:
+    """``grad U_req1`` of eq. (20) (N, 3), horizontal; ``-grad`` pushes away from the points.
+
+    Same parameters as :func:`repulsive_potential`. The vertical component is zero.
+    """
+    delta = position[:, None, :2] - points[..., :2]
+    r2 = np.sum(delta * delta, axis=-1)
+    inside = mask & (r2 <= d * d)
+    w = np.where(inside, -gamma2 * k * np.exp(-0.5 * k * r2), 0.0)
+    out = np.zeros(position.shape)
+    out[:, :2] = np.sum(w[..., None] * delta, axis=1)
+    return out
+
+
+def auxiliary_direction(theta1: FloatArray, theta2: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Rotation angle ``beta`` of eq. (22) and whether the field is active, both (N,).
+
+    ``theta1`` is the direction of travel, ``theta2`` the bearing of the obstacle reference point,
+    rad, ``atan2(east, north)``. The difference is wrapped to (-pi, pi] first.
+    """
+    diff = np.angle(np.exp(1j * (theta1 - theta2)))
+    left = (diff > 0) & (diff <= np.pi / 2)  # obstacle on the port side (NED)
+    right = (diff > -np.pi / 2) & (diff <= 0)
+    beta = np.where(left, theta1 + np.pi / 2, np.where(right, theta1 - np.pi / 2, 0.0))
+    return beta, left | right
+
+
+def auxiliary_gain(k_o: float, r_n: FloatArray) -> FloatArray:
+    """Random adjustment gain ``g_v = k_o^2 (1 + r_n)`` of eq. (21), ``r_n`` in [0, 1]."""
+    return k_o**2 * (1.0 + r_n)
+
+
+def auxiliary_field(theta1: FloatArray, theta2: FloatArray, speed: FloatArray, g_v: FloatArray,
+                    active: FloatArray) -> FloatArray:
+    """``-grad U_req2`` of eqs. (21)-(23) (N, 3): magnitude ``g_v (1 + v)^2`` at angle ``beta``.
+
+    ``active`` (N,) bool switches the field on (an obstacle reference point within ``d``).
+    """
+    beta, valid = auxiliary_direction(theta1, theta2)
+    mag = np.where(active & valid, g_v * (1.0 + speed) ** 2, 0.0)
+    out = np.zeros((theta1.shape[0], 3))
+    out[:, 0] = mag * np.cos(beta)
+    out[:, 1] = mag * np.sin(beta)
+    return out
