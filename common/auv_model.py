@@ -208,15 +208,8 @@ def coriolis_force(p: VehicleParams, nu_r: FloatArray) -> FloatArray:
     component is carried by the roll stabilisation and dropped. ``nu^T C(nu) nu = 0`` (it does no work).
     """
     u, v, w, q, r = nu_r.T
-    M6 = p.M6
-    # nu6 = [u, v, w, 0, q, r]; m6 = M6 nu6 (N, 6) without materialising nu6.
-    m6 = (
-        np.outer(u, M6[:, 0])
-        + np.outer(v, M6[:, 1])
-        + np.outer(w, M6[:, 2])
-        + np.outer(q, M6[:, 4])
-        + np.outer(r, M6[:, 5])
-    )
+    # m6 = M6 nu6 with nu6 = [u, v, w, 0, q, r]: one product with the 5 used columns.
+    m6 = nu_r @ p.M6[:, DOF5].T
     a1, a2, a3, b1, b2, b3 = m6.T
     out = np.empty_like(nu_r)
     # nu2 = (0, q, r): nu2 x a

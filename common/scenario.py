@@ -114,10 +114,10 @@ class Controller:
     kappa: float = 0.1  # attractive coefficient of eq. (25), m/s^2, paper value
     lam: float = 1.0  # lambda of eq. (25), m, paper value
     threat_k: float = 0.002  # K_i = threat_k * I of the threat map, eq. (17), 1/m^2, paper value
-    repulsion_k: float = 0.02  # K of the repulsive potential, eq. (19), 1/m^2 (correction 2)
-    repulsion_scale: float = 10.0  # multiplies gamma^2 in eq. (19) (correction 2)
-    influence_radius: float = 30.0  # d of eq. (19), m
-    k_o: float = 0.1  # auxiliary-field gain, g_v = k_o^2 (1 + r_n), eq. (21)
+    repulsion_k: float = 0.05  # K of the repulsive potential, eq. (19), 1/m^2 (correction 2)
+    repulsion_scale: float = 6.0  # multiplies gamma^2 in eq. (19) (correction 2)
+    influence_radius: float = 25.0  # d of eq. (19), m
+    k_o: float = 0.15  # auxiliary-field gain, g_v = k_o^2 (1 + r_n), eq. (21)
     cruise_speed: float = 1.5  # m/s, free-field speed
     max_speed: float = 2.0  # m/s, cap on the commanded velocity
     omega: float = 0.5  # 1/s, velocity damping (the omega of eq. 30)

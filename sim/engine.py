@@ -83,7 +83,7 @@ class SimEngine:
         rng = true_ranges(eta[:, :3], eta[:, 3], eta[:, 4], self._sonar_dirs, self.spheres,
                           self.cylinders, self.scenario.world.seafloor_depth, self.sonar_cfg.max_range)
         return measured_ranges(rng, self.sonar_cfg.range_noise, self.sonar_cfg.miss_probability,
-                               self._sonar_rng)
+                               self._sonar_rng, max_range=self.sonar_cfg.max_range)
 
     def tick(self, tau: FloatArray) -> TickResult:
         """Apply ``tau`` (N, 5) over one control period and return what happened during it."""

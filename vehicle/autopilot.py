@@ -11,7 +11,8 @@ Per control tick, for each controlled vehicle ``i`` (vectorised over the rows th
 
        u_tilde_i = omega (v_des,i - v_i) + u_in,i,       v_des,i = V F_i / (kappa / lambda^2)
 
-   i.e. ``u_tilde = G F - omega v + u_in`` with ``G = omega V lambda^2 / kappa``: the paper's law with
+   i.e. ``u_tilde = G F - omega v + u_in`` (the formation term is folded into ``v_des`` so the caps
+   and the heading see it) with ``G = omega V lambda^2 / kappa``: the paper's law with
    the field force scaled so that the free-field attraction yields the cruise speed ``V`` and the
    ``omega`` damping of eq. (30) read as acting on the velocity (on the position, as printed, it
    would pull every vehicle to the origin). ``|v_des|`` is capped at ``max_speed`` and, near the
@@ -42,6 +43,10 @@ _MAX_DEPTH_RATE = 0.5  # m/s
 _MIN_TRAVEL_SPEED = 0.2  # m/s: below it the direction of travel is the direction to the target
 _VEHICLE_REPULSION_K = 0.1  # 1/m^2, intensity of F_in (peak at 3 m)
 _VEHICLE_REPULSION_GAIN = 2.0  # (m/s)^2
+# The REMUS hull moves along its axis: flying the formation's lateral corrections with the tunnel
+# thrusters saturates them and, through the Munk moment of the sideslip, the yaw moment too. So the
+# sway channel only damps the sideslip, and the heading law turns the bow into the commanded velocity.
+_SWAY_DECAY = 0.5  # 1/s
 
 
 @dataclass(frozen=True)
@@ -172,14 +177,18 @@ class FormationAutopilot:
 
         # 3. double-integrator input
         u_in = consensus_input(rows, position, velocity, offsets, known, self.adjacency, c.k_p, c.k_v)
+        # The formation term enters the velocity command (u_in / omega), so that the caps, and the
+        # heading, apply to the vehicle's whole intended motion: a sideways correction is then flown
+        # by turning and surging, not by the weak, heavily damped sway.
         v_des = np.zeros((rows.shape[0], 3))
-        v_des[:, :2] = c.cruise_speed * force[:, :2] / (c.kappa / c.lam**2)
+        v_des[:, :2] = c.cruise_speed * force[:, :2] / (c.kappa / c.lam**2) + u_in[:, :2] / c.omega
         rho = np.hypot(*(target - pos)[:, :2].T)
         cap = np.minimum(c.max_speed, np.sqrt(2.0 * c.brake_accel * rho) + 0.05)
         norm = np.linalg.norm(v_des[:, :2], axis=1)
         v_des[:, :2] *= np.minimum(1.0, cap / np.maximum(norm, 1e-9))[:, None]
         v_des[:, 2] = np.clip(_DEPTH_GAIN * (target[:, 2] - pos[:, 2]), -_MAX_DEPTH_RATE, _MAX_DEPTH_RATE)
-        u = c.omega * (v_des - velocity_ned) + u_in
+        u = c.omega * (v_des - velocity_ned)
+        u[:, 2] += u_in[:, 2]
         u_h = np.linalg.norm(u[:, :2], axis=1)
         u[:, :2] *= np.minimum(1.0, c.accel_max / np.maximum(u_h, 1e-9))[:, None]
         u[:, 2] = np.clip(u[:, 2], -c.accel_max, c.accel_max)
@@ -193,7 +202,8 @@ class FormationAutopilot:
 
         # 5. feedback linearisation and saturation
         y_ddot = np.column_stack([u, theta_dd, psi_dd])
-        tau = np.clip(linearising_thrust(self.params, eta, nu, y_ddot), -self.tau_max, self.tau_max)
+        tau = np.clip(linearising_thrust(self.params, eta, nu, y_ddot, sway_decay=_SWAY_DECAY),
+                      -self.tau_max, self.tau_max)
         speed3 = np.linalg.norm(velocity_ned, axis=1)
         arrived = (self.wp == last) & (np.linalg.norm(pos - target, axis=1) < self.acceptance) & (
             speed3 < 0.5)

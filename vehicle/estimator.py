@@ -127,7 +127,7 @@ def to_eta_nu(est: NavEstimate) -> tuple[FloatArray, FloatArray]:
     return eta, nu
 
 
-def rotation(theta: float, psi: float) -> FloatArray:
+def _rotation(theta: float, psi: float) -> FloatArray:
     """Body-to-NED rotation ``R = Rz(psi) Ry(theta)`` (3, 3) of a zero-roll vehicle.
 
     Built by rotating the body axes with :func:`common.auv_model.body_to_ned`, so the filter cannot
@@ -252,6 +252,8 @@ class NavigationEstimator:
         kind: FilterKind = FilterKind.EKF,
         initial_position_std: float = 1.0,
     ) -> None:
+        if sensors.imu_accel.rate <= 0 or sensors.ahrs.rate <= 0:
+            raise ValueError("the navigation filter needs an IMU and an AHRS (rates > 0)")
         self._sensors = sensors
         self._origin = (origin_lat, origin_lon)
         x0 = np.zeros(DIM_X)
@@ -271,8 +273,9 @@ class NavigationEstimator:
         )
         self._bias_psd = bias_var / BIAS_WANDER_TIME
         # The DVL bias and the AHRS yaw bias are constant, so the velocity error they cause does not
-        # average out the way the white noise in R does: horizontal position error grows linearly,
-        # at ``drift_rate`` m/s, until an absolute fix. Without this term the filter is overconfident.
+        # average out the way the white noise in R does: horizontal position error grows linearly, at
+        # sqrt(dvl_bias^2 + (speed * yaw_bias)^2) m/s, until an absolute fix. Without this term the
+        # covariance grows like a random walk and the filter is overconfident after a few minutes.
         self._dvl_bias_var = sensors.dvl.bias**2
         self._yaw_bias_var = sensors.ahrs.bias**2
 
@@ -312,8 +315,8 @@ class NavigationEstimator:
         Parameters
         ----------
         bundle : SensorBundle
-            The tick's samples; the timestamps inside the records are used, not ``bundle.t``. Rows with
-            non-finite values in the fields used (e.g. DVL rows without bottom lock) are skipped. A sample
+            The tick's samples; the timestamps inside the records are used, not ``bundle.t``. DVL rows
+            flagged invalid and rows with non-finite values in the fields used are skipped. A sample
             older than the filter time is applied at the filter time (the filter never runs backwards).
         """
         events: list[tuple[float, int, FloatArray]] = []
@@ -348,7 +351,7 @@ class NavigationEstimator:
         dt = t - self._t
         if dt <= 0.0:
             return
-        R = rotation(self._theta, self._psi)
+        R = _rotation(self._theta, self._psi)
         a_known = R @ self._f_b + np.array([0.0, 0.0, GRAVITY])  # NED acceleration without the bias
 
         F = np.eye(DIM_X)
@@ -373,8 +376,8 @@ class NavigationEstimator:
         Q[_POS, _VEL] = Q[_VEL, _POS] = q * dt**2 / 2.0 * np.eye(3)
         Q[_VEL, _VEL] = q * dt * np.eye(3)
         Q[_BIAS, _BIAS] = self._bias_psd * dt * np.eye(3)
-        # Correlated drift: the variance of a linear growth (rate * tau)^2, tau = time since the last
-        # horizontal fix, added in increments. Depth is measured absolutely, so only n and e drift.
+        # Correlated drift: the variance (rate * tau)^2 of a linear growth, tau = time since the last
+        # horizontal fix, added step by step. Depth is measured absolutely, so only n and e drift.
         speed = float(np.hypot(*self._kf.x[3:5]))
         rate2 = self._dvl_bias_var + self._yaw_bias_var * speed**2
         tau = t - self._t_fix
@@ -405,7 +408,7 @@ class NavigationEstimator:
     def _on_dvl(self, row: FloatArray) -> None:
         if row[1] > 0.5:  # valid flag (NaN compares false); the velocities are NaN when not valid
             H = np.zeros((3, DIM_X))
-            H[:, _VEL] = rotation(self._theta, self._psi).T  # h = R^T v_ned
+            H[:, _VEL] = _rotation(self._theta, self._psi).T  # h = R^T v_ned
             self._update(row[2:5], H, self._R_dvl)
 
     def _on_gps(self, row: FloatArray) -> None:

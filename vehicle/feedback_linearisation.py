@@ -64,9 +64,18 @@ def desired_body_acceleration(eta: FloatArray, nu: FloatArray, y_ddot: FloatArra
     return out
 
 
-def linearising_thrust(p: VehicleParams, eta: FloatArray, nu: FloatArray, y_ddot: FloatArray) -> FloatArray:
-    """Eq. (15): body forces and moments ``tau`` (N, 5) that give ``y'' = y_ddot``, before saturation."""
+def linearising_thrust(p: VehicleParams, eta: FloatArray, nu: FloatArray, y_ddot: FloatArray,
+                       sway_decay: float | None = None) -> FloatArray:
+    """Eq. (15): body forces and moments ``tau`` (N, 5) that give ``y'' = y_ddot``, before saturation.
+
+    With ``sway_decay`` (1/s) the sway channel is not linearised towards ``y_ddot`` but asked to let
+    the sideslip decay, ``v' = -sway_decay v``: the vehicle then moves along its bow and steers by
+    yaw, as a torpedo-shaped AUV must (its sway thrusters and sway damping cannot carry the
+    formation's lateral corrections). The other four channels stay exactly linearised.
+    """
     nu_dot = desired_body_acceleration(eta, nu, y_ddot)
+    if sway_decay is not None:
+        nu_dot[:, 1] = -sway_decay * nu[:, 1]
     return nu_dot @ p.M.T + hydrodynamic_forces(p, eta, nu)
 
 

@@ -24,7 +24,7 @@ from common.scenario import Sonar
 class ObstacleMemory:
     """Recent sonar returns of one vehicle, in NED, with their time stamps."""
 
-    def __init__(self, sonar: Sonar, memory_s: float = 30.0, capacity: int = 8192,
+    def __init__(self, sonar: Sonar, memory_s: float = 30.0, capacity: int = 2048,
                  vertical_band: float = 4.0, sectors: int = 36) -> None:
         self.directions = sonar.directions().reshape(-1, 3)  # (L*B, 3) body frame
         self.memory_s = memory_s
@@ -36,7 +36,11 @@ class ObstacleMemory:
 
     def add_scan(self, t: float, ranges: FloatArray, position: FloatArray, theta: float,
                  psi: float) -> None:
-        """Store the returns of one fan; ``ranges`` (layers, beams) m with NaN for no return."""
+        """Store the returns of one fan; ``ranges`` (layers, beams) m with NaN for no return.
+
+        Only returns in the vehicle's plane are kept, and of those the nearest per bearing sector:
+        the memory then holds tens of points per scan, not hundreds, at no loss for the field.
+        """
         flat = np.asarray(ranges, dtype=float).reshape(-1)
         hit = np.isfinite(flat)
         if not hit.any():
@@ -44,15 +48,15 @@ class ObstacleMemory:
         body = self.directions[hit] * flat[hit, None]
         n = body.shape[0]
         ned = position + body_to_ned(np.full(n, theta), np.full(n, psi), body)
+        ned = self._nearest_per_sector(ned, position)
+        n = ned.shape[0]
         idx = (self._head + np.arange(n)) % self.points.shape[0]
         self.points[idx] = ned
         self.times[idx] = t
         self._head = int((self._head + n) % self.points.shape[0])
 
-    def reference_points(self, t: float, position: FloatArray, radius: float) -> FloatArray:
-        """Nearest fresh return per bearing sector within ``radius`` m (K, 3), NED m."""
-        fresh = self.times >= t - self.memory_s
-        pts = self.points[fresh]
+    def _nearest_per_sector(self, pts: FloatArray, position: FloatArray,
+                            radius: float = np.inf) -> FloatArray:
         rel = pts - position
         dist = np.hypot(rel[:, 0], rel[:, 1])
         keep = (dist <= radius) & (np.abs(rel[:, 2]) <= self.vertical_band)
@@ -65,6 +69,11 @@ class ObstacleMemory:
         first = np.ones(order.shape[0], dtype=bool)
         first[1:] = sector[order][1:] != sector[order][:-1]
         return pts[order[first]]
+
+    def reference_points(self, t: float, position: FloatArray, radius: float) -> FloatArray:
+        """Nearest fresh return per bearing sector within ``radius`` m (K, 3), NED m."""
+        fresh = self.times >= t - self.memory_s
+        return self._nearest_per_sector(self.points[fresh], position, radius)
 
     def clear(self) -> None:
         self.times[:] = -np.inf

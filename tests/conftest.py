@@ -1,0 +1,59 @@
+"""Shared fixtures."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from fleet.launcher import free_port
+
+#: A small process-stack scenario: two vehicles, one obstacle off their route, 20 s of sim time.
+PAIR_SCENARIO = """\
+name = "pair"
+
+[world]
+seafloor_depth = 40.0
+
+[[world.obstacles]]
+kind = "cylinder"
+center = [40.0, 5.0]
+radius = 4.0
+
+[formation]
+shape = "line"
+spacing = 10.0
+
+[[vehicles]]
+start = [0.0, 0.0, 5.0]
+
+[[vehicles]]
+start = [0.0, 10.0, 5.0]
+
+[mission]
+waypoints = [[80.0, 5.0, 5.0]]
+
+[sim]
+duration = {duration}
+seed = 3
+vehicle_timeout = {vehicle_timeout}
+"""
+
+
+@pytest.fixture
+def free_endpoint() -> str:
+    """A Zenoh TCP endpoint on loopback with a port that was free a moment ago."""
+    return f"tcp/127.0.0.1:{free_port()}"
+
+
+@pytest.fixture
+def pair_scenario(tmp_path: Path) -> Callable[..., Path]:
+    """Factory writing :data:`PAIR_SCENARIO` into ``tmp_path``; returns the file's path."""
+
+    def make(duration: float = 20.0, vehicle_timeout: float = 5.0, name: str = "pair.toml") -> Path:
+        path = tmp_path / name
+        path.write_text(PAIR_SCENARIO.format(duration=duration, vehicle_timeout=vehicle_timeout))
+        return path
+
+    return make

@@ -1,0 +1,247 @@
+"""The process stack end to end: ``shoal-sim`` and ``shoal-vehicle`` processes over real Zenoh on loopback.
+
+Every wait is on a condition with a timeout (process exit, a clock sample); no fixed sleeps.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import pytest
+
+from common import wire
+from common.zenoh_config import ZenohSettings
+from fleet.launcher import FleetOptions, free_port, run_fleet
+from sim import cli as sim_cli
+from vehicle import cli as vehicle_cli
+
+RUN_TIMEOUT_S = 40.0  # wall s for one short run, generous for a loaded 2-core machine
+
+
+class Stack:
+    """A simulator and its vehicles as subprocesses, with logs in ``run_dir/logs``."""
+
+    def __init__(self, scenario: Path, endpoint: str, run_dir: Path, n: int = 2, seed: int = 3) -> None:
+        self.run_dir = run_dir
+        logs = run_dir / "logs"
+        logs.mkdir(parents=True, exist_ok=True)
+        common = ["--scenario", str(scenario), "--seed", str(seed), "--log-level", "WARNING"]
+        self._files = []
+        self.sim = self._start([sys.executable, "-m", "sim.cli", *common, "--listen", endpoint,
+                                "--run-dir", str(run_dir), "--start-timeout", "20"], logs / "sim.log")
+        self.vehicles = [
+            self._start([sys.executable, "-m", "vehicle.cli", *common, "--id", str(i), "--connect",
+                         endpoint, "--run-dir", str(run_dir), "--start-timeout", "30"],
+                        logs / f"vehicle{i}.log")
+            for i in range(1, n + 1)
+        ]
+
+    def _start(self, cmd: list[str], log: Path) -> subprocess.Popen[bytes]:
+        f = open(log, "wb")  # noqa: SIM115 -- closed in close()
+        self._files.append(f)
+        return subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+
+    def wait(self, timeout: float = RUN_TIMEOUT_S) -> dict[str, int]:
+        """Exit codes once the sim and every vehicle have ended (fails the test on a timeout)."""
+        deadline = time.monotonic() + timeout
+        codes = {}
+        for name, p in [("sim", self.sim)] + [(f"v{i + 1}", v) for i, v in enumerate(self.vehicles)]:
+            try:
+                codes[name] = p.wait(timeout=max(deadline - time.monotonic(), 0.1))
+            except subprocess.TimeoutExpired:
+                pytest.fail(f"{name} still running after {timeout} s; logs:\n{self.logs()}")
+        return codes
+
+    def logs(self) -> str:
+        return "\n".join(f"--- {p.name}\n{p.read_text(errors='replace')}"
+                         for p in sorted((self.run_dir / "logs").glob("*.log")))
+
+    def close(self) -> None:
+        for p in [self.sim, *self.vehicles]:
+            if p.poll() is None:
+                p.kill()
+            p.wait()
+        for f in self._files:
+            f.close()
+
+
+@contextmanager
+def stack(*args: object, **kwargs: object) -> Iterator[Stack]:
+    s = Stack(*args, **kwargs)  # type: ignore[arg-type]
+    try:
+        yield s
+    finally:
+        s.close()
+
+
+@contextmanager
+def observer(endpoint: str) -> Iterator[tuple[object, queue.Queue[wire.Clock]]]:
+    """A test-owned Zenoh session connected to the simulator, and a queue of the clock samples."""
+    session = ZenohSettings(connect=(endpoint,)).open()
+    clocks: queue.Queue[wire.Clock] = queue.Queue()
+
+    def on_clock(sample: object) -> None:
+        try:
+            msg = wire.decode(sample.payload.to_bytes())  # type: ignore[attr-defined]
+        except wire.WireError:
+            return
+        if isinstance(msg, wire.Clock):
+            clocks.put(msg)
+
+    sub = session.declare_subscriber(wire.key_clock(), on_clock)
+    try:
+        yield session, clocks
+    finally:
+        sub.undeclare()
+        session.close()
+
+
+def wait_for_step(clocks: queue.Queue[wire.Clock], step: int, timeout: float = RUN_TIMEOUT_S) -> wire.Clock:
+    deadline = time.monotonic() + timeout
+    while (left := deadline - time.monotonic()) > 0:
+        try:
+            c = clocks.get(timeout=left)
+        except queue.Empty:
+            break
+        if c.step >= step:
+            return c
+    pytest.fail(f"no clock at step >= {step} within {timeout} s")
+
+
+def stats(run_dir: Path) -> dict[str, object]:
+    return json.loads((run_dir / "sim_stats.json").read_text())
+
+
+# ------------------------------------------------------------------------------------------ tests
+
+
+@pytest.mark.slow
+def test_lockstep_run_is_bit_identical(tmp_path: Path, pair_scenario: Callable[..., Path],
+                                       free_endpoint: str) -> None:
+    scenario = pair_scenario()
+    runs = []
+    for k in range(2):
+        run_dir = tmp_path / f"run{k}"
+        # A fresh port per run: the first sim's socket may linger.
+        endpoint = free_endpoint if k == 0 else f"tcp/127.0.0.1:{free_port()}"
+        with stack(scenario, endpoint, run_dir) as s:
+            codes = s.wait()
+            assert codes == {"sim": 0, "v1": 0, "v2": 0}, s.logs()
+        st = stats(run_dir)
+        assert st["ended_by"] == "duration" and st["dead_vehicles"] == [], st
+        assert st["steps"] == 200
+        runs.append(run_dir)
+    truth = sorted(p.name for p in (runs[0] / "truth").glob("*.bin"))
+    assert truth == ["eta.bin", "nu.bin", "step.bin", "t.bin", "tau.bin"]
+    for name in truth:
+        a, b = ((r / "truth" / name).read_bytes() for r in runs)
+        assert len(a) > 0
+        assert a == b, f"truth/{name} differs between identical lockstep runs"
+    # The vehicles' own estimates are deterministic too.
+    for i in (1, 2):
+        assert (runs[0] / f"nav_{i}.bin").read_bytes() == (runs[1] / f"nav_{i}.bin").read_bytes()
+
+
+@pytest.mark.slow
+def test_sim_survives_malformed_payloads(tmp_path: Path, pair_scenario: Callable[..., Path],
+                                         free_endpoint: str) -> None:
+    scenario = pair_scenario(duration=40.0)
+    good_nav = wire.encode(wire.NavState(1, 3, 0.3, (0.0, 0.0, 5.0), (0.0, 0.0, 0.0), (0.0, -5.0, 0.0)))
+    good_act = wire.encode(wire.ActuatorCommand(1, 3, (1.0, 0.0, 0.0, 0.0, 0.0)))
+    wrong_version = good_nav[:2] + bytes([wire.VERSION + 1]) + good_nav[3:]
+    garbage = [b"", b"\x00", b"not a shoal payload at all", good_nav[:-3], good_act[:11], wrong_version,
+               good_act + b"\x00", b"SH" + bytes([wire.VERSION, 99]) + bytes(4)]
+    with stack(scenario, free_endpoint, tmp_path / "run") as s, observer(free_endpoint) as (session, clocks):
+        wait_for_step(clocks, 5)
+        pubs = [session.declare_publisher(wire.key_actuators(1)),  # type: ignore[attr-defined]
+                session.declare_publisher(wire.key_nav(1))]  # type: ignore[attr-defined]
+        for payload in garbage:
+            for pub in pubs:
+                pub.put(payload)
+        codes = s.wait()
+        for pub in pubs:
+            pub.undeclare()
+        assert codes == {"sim": 0, "v1": 0, "v2": 0}, s.logs()
+    st = stats(tmp_path / "run")
+    assert st["ended_by"] == "duration", st
+    assert st["steps"] == 400
+    assert int(st["dropped_payloads"]) > 0  # type: ignore[call-overload]
+    assert st["dead_vehicles"] == []
+
+
+@pytest.mark.slow
+def test_killed_vehicle_does_not_stall_lockstep(tmp_path: Path, pair_scenario: Callable[..., Path],
+                                                free_endpoint: str) -> None:
+    scenario = pair_scenario(duration=20.0, vehicle_timeout=1.0)
+    with stack(scenario, free_endpoint, tmp_path / "run") as s, observer(free_endpoint) as (_, clocks):
+        wait_for_step(clocks, 30)
+        s.vehicles[1].send_signal(signal.SIGKILL)
+        codes = s.wait()
+        assert codes["sim"] == 0 and codes["v1"] == 0, s.logs()
+        assert codes["v2"] == -signal.SIGKILL
+    st = stats(tmp_path / "run")
+    assert st["ended_by"] == "duration", st
+    assert st["dead_vehicles"] == [2]
+    assert st["steps"] == 200
+
+
+@pytest.mark.slow
+def test_launcher_writes_summary_and_plots(tmp_path: Path, pair_scenario: Callable[..., Path]) -> None:
+    result = run_fleet(FleetOptions(scenario=str(pair_scenario(duration=10.0)), run_dir=tmp_path / "run"))
+    assert result.ok, result.exit_codes
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["collisions"] == 0
+    assert summary["sim_time_s"] == pytest.approx(10.0)
+    assert summary["nav_error_rms_m"] is not None and summary["nav_error_rms_m"] < 5.0
+    for png in ("paths.png", "positions.png", "velocities.png", "attitude.png", "formation.png"):
+        assert (tmp_path / "run" / png).stat().st_size > 0
+    assert sorted(p.name for p in (tmp_path / "run" / "logs").iterdir()) == [
+        "sim.log", "vehicle1.log", "vehicle2.log"]
+
+
+BROKEN = """\
+[world]
+seafloor_depth = 40.0
+[[vehicles]]
+start = [0.0, 0.0, 5.0]
+[mission]
+waypoints = [[80.0, 5.0, 5.0]]
+[sim]
+duration = "long"
+"""
+
+
+@pytest.mark.parametrize("main", [vehicle_cli.main, sim_cli.main], ids=["shoal-vehicle", "shoal-sim"])
+def test_broken_scenario_exits_2_naming_file_and_field(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                       main: Callable[[list[str]], int]) -> None:
+    path = tmp_path / "broken.toml"
+    path.write_text(BROKEN)
+    argv = ["--scenario", str(path)] + (["--id", "1"] if main is vehicle_cli.main else [])
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert str(path) in err and "sim.duration" in err, err
+    assert "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_vehicle_cli_rejects_bad_id_and_flags(pair_scenario: Callable[..., Path],
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    scenario = str(pair_scenario())
+    for argv, needle in [(["--scenario", scenario, "--id", "3"], "out of range"),
+                         (["--scenario", scenario, "--id", "0"], "out of range"),
+                         (["--scenario", scenario, "--id", "one"], "--id"),
+                         (["--scenario", scenario, "--id", "1", "--controller", "pid"], "--controller"),
+                         (["--scenario", scenario, "--id", "1", "--bogus"], "--bogus"),
+                         (["--scenario", "no-such-scenario", "--id", "1"], "no such file")]:
+        assert vehicle_cli.main(argv) == 2
+        err = capsys.readouterr().err
+        assert needle in err and "Traceback" not in err, (argv, err)
+        assert len(err.strip().splitlines()) == 1, err

@@ -1,0 +1,258 @@
+"""Wire codec: round trips of every message kind, malformed payloads, and a seeded fuzz loop.
+
+The contract of :func:`common.wire.decode` is that anything that is not a valid message of this
+wire version raises :class:`WireError` -- never ``struct.error``, ``IndexError``, ``ValueError``
+of another type, or a silently wrong message.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import numpy as np
+import pytest
+
+from common.wire import (
+    MAGIC,
+    VERSION,
+    ActuatorCommand,
+    Clock,
+    Kind,
+    Message,
+    NavState,
+    Sample,
+    SensorBundle,
+    Truth,
+    WireError,
+    decode,
+    empty_samples,
+    encode,
+    vehicle_from_key,
+)
+
+HEADER = struct.Struct("<2sBBHH")
+
+
+def _bundle(rng: np.random.Generator, *, with_sonar: bool = True, rows: int = 3) -> SensorBundle:
+    sonar = rng.uniform(0.5, 80.0, (4, 16)).astype(np.float32)
+    sonar[0, :5] = np.nan  # no return
+    sonar[3, -1] = np.nan
+    return SensorBundle(
+        vehicle=3,
+        step=1234,
+        t=123.4,
+        imu=rng.normal(size=(rows, 7)),
+        dvl=rng.normal(size=(1, 6)),
+        depth=rng.normal(size=(2, 2)),
+        ahrs=rng.normal(size=(rows, 3)),
+        gps=empty_samples(Sample.GPS),
+        usbl=rng.normal(size=(1, 5)),
+        sonar_t=123.35 if with_sonar else None,
+        sonar=sonar if with_sonar else None,
+    )
+
+
+def _truth(n: int = 4) -> Truth:
+    rng = np.random.default_rng(5)
+    return Truth(step=77, t=7.7, eta=rng.normal(size=(n, 5)), nu=rng.normal(size=(n, 5)),
+                 tau=rng.normal(size=(n, 5)))
+
+
+def _all_messages() -> list[Message]:
+    rng = np.random.default_rng(1)
+    return [
+        Clock(step=42, t=4.2, running=True),
+        Clock(step=0, t=0.0, running=False),
+        ActuatorCommand(vehicle=2, step=41, tau=(15.0, -20.0, 0.5, -1e-3, 10.0)),
+        NavState(vehicle=4, step=9, t=0.9, position=(1.0, -2.0, 5.0), velocity=(1.5, 0.1, -0.01),
+                 offset=(0.0, 15.0, 0.0), flags=3),
+        _bundle(rng),
+        _bundle(rng, with_sonar=False, rows=0),
+        _truth(),
+        _truth(0),
+    ]
+
+
+def _assert_same(a: Message, b: Message) -> None:
+    assert type(a) is type(b)
+    if isinstance(a, SensorBundle):
+        assert isinstance(b, SensorBundle)
+        assert (a.vehicle, a.step, a.t, a.sonar_t) == (b.vehicle, b.step, b.t, b.sonar_t)
+        for name in ("imu", "dvl", "depth", "ahrs", "gps", "usbl"):
+            x, y = getattr(a, name), getattr(b, name)
+            assert y.shape == (x.shape[0], empty_samples(Sample[name.upper()]).shape[1]), name
+            np.testing.assert_array_equal(y, x, err_msg=name)
+        if a.sonar is None:
+            assert b.sonar is None
+        else:
+            assert b.sonar is not None
+            assert b.sonar.dtype == np.float32
+            np.testing.assert_array_equal(b.sonar, a.sonar)  # NaN == NaN here
+            np.testing.assert_array_equal(np.isnan(b.sonar), np.isnan(a.sonar))
+    elif isinstance(a, Truth):
+        assert isinstance(b, Truth)
+        assert (a.step, a.t) == (b.step, b.t)
+        for name in ("eta", "nu", "tau"):
+            np.testing.assert_array_equal(getattr(b, name), getattr(a, name), err_msg=name)
+            assert getattr(b, name).shape == getattr(a, name).shape
+    else:
+        assert a == b
+
+
+@pytest.mark.parametrize("msg", _all_messages(), ids=lambda m: type(m).__name__)
+def test_round_trip(msg: Message) -> None:
+    buf = encode(msg)
+    assert buf[:2] == MAGIC and buf[2] == VERSION
+    out = decode(buf)
+    _assert_same(msg, out)
+    assert encode(out) == buf
+
+
+def test_round_trip_covers_every_kind() -> None:
+    kinds = {HEADER.unpack_from(encode(m))[2] for m in _all_messages()}
+    assert kinds == {k.value for k in Kind}
+
+
+def test_sonar_nan_is_kept_as_nan_and_float32() -> None:
+    msg = _bundle(np.random.default_rng(2))
+    out = decode(encode(msg))
+    assert isinstance(out, SensorBundle) and out.sonar is not None
+    assert int(np.isnan(out.sonar).sum()) == 6
+    assert out.sonar.shape == (4, 16)
+
+
+def test_decoded_arrays_do_not_alias_the_buffer() -> None:
+    buf = bytearray(encode(_truth()))
+    out = decode(bytes(buf))
+    assert isinstance(out, Truth)
+    out.eta[0, 0] = 1e6  # writable copies
+    assert decode(bytes(buf)).eta[0, 0] != 1e6
+
+
+@pytest.mark.parametrize("msg", _all_messages(), ids=lambda m: type(m).__name__)
+def test_every_truncation_raises_wire_error(msg: Message) -> None:
+    buf = encode(msg)
+    for n in range(len(buf)):
+        cut = buf[:n]
+        if isinstance(msg, SensorBundle) and n >= HEADER.size + 12:
+            # A bundle is a sequence of records: a cut exactly at a record boundary is itself a valid
+            # (shorter) bundle. Every other cut must be rejected.
+            try:
+                out = decode(cut)
+            except WireError:
+                continue
+            assert isinstance(out, SensorBundle)
+            assert encode(out) == cut
+            continue
+        with pytest.raises(WireError):
+            decode(cut)
+
+
+def test_bad_magic() -> None:
+    buf = bytearray(encode(Clock(1, 0.1)))
+    buf[0:2] = b"XX"
+    with pytest.raises(WireError, match="magic"):
+        decode(bytes(buf))
+
+
+@pytest.mark.parametrize("version", [0, VERSION + 1, 255])
+def test_wrong_version(version: int) -> None:
+    buf = bytearray(encode(Clock(1, 0.1)))
+    buf[2] = version
+    with pytest.raises(WireError, match="version"):
+        decode(bytes(buf))
+
+
+@pytest.mark.parametrize("kind", [0, 6, 200, 255])
+def test_unknown_kind(kind: int) -> None:
+    buf = bytearray(encode(Clock(1, 0.1)))
+    buf[3] = kind
+    with pytest.raises(WireError, match="kind"):
+        decode(bytes(buf))
+
+
+def test_unknown_sample_type_in_bundle() -> None:
+    buf = encode(_bundle(np.random.default_rng(3), with_sonar=False)) + struct.pack("<BH", 99, 1)
+    with pytest.raises(WireError, match="sample type"):
+        decode(buf)
+
+
+@pytest.mark.parametrize(
+    "msg", [m for m in _all_messages() if not isinstance(m, SensorBundle)], ids=lambda m: type(m).__name__
+)
+@pytest.mark.parametrize("extra", [b"\x00", b"\x01\x02\x03", bytes(64)])
+def test_trailing_bytes(msg: Message, extra: bytes) -> None:
+    with pytest.raises(WireError, match="bytes"):
+        decode(encode(msg) + extra)
+
+
+def test_trailing_partial_record_in_bundle() -> None:
+    buf = encode(_bundle(np.random.default_rng(4)))
+    for extra in (b"\x01", b"\x01\x05\x00", b"\x01\x01\x00" + bytes(7 * 8 - 1)):
+        with pytest.raises(WireError):
+            decode(buf + extra)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+@pytest.mark.parametrize("dof", [0, 4])
+def test_non_finite_actuator_is_rejected(bad: float, dof: int) -> None:
+    tau = [1.0, 2.0, 3.0, 4.0, 5.0]
+    tau[dof] = bad
+    buf = encode(ActuatorCommand(1, 5, tuple(tau)))  # type: ignore[arg-type]
+    with pytest.raises(WireError, match="non-finite"):
+        decode(buf)
+
+
+def test_non_finite_nav_state_is_rejected() -> None:
+    buf = encode(NavState(1, 2, 0.2, (0.0, math.nan, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+    with pytest.raises(WireError, match="non-finite"):
+        decode(buf)
+
+
+def test_vehicle_from_key() -> None:
+    assert vehicle_from_key("shoal/vehicle/12/actuators") == 12
+    for key in ("shoal/sim/clock", "shoal/vehicle", "shoal/vehicle/x/nav"):
+        with pytest.raises(WireError):
+            vehicle_from_key(key)
+
+
+def _decode_or_wire_error(buf: bytes) -> bool:
+    """True if ``buf`` decoded, False on WireError; any other exception fails the test."""
+    try:
+        decode(buf)
+    except WireError:
+        return False
+    return True
+
+
+def test_fuzz_random_bytes_only_raise_wire_error() -> None:
+    rng = np.random.default_rng(20240601)
+    for _ in range(1000):
+        n = int(rng.integers(0, 120))
+        buf = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
+        _decode_or_wire_error(buf)
+
+
+def test_fuzz_valid_header_random_body_only_raises_wire_error() -> None:
+    """Random bodies behind a correct header reach every kind's parser, not just the magic check."""
+    rng = np.random.default_rng(7)
+    decoded = 0
+    for i in range(1000):
+        kind = (1, 2, 3, 4, 5)[i % 5]
+        body = rng.integers(0, 256, int(rng.integers(0, 160)), dtype=np.uint8).tobytes()
+        decoded += _decode_or_wire_error(HEADER.pack(MAGIC, VERSION, kind, 1, 0) + body)
+    assert decoded > 0  # some random bodies are valid messages: the parsers were reached
+
+
+def test_fuzz_mutated_messages_only_raise_wire_error() -> None:
+    rng = np.random.default_rng(11)
+    valid = [encode(m) for m in _all_messages()]
+    for i in range(1000):
+        buf = bytearray(valid[i % len(valid)])
+        for _ in range(int(rng.integers(1, 4))):
+            pos = int(rng.integers(0, len(buf)))
+            buf[pos] = int(rng.integers(0, 256))
+        if rng.random() < 0.3:
+            buf = buf[: int(rng.integers(0, len(buf) + 1))]
+        _decode_or_wire_error(bytes(buf))

@@ -1,0 +1,103 @@
+"""``shoal-vehicle``: one AUV's navigation, perception and formation autopilot, served over Zenoh."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+from dataclasses import replace
+from pathlib import Path
+from typing import NoReturn
+
+from common.scenario import ControllerKind, ScenarioError, load_scenario
+from common.zenoh_config import (
+    DEFAULT_PEER_LISTEN,
+    DEFAULT_SIM_ENDPOINT,
+    add_zenoh_args,
+    zenoh_settings_from_args,
+)
+
+
+class UsageError(Exception):
+    """A bad command line; reported as one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that raises instead of printing usage and exiting, so ``main`` stays testable."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(message)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="shoal-vehicle", description=__doc__)
+    p.add_argument("--scenario", required=True, metavar="NAME|PATH",
+                   help="shipped scenario name (e.g. paper) or path to a TOML file")
+    p.add_argument("--id", type=int, required=True, metavar="N", help="vehicle id, 1-based")
+    p.add_argument("--controller", choices=[c.value for c in ControllerKind], default=None,
+                   help="apf or iapf (default: the scenario's [controller] kind)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="re-seed controller and comms loss (default: the scenario's seeds); "
+                        "give the simulator the same one")
+    p.add_argument("--run-dir", type=Path, default=None,
+                   help="append the estimated position per tick to RUN/nav_<id>.bin (default: none)")
+    p.add_argument("--neighbour-timeout", type=float, default=1.0,
+                   help="s to wait for a live neighbour's previous-tick state (default: %(default)s)")
+    p.add_argument("--start-timeout", type=float, default=120.0,
+                   help="s to wait for the first sensor bundle before giving up (default: %(default)s)")
+    p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    add_zenoh_args(p, listen=[DEFAULT_PEER_LISTEN], connect=[DEFAULT_SIM_ENDPOINT])
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one vehicle; returns 0 on a clean end, 1 if no simulator showed up, 2 on bad input."""
+    try:
+        args = build_parser().parse_args(argv)
+    except UsageError as exc:
+        print(f"shoal-vehicle: error: {exc}", file=sys.stderr)
+        return 2
+    logging.basicConfig(level=args.log_level,
+                        format=f"%(asctime)s %(name)s[{args.id}] %(levelname)s %(message)s")
+    try:
+        scenario = load_scenario(args.scenario)
+        if args.seed is not None:
+            scenario = scenario.with_seed(args.seed)
+        if args.controller is not None:
+            scenario = replace(scenario, controller=replace(scenario.controller,
+                                                            kind=ControllerKind(args.controller)))
+        if not 1 <= args.id <= scenario.n_vehicles:
+            raise ValueError(f"--id {args.id} out of range: {scenario.source} has "
+                             f"{scenario.n_vehicles} vehicles (ids 1..{scenario.n_vehicles})")
+        settings = zenoh_settings_from_args(args)
+    except (ScenarioError, ValueError) as exc:
+        print(f"shoal-vehicle: error: {exc}", file=sys.stderr)
+        return 2
+    # Imported late so that --help and argument errors stay fast.
+    from vehicle.node import VehicleNode  # noqa: PLC0415
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        session = settings.open()
+    except Exception as exc:  # zenoh raises its own ZError for bad endpoints / busy ports
+        print(f"shoal-vehicle: error: cannot open Zenoh session: {exc}", file=sys.stderr)
+        return 2
+    log = logging.getLogger("shoal.vehicle")
+    try:
+        node = VehicleNode(scenario, args.id, session, settings.prefix, run_dir=args.run_dir,
+                           neighbour_timeout=args.neighbour_timeout)
+        stats = node.run(stop, first_bundle_timeout=args.start_timeout)
+    finally:
+        session.close()
+    log.info("ended (%s): %d steps, %d payloads dropped, %d comms losses, %d neighbour timeouts",
+             stats.ended_by, stats.steps, stats.dropped_payloads, stats.comms_dropped,
+             stats.neighbour_timeouts)
+    return 1 if stats.ended_by == "no sensor bundle" else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

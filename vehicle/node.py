@@ -1,0 +1,444 @@
+"""One vehicle process's loop (``shoal-vehicle``): sensor bundle in, navigation state and thrust out.
+
+Per sensor bundle of step ``k`` the node
+
+1. feeds the bundle to its :class:`~vehicle.estimator.NavigationEstimator` and its sonar fan to its
+   :class:`~vehicle.perception.ObstacleMemory` (the vehicle knows the world only through these),
+2. builds a :class:`~vehicle.autopilot.FleetView` from its neighbours' :class:`~common.wire.NavState`
+   of step ``k - 1`` -- the one-tick communication delay of the lab runner -- waiting (briefly) until
+   every live neighbour has delivered it, so a lockstep run is deterministic,
+3. runs :class:`~vehicle.autopilot.FormationAutopilot` for its own fleet row and publishes its
+   NavState of step ``k`` *before* its ActuatorCommand of step ``k``: the simulator only sends bundle
+   ``k + 1`` once every command of ``k`` is in, so each neighbour's NavState ``k`` is already on its
+   way when the next tick starts and the wait in 2. cannot deadlock.
+
+Zenoh callbacks only enqueue; the loop in :meth:`VehicleNode.run` owns every piece of state.
+Malformed payloads are dropped and counted. With ``[comms] loss_probability > 0`` each neighbour
+message is dropped deterministically (a hash of seed, sender, receiver and step), so a lossy lockstep
+run is still reproducible and the receiver knows not to wait for a message it is going to drop.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+import queue
+import struct
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+import zenoh
+
+from common import wire
+from common.auv_model import FloatArray, VehicleParams
+from common.scenario import Scenario
+from vehicle.autopilot import FleetView, FormationAutopilot
+from vehicle.estimator import NavigationEstimator, to_eta_nu
+from vehicle.perception import ObstacleMemory
+
+log = logging.getLogger("shoal.vehicle")
+
+_SENSORS = "sensors"
+_NAV = "nav"
+_CLOCK = "clock"
+_ALIVE = "alive"
+_SIM_ALIVE = "sim_alive"
+
+FLAG_ARRIVED = 1 << 0
+FLAG_OBSTACLE = 1 << 1
+WAYPOINT_SHIFT = 8  # bits 8..15 of NavState.flags: index of the waypoint the vehicle heads for
+
+_NAV_ROW = struct.Struct("<4d")  # t, n, e, d of the estimate
+
+
+def comms_dropped(seed: int, sender: int, receiver: int, step: int, loss: float) -> bool:
+    """Whether ``receiver`` drops ``sender``'s message of ``step`` under loss probability ``loss``.
+
+    A hash rather than an RNG stream: the outcome must not depend on the order in which messages
+    arrive, and a receiver must be able to ask about a message it has not (yet) received.
+    """
+    if loss <= 0.0:
+        return False
+    if loss >= 1.0:
+        return True
+    digest = hashlib.blake2b(struct.pack("<qiiq", seed, sender, receiver, step), digest_size=8).digest()
+    return int.from_bytes(digest, "little") / 2.0**64 < loss
+
+
+@dataclass
+class NodeStats:
+    """Counters of one vehicle run, logged at exit."""
+
+    steps: int = 0
+    dropped_payloads: int = 0
+    comms_dropped: int = 0
+    neighbour_timeouts: int = 0
+    ended_by: str = ""
+
+
+class VehicleNode:
+    """The estimator, perception and autopilot of vehicle ``vehicle_id`` behind a Zenoh session.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The vehicle reads its start, the mission, the formation, the controller, the comms settings
+        and its sensors' datasheet; never the obstacles.
+    vehicle_id : int
+        1-based id (fleet row ``vehicle_id - 1``).
+    session : zenoh.Session
+        An open session; the caller owns (and closes) it.
+    prefix : str
+        Key-expression prefix of the fleet.
+    params : VehicleParams, optional
+        The controller's vehicle model (default: the shipped REMUS 100 file).
+    run_dir : Path, optional
+        If given, the estimated position per tick is appended to ``run_dir/nav_<id>.bin``.
+    neighbour_timeout : float
+        s of wall time to wait for a live neighbour's NavState of the previous step.
+    start_timeout : float
+        s of wall time to wait at step 0 until every other vehicle's liveliness token is visible (the
+        peer-to-peer links are set up by gossip, after the connection to the simulator).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        vehicle_id: int,
+        session: zenoh.Session,
+        prefix: str = wire.DEFAULT_PREFIX,
+        params: VehicleParams | None = None,
+        *,
+        run_dir: Path | None = None,
+        neighbour_timeout: float = 1.0,
+        start_timeout: float = 10.0,
+        flush_interval: float = 1.0,
+    ) -> None:
+        n = scenario.n_vehicles
+        if not 1 <= vehicle_id <= n:
+            raise ValueError(f"vehicle id {vehicle_id} out of range 1..{n}")
+        params = params or VehicleParams.from_toml()
+        self.scenario = scenario
+        self.id = vehicle_id
+        self.row = vehicle_id - 1
+        self.n = n
+        self.prefix = prefix
+        self.neighbour_timeout = neighbour_timeout
+        self.start_timeout = start_timeout
+        self.stats = NodeStats()
+        start = scenario.vehicles[self.row]
+        self.estimator = NavigationEstimator(
+            scenario.sensors, scenario.world.origin_lat, scenario.world.origin_lon,
+            np.asarray(start.start, dtype=float), start.heading)
+        self.memory = ObstacleMemory(scenario.sensors.sonar)
+        self.radius = scenario.controller.influence_radius
+        self.autopilot = FormationAutopilot(scenario, np.array([self.row]), params)
+        self._seed = scenario.sim.seed
+        self._loss = scenario.comms.loss_probability
+        # Defaults of the fleet view for neighbours never heard of: their starts and first-leg slots,
+        # as in the lab runner (masked out by ``known`` anyway).
+        self._default_pos = np.array([v.start for v in scenario.vehicles], dtype=float)
+        self._default_off = self.autopilot.slots[0].copy()
+
+        self._inbox: queue.Queue[tuple[str, str, Any]] = queue.Queue()
+        self._alive: set[int] = set()  # other vehicles whose liveliness token is up
+        self._lagging: set[int] = set()  # missed a deadline: not waited for until they catch up
+        self._nav: dict[int, dict[int, wire.NavState]] = {}  # sender -> step -> message
+        self._pending: list[wire.SensorBundle] = []
+        self._pending_since = 0.0
+        self._last_step = -1
+        self._sim_seen = False
+        self._done = ""
+        self._closed = False
+
+        self._nav_file: IO[bytes] | None = None
+        self._nav_rows: list[bytes] = []
+        self._flush_interval = flush_interval
+        self._last_flush = time.monotonic()
+        if run_dir is not None:
+            Path(run_dir).mkdir(parents=True, exist_ok=True)
+            self._nav_file = open(Path(run_dir) / f"nav_{vehicle_id}.bin", "wb")  # noqa: SIM115
+
+        self._nav_pub = session.declare_publisher(wire.key_nav(vehicle_id, prefix))
+        self._act_pub = session.declare_publisher(wire.key_actuators(vehicle_id, prefix))
+        # Subscribers first, token last: whoever sees the token can rely on the subscriptions.
+        self._subs = [
+            session.declare_subscriber(wire.key_sensors(vehicle_id, prefix), self._on_sensors),
+            session.declare_subscriber(wire.key_nav("*", prefix), self._on_nav),
+            session.declare_subscriber(wire.key_clock(prefix), self._on_clock),
+            session.liveliness().declare_subscriber(wire.key_vehicle_alive("*", prefix),
+                                                    self._on_alive, history=True),
+            session.liveliness().declare_subscriber(wire.key_sim_alive(prefix), self._on_sim_alive,
+                                                    history=True),
+        ]
+        self._token = session.liveliness().declare_token(wire.key_vehicle_alive(vehicle_id, prefix))
+
+    # ---- Zenoh callbacks: enqueue only ------------------------------------------------------------
+
+    def _on_sensors(self, sample: zenoh.Sample) -> None:
+        self._inbox.put((_SENSORS, str(sample.key_expr), sample.payload.to_bytes()))
+
+    def _on_nav(self, sample: zenoh.Sample) -> None:
+        self._inbox.put((_NAV, str(sample.key_expr), sample.payload.to_bytes()))
+
+    def _on_clock(self, sample: zenoh.Sample) -> None:
+        self._inbox.put((_CLOCK, str(sample.key_expr), sample.payload.to_bytes()))
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        self._inbox.put((_ALIVE, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
+
+    def _on_sim_alive(self, sample: zenoh.Sample) -> None:
+        self._inbox.put((_SIM_ALIVE, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
+
+    # ---- inbox handling ----------------------------------------------------------------------------
+
+    def _drop(self, key: str, why: object) -> None:
+        self.stats.dropped_payloads += 1
+        log.debug("dropped payload on %s: %s", key, why)
+
+    def _handle(self, item: tuple[str, str, Any]) -> None:
+        kind, key, value = item
+        if kind == _SIM_ALIVE:
+            if value:
+                self._sim_seen = True
+            elif self._sim_seen:
+                self._done = self._done or "simulator gone"
+            return
+        if kind == _ALIVE:
+            try:
+                vid = wire.vehicle_from_key(key)
+            except wire.WireError as exc:
+                self._drop(key, exc)
+                return
+            if vid != self.id and 1 <= vid <= self.n:
+                if value:
+                    self._alive.add(vid)
+                else:
+                    self._alive.discard(vid)
+                    self._lagging.discard(vid)
+            return
+        try:
+            msg = wire.decode(value)
+        except wire.WireError as exc:
+            self._drop(key, exc)
+            return
+        if kind == _CLOCK:
+            if not isinstance(msg, wire.Clock):
+                self._drop(key, "not a Clock")
+            elif not msg.running:
+                self._done = self._done or "clock stopped"
+            return
+        if kind == _SENSORS:
+            if not isinstance(msg, wire.SensorBundle) or msg.vehicle != self.id:
+                self._drop(key, "not this vehicle's SensorBundle")
+            elif msg.step > self._last_step and all(msg.step != b.step for b in self._pending):
+                self._pending.append(msg)
+                self._pending.sort(key=lambda b: b.step)
+            return
+        # NavState of a neighbour
+        try:
+            sender = wire.vehicle_from_key(key)
+        except wire.WireError as exc:
+            self._drop(key, exc)
+            return
+        if not isinstance(msg, wire.NavState) or msg.vehicle != sender or not 1 <= sender <= self.n:
+            self._drop(key, "not a NavState of the vehicle in the key")
+            return
+        if sender == self.id:
+            return  # our own broadcast, delivered back by the session
+        if comms_dropped(self._seed, sender, self.id, msg.step, self._loss):
+            self.stats.comms_dropped += 1
+            return
+        by_step = self._nav.setdefault(sender, {})
+        by_step[msg.step] = msg
+        # Keep a few steps only: anything older than the step we need next is of no use.
+        for s in [s for s in by_step if s < self._last_step - 1]:
+            del by_step[s]
+        if sender in self._lagging and msg.step >= self._last_step:
+            self._lagging.discard(sender)
+
+    def _drain(self, timeout: float) -> None:
+        try:
+            self._handle(self._inbox.get(timeout=max(timeout, 0.0)))
+        except queue.Empty:
+            return
+        while True:
+            try:
+                self._handle(self._inbox.get_nowait())
+            except queue.Empty:
+                return
+
+    # ---- control tick ------------------------------------------------------------------------------
+
+    def _awaited(self, step: int) -> list[int]:
+        """Neighbours whose NavState of ``step - 1`` the tick of ``step`` still waits for."""
+        if step == 0:
+            # Before the first tick: wait until every other vehicle is visible (its links are up),
+            # so that no one's step-0 NavState goes to a peer not yet connected.
+            return [v for v in range(1, self.n + 1) if v != self.id and v not in self._alive]
+        return [
+            v for v in sorted(self._alive - self._lagging)
+            if step - 1 not in self._nav.get(v, {})
+            and not comms_dropped(self._seed, v, self.id, step - 1, self._loss)
+        ]
+
+    def _ready(self, now: float) -> bool:
+        """Whether the oldest pending bundle can be processed now."""
+        bundle = self._pending[0]
+        awaited = self._awaited(bundle.step)
+        if not awaited:
+            return True
+        if len(self._pending) > 1:
+            # A newer bundle is already here (realtime clock, or a slow tick): do not fall further behind.
+            return True
+        limit = self.start_timeout if bundle.step == 0 else self.neighbour_timeout
+        if now - self._pending_since < limit:
+            return False
+        if bundle.step == 0:
+            log.warning("vehicles %s not visible after %.1f s; starting without them", awaited, limit)
+        else:
+            log.warning("step %d: no NavState %d from %s within %.1f s", bundle.step, bundle.step - 1,
+                        awaited, limit)
+            self.stats.neighbour_timeouts += 1
+            self._lagging |= set(awaited)
+        return True
+
+    def _fleet_view(self, step: int) -> FleetView:
+        """Neighbours' NavState of ``step - 1`` (unknown when lost, late or never sent)."""
+        pos = self._default_pos.copy()
+        vel = np.zeros((self.n, 3))
+        off = self._default_off.copy()
+        wp = np.zeros(self.n, dtype=int)
+        known = np.zeros(self.n, dtype=bool)
+        for sender, by_step in self._nav.items():
+            msg = by_step.get(step - 1)
+            if msg is None:
+                continue
+            j = sender - 1
+            pos[j], vel[j], off[j] = msg.position, msg.velocity, msg.offset
+            wp[j] = (msg.flags >> WAYPOINT_SHIFT) & 0xFF
+            known[j] = True
+        return FleetView(pos, vel, off, wp, known)
+
+    def _tick(self, bundle: wire.SensorBundle) -> None:
+        self.estimator.ingest(bundle)
+        est = self.estimator.state
+        eta, nu = to_eta_nu(est)
+        if bundle.sonar is not None and bundle.sonar_t is not None:
+            self.memory.add_scan(bundle.sonar_t, bundle.sonar.astype(np.float64), eta[:3], eta[3], eta[4])
+        points = self.memory.reference_points(bundle.t, eta[:3], self.radius)
+        out = self.autopilot.step(eta[None, :], nu[None, :], est.velocity_ned[None, :],
+                                  self._fleet_view(bundle.step), [points])
+        flags = (FLAG_ARRIVED if bool(out.arrived[0]) else 0) | (
+            FLAG_OBSTACLE if bool(out.obstacle_in_view[0]) else 0) | (
+            (int(out.waypoint[0]) & 0xFF) << WAYPOINT_SHIFT)
+        nav = wire.NavState(self.id, bundle.step, bundle.t, _vec3(eta[:3]), _vec3(est.velocity_ned),
+                            _vec3(out.offset[0]), flags)
+        # NavState first: see the module docstring for why the order matters.
+        self._nav_pub.put(wire.encode(nav))
+        tau = tuple(float(x) for x in out.tau[0])
+        self._act_pub.put(wire.encode(wire.ActuatorCommand(self.id, bundle.step, tau)))  # type: ignore[arg-type]
+        self._last_step = bundle.step
+        self.stats.steps += 1
+        self._record(bundle.t, eta[:3])
+
+    def _record(self, t: float, position: FloatArray) -> None:
+        if self._nav_file is None:
+            return
+        self._nav_rows.append(_NAV_ROW.pack(t, *(float(x) for x in position)))
+        if time.monotonic() - self._last_flush >= self._flush_interval:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self._nav_file is not None and self._nav_rows:
+            self._nav_file.write(b"".join(self._nav_rows))
+            self._nav_file.flush()
+        self._nav_rows = []
+        self._last_flush = time.monotonic()
+
+    # ---- main loop ---------------------------------------------------------------------------------
+
+    def run(self, stop: threading.Event | None = None, first_bundle_timeout: float | None = None
+            ) -> NodeStats:
+        """Serve bundles until the clock stops, the simulator vanishes or ``stop`` is set.
+
+        Parameters
+        ----------
+        stop : threading.Event, optional
+            Set it (e.g. from a signal handler) to end the loop.
+        first_bundle_timeout : float, optional
+            s of wall time to wait for the first bundle before giving up (default: wait for ever).
+        """
+        stop = stop or threading.Event()
+        started = time.monotonic()
+        try:
+            while not stop.is_set() and not self._done:
+                self._drain(0.02 if self._pending else 0.1)
+                now = time.monotonic()
+                while self._pending and not self._done:
+                    if self._pending_since == 0.0:
+                        self._pending_since = now
+                    if not self._ready(now):
+                        break
+                    self._tick(self._pending.pop(0))
+                    self._pending_since = now if self._pending else 0.0
+                if (first_bundle_timeout is not None and self._last_step < 0 and not self._pending
+                        and now - started > first_bundle_timeout):
+                    self._done = "no sensor bundle"
+            self.stats.ended_by = self._done or "stopped"
+        finally:
+            self.close()
+        return self.stats
+
+    def close(self) -> None:
+        """Flush the navigation log and undeclare everything; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self._flush()
+        if self._nav_file is not None:
+            self._nav_file.close()
+        for s in self._subs:
+            s.undeclare()
+        self._subs = []
+        self._token.undeclare()
+
+
+def _vec3(x: FloatArray) -> tuple[float, float, float]:
+    return (float(x[0]), float(x[1]), float(x[2]))
+
+
+def read_nav(path: Path) -> FloatArray:
+    """Rows ``(t, n, e, d)`` of a ``nav_<id>.bin`` (K, 4); a torn last row is dropped."""
+    data = Path(path).read_bytes()
+    rows = len(data) // _NAV_ROW.size
+    return np.frombuffer(data[: rows * _NAV_ROW.size], dtype="<f8").reshape(rows, 4).copy()
+
+
+def nav_error_rms(truth_t: FloatArray, truth_pos: FloatArray, navs: dict[int, FloatArray],
+                  control_rate: float) -> float | None:
+    """RMS 3-D distance (m) between every vehicle's estimate and truth at the same ticks.
+
+    Parameters
+    ----------
+    truth_t : (T,) truth times, s
+    truth_pos : (T, N, 3) truth positions, NED m
+    navs : vehicle id -> (K, 4) rows of :func:`read_nav`
+    control_rate : Hz, to turn times into tick indices (exact integers, unlike float times)
+    """
+    steps = np.rint(truth_t * control_rate).astype(np.int64)
+    index = {int(s): i for i, s in enumerate(steps)}
+    sq: list[float] = []
+    for vid, rows in navs.items():
+        for t, *p in rows:
+            i = index.get(round(t * control_rate))
+            if i is None or not 1 <= vid <= truth_pos.shape[1]:
+                continue
+            d = np.asarray(p) - truth_pos[i, vid - 1]
+            sq.append(float(d @ d))
+    return math.sqrt(sum(sq) / len(sq)) if sq else None
