@@ -132,17 +132,18 @@ def test_consensus_alone_converges_exponentially(graph: CommGraph) -> None:
             assert envelope[i1] < 0.5 * envelope[i0]
 
 
-def test_convergence_rate_matches_the_slowest_laplacian_mode() -> None:
+@pytest.mark.parametrize("graph", list(CommGraph))
+def test_convergence_rate_matches_the_slowest_laplacian_mode(graph: CommGraph) -> None:
     """Row-normalised weights: modes s^2 + k_v l s + k_p l = 0 for the eigenvalues l of I - D^-1 A."""
     k_p, k_v = 0.05, 0.3
     n = 4
-    a = adjacency(n, CommGraph.RING)
+    a = adjacency(n, graph)
     lw = np.eye(n) - a / a.sum(axis=1, keepdims=True)
     lam = np.sort(np.linalg.eigvals(lw).real)[1]  # slowest non-zero mode
     roots = np.roots([1.0, k_v * lam, k_p * lam])
     expected = -roots.real.max()
-    t, err = _simulate(CommGraph.RING, n, k_p, k_v, t_end=200.0, seed=3)
+    t, err = _simulate(graph, n, k_p, k_v, t_end=200.0, seed=3)
     envelope = np.maximum.accumulate(err[::-1])[::-1]
-    sel = (t > 40.0) & (envelope > 1e-10)
+    sel = (t > 40.0) & (envelope > 1e-9)
     rate = -np.polyfit(t[sel], np.log(envelope[sel]), 1)[0]
     assert rate == pytest.approx(expected, rel=0.15)

@@ -43,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "give the simulator the same one")
     p.add_argument("--run-dir", type=Path, default=None,
                    help="append the estimated position per tick to RUN/nav_<id>.bin (default: none)")
-    p.add_argument("--neighbour-timeout", type=float, default=1.0,
+    p.add_argument("--neighbour-timeout", type=float, default=3.0,
                    help="s to wait for a live neighbour's previous-tick state (default: %(default)s)")
     p.add_argument("--start-timeout", type=float, default=120.0,
                    help="s to wait for the first sensor bundle before giving up (default: %(default)s)")

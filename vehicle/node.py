@@ -115,7 +115,7 @@ class VehicleNode:
         params: VehicleParams | None = None,
         *,
         run_dir: Path | None = None,
-        neighbour_timeout: float = 1.0,
+        neighbour_timeout: float = 3.0,
         start_timeout: float = 10.0,
         flush_interval: float = 1.0,
     ) -> None:
