@@ -103,6 +103,7 @@ class VehicleStart:
 class Mission:
     waypoints: tuple[tuple[float, float, float], ...]  # NED m, route of the formation centre
     acceptance_radius: float = 5.0  # m
+    settle_time: float = 5.0  # s every vehicle must hold its slot before the run counts as done
 
 
 @dataclass(frozen=True)
@@ -484,7 +485,8 @@ def parse_scenario(data: dict[str, Any], file: str = "<memory>", name: str = "sc
     for i, wp in enumerate(waypoints):
         if not 0.0 <= wp[2] < world.seafloor_depth:
             raise m.error(f"waypoints[{i}]", f"depth {wp[2]} m is outside the water column")
-    mission = Mission(waypoints, m.number("acceptance_radius", 5.0, positive=True))  # type: ignore[arg-type]
+    mission = Mission(waypoints, m.number("acceptance_radius", 5.0, positive=True),  # type: ignore[arg-type]
+                      m.number("settle_time", 5.0, lo=0.0))
     m.finish()
 
     c = top.sub("comms")

@@ -121,6 +121,10 @@ class SensorBundle:
     usbl: NDArray[np.float64]  # (k, 5): t, n, e, d, sigma
     sonar_t: float | None = None  # time of the sonar scan in this tick, if any
     sonar: NDArray[np.float32] | None = None  # (layers, beams) m, NaN = no return
+    # Bit ``j - 1`` set: vehicle j's command for step - 1 was applied. Each such vehicle published
+    # its NavState of step - 1 before that command, so a lockstep receiver knows exactly which
+    # neighbour messages are on their way (and that waiting for them cannot deadlock).
+    answered: int = 0
 
 
 @dataclass(frozen=True)
@@ -157,7 +161,7 @@ Message = Clock | SensorBundle | ActuatorCommand | NavState | Truth
 # ---------------------------------------------------------------------------------------- codec
 
 _CLOCK = struct.Struct("<IdB")
-_BUNDLE = struct.Struct("<Id")
+_BUNDLE = struct.Struct("<IdQ")
 _REC = struct.Struct("<BH")  # record type, row count
 _SONAR = struct.Struct("<dHH")
 _ACT = struct.Struct("<I5d")
@@ -189,7 +193,7 @@ def encode(msg: Message) -> bytes:
             msg.step, msg.t, *msg.position, *msg.velocity, *msg.offset, msg.flags
         )
     if isinstance(msg, SensorBundle):
-        parts = [_header(Kind.SENSORS, msg.vehicle), _BUNDLE.pack(msg.step, msg.t)]
+        parts = [_header(Kind.SENSORS, msg.vehicle), _BUNDLE.pack(msg.step, msg.t, msg.answered)]
         for kind, name in _SAMPLE_FIELD.items():
             rows = np.ascontiguousarray(getattr(msg, name), dtype="<f8")
             if rows.shape[0]:
@@ -251,7 +255,7 @@ def decode(buf: bytes) -> Message:
 
 
 def _decode_bundle(buf: bytes, off: int, vehicle: int) -> SensorBundle:
-    step, t = _unpack(_BUNDLE, buf, off)
+    step, t, answered = _unpack(_BUNDLE, buf, off)
     off += _BUNDLE.size
     rows: dict[str, NDArray[np.float64]] = {n: empty_samples(k) for k, n in _SAMPLE_FIELD.items()}
     sonar_t: float | None = None
@@ -280,7 +284,7 @@ def _decode_bundle(buf: bytes, off: int, vehicle: int) -> SensorBundle:
         data = np.frombuffer(buf, dtype="<f8", count=count * width, offset=off).reshape(count, width)
         rows[_SAMPLE_FIELD[kind]] = data.copy()
         off += size
-    return SensorBundle(vehicle, step, t, sonar_t=sonar_t, sonar=sonar, **rows)
+    return SensorBundle(vehicle, step, t, sonar_t=sonar_t, sonar=sonar, answered=answered, **rows)
 
 
 def _expect_end(buf: bytes, end: int) -> None:

@@ -16,17 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
-from common.auv_model import FloatArray, VehicleParams, body_to_ned
+from common.auv_model import FloatArray, VehicleParams
 from common.scenario import Scenario
-from common.wire import SensorBundle
 from lab.metrics import summarize
 from sim.engine import SimEngine
 from vehicle.autopilot import AutopilotOutput, FleetView, FormationAutopilot
-from vehicle.estimator import NavigationEstimator, to_eta_nu
-from vehicle.perception import ObstacleMemory
+from vehicle.navigation import VehicleNav
 
 _COMMS_STREAM = 31
-_SETTLE_S = 5.0  # s every vehicle must report arrival before the run ends early
 
 
 @dataclass
@@ -62,34 +59,6 @@ class LabResult:
     engine: SimEngine
 
 
-class VehicleNav:
-    """One vehicle's navigation and perception: the estimator (or truth when ``ideal``) and its map."""
-
-    def __init__(self, scenario: Scenario, index: int, ideal: bool) -> None:
-        v = scenario.vehicles[index]
-        self.ideal = ideal
-        self.estimator = None if ideal else NavigationEstimator(
-            scenario.sensors, scenario.world.origin_lat, scenario.world.origin_lon,
-            np.asarray(v.start, dtype=float), v.heading)
-        self.memory = ObstacleMemory(scenario.sensors.sonar)
-        self.radius = scenario.controller.influence_radius
-
-    def update(self, bundle: SensorBundle, truth_eta: FloatArray, truth_nu: FloatArray
-               ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        """Ingest a bundle; return ``eta`` (5,), ``nu`` (5,), NED velocity (3,), reference points (K, 3)."""
-        if self.estimator is None:
-            eta, nu = truth_eta, truth_nu
-            vel = body_to_ned(eta[None, 3], eta[None, 4], nu[None, :3])[0]
-        else:
-            self.estimator.ingest(bundle)
-            est = self.estimator.state
-            eta, nu = to_eta_nu(est)
-            vel = est.velocity_ned
-        if bundle.sonar is not None and bundle.sonar_t is not None:
-            self.memory.add_scan(bundle.sonar_t, bundle.sonar, eta[:3], eta[3], eta[4])
-        return eta, nu, vel, self.memory.reference_points(bundle.t, eta[:3], self.radius)
-
-
 def run_lab(
     scenario: Scenario,
     *,
@@ -104,7 +73,7 @@ def run_lab(
     n = engine.n
     rows = np.arange(n)
     autopilot = FormationAutopilot(scenario, rows, params)
-    navs = [VehicleNav(scenario, i, ideal_nav) for i in range(n)]
+    navs = [VehicleNav(scenario, i, ideal=ideal_nav) for i in range(n)]
     comms_rng = np.random.default_rng(np.random.SeedSequence([engine.seed, _COMMS_STREAM]))
     loss = scenario.comms.loss_probability
     steps = int(round(scenario.sim.duration * scenario.sim.control_rate)) + 1
@@ -127,8 +96,9 @@ def run_lab(
         rec.contacts.extend(result.contacts)
         points = []
         for i in range(n):
-            eta[i], nu[i], vel[i], pts = navs[i].update(result.bundles[i], tr.eta[i], tr.nu[i])
-            points.append(pts)
+            nav = navs[i].update(result.bundles[i], (tr.eta[i], tr.nu[i]) if ideal_nav else None)
+            eta[i], nu[i], vel[i] = nav.eta, nav.nu, nav.velocity_ned
+            points.append(nav.reference_points)
         # Each receiver hears each sender with probability 1 - loss; a vehicle always knows itself.
         heard = comms_rng.random(n) >= loss if loss > 0 else np.ones(n, dtype=bool)
         fleet = FleetView(msg_pos, msg_vel, msg_off, msg_wp, msg_known & heard)
@@ -140,7 +110,7 @@ def run_lab(
         msg_known = np.ones(n, dtype=bool)
         if out.arrived.all():
             settled_since = tr.t if settled_since is None else settled_since
-            if tr.t - settled_since >= _SETTLE_S:
+            if tr.t - settled_since >= scenario.mission.settle_time:
                 break
         else:
             settled_since = None

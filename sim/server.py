@@ -19,7 +19,7 @@ import logging
 import queue
 import threading
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -167,9 +167,9 @@ class SimServer:
 
     # ---- main loop ---------------------------------------------------------------------------------
 
-    def _publish(self, result: TickResult) -> None:
+    def _publish(self, result: TickResult, answered: int) -> None:
         for b in result.bundles:
-            self._pubs[b.vehicle].put(wire.encode(b))
+            self._pubs[b.vehicle].put(wire.encode(replace(b, answered=answered)))
         self._clock_pub.put(wire.encode(wire.Clock(result.truth.step, result.truth.t)))
         self._truth_pub.put(wire.encode(result.truth))
         if self._log is not None:
@@ -189,16 +189,19 @@ class SimServer:
     def _live(self) -> set[int]:
         return self._ids - self._dead
 
-    def _thrust(self, step: int) -> np.ndarray:
-        """Commands for ``step``: each live vehicle's answer (lockstep) or latest command (realtime)."""
+    def _thrust(self, step: int) -> tuple[np.ndarray, int]:
+        """Commands for ``step`` -- each live vehicle's answer (lockstep) or latest command (realtime)
+        -- and the bit mask of the vehicles whose command was applied."""
         tau = np.zeros((self.engine.n, 5))
+        mask = 0
         for vid, cmd in self._commands.items():
             if vid in self._dead:
                 continue
             if self.clock is ClockMode.LOCKSTEP and cmd.step != step:
                 continue
             tau[vid - 1] = cmd.tau
-        return tau
+            mask |= 1 << (vid - 1)
+        return tau, mask
 
     def _await_answers(self, step: int, stop: threading.Event) -> None:
         started = time.monotonic()
@@ -224,13 +227,15 @@ class SimServer:
         wall0 = time.monotonic()
         self._wait_for_vehicles(stop)
         result = self.engine.initial()
+        answered = 0
+        arrived_since: float | None = None
         period = 1.0 / (self.engine.scenario.sim.control_rate * self.speed)
         next_tick = time.monotonic()
         last_report = time.monotonic()
         ended_by = "duration"
         try:
             while True:
-                self._publish(result)
+                self._publish(result, answered)
                 step = result.truth.step
                 if stop.is_set():
                     ended_by = "stopped"
@@ -238,8 +243,12 @@ class SimServer:
                 if result.truth.t >= self.duration - 1e-9:
                     break
                 if self.stop_when_arrived and self._all_arrived():
-                    ended_by = "arrived"
-                    break
+                    arrived_since = result.truth.t if arrived_since is None else arrived_since
+                    if result.truth.t - arrived_since >= self.engine.scenario.mission.settle_time:
+                        ended_by = "arrived"
+                        break
+                else:
+                    arrived_since = None
                 if not self._live():
                     ended_by = "no live vehicles"
                     break
@@ -250,7 +259,8 @@ class SimServer:
                     while (left := next_tick - time.monotonic()) > 0 and not stop.is_set():
                         self._drain(left)
                     self._drain(0.0)
-                result = self.engine.tick(self._thrust(step))
+                tau, answered = self._thrust(step)
+                result = self.engine.tick(tau)
                 now = time.monotonic()
                 if now - last_report >= 5.0:
                     last_report = now

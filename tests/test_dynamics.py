@@ -32,7 +32,8 @@ def _kinetic(p: VehicleParams, nu: np.ndarray) -> np.ndarray:
 
 
 def _random_velocities(rng: np.random.Generator, n: int) -> np.ndarray:
-    return np.column_stack([rng.uniform(-1.0, 2.5, n), rng.normal(0, 0.5, (n, 2)), rng.normal(0, 0.4, (n, 2))])
+    return np.column_stack(
+        [rng.uniform(-1.0, 2.5, n), rng.normal(0, 0.5, (n, 2)), rng.normal(0, 0.4, (n, 2))])
 
 
 def test_params_load_and_derived_matrices() -> None:

@@ -43,8 +43,9 @@ def test_output_rate_bias_matches_the_derivative_of_the_kinematics() -> None:
     nu_dot = rng.normal(0.0, 0.3, nu.shape)
     eta_dot = kinematics(eta, nu)
     h = 1e-6
-    num = (kinematics(eta + h * eta_dot, nu + h * nu_dot) - kinematics(eta - h * eta_dot, nu - h * nu_dot)) / (
-        2 * h)
+    ahead = kinematics(eta + h * eta_dot, nu + h * nu_dot)
+    behind = kinematics(eta - h * eta_dot, nu - h * nu_dot)
+    num = (ahead - behind) / (2 * h)
     np.testing.assert_allclose(_output_acceleration(eta, nu, nu_dot), num, rtol=1e-6, atol=1e-8)
 
 
@@ -57,6 +58,21 @@ def test_linearising_thrust_makes_the_plant_a_double_integrator() -> None:
     np.testing.assert_allclose(_output_acceleration(eta, nu, nu_dot), y_ddot, rtol=0, atol=1e-9)
     # and nu'_des is exactly what the plant produces
     np.testing.assert_allclose(nu_dot, desired_body_acceleration(eta, nu, y_ddot), rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("sway_decay", [0.0, 0.5, 2.0])
+def test_sway_decay_only_changes_the_sway_channel(sway_decay: float) -> None:
+    rng = np.random.default_rng(3)
+    eta, nu = _random_states(rng, 200)
+    y_ddot = rng.normal(0.0, 0.5, (200, 5))
+    tau = linearising_thrust(P, eta, nu, y_ddot, sway_decay=sway_decay)
+    nu_dot = accelerations(P, eta, nu, tau, NO_CURRENT)
+    want = desired_body_acceleration(eta, nu, y_ddot)
+    want[:, 1] = -sway_decay * nu[:, 1]
+    np.testing.assert_allclose(nu_dot, want, rtol=0, atol=1e-9)
+    # surge, heave, pitch and yaw body accelerations are exactly the linearised ones
+    exact = desired_body_acceleration(eta, nu, y_ddot)
+    np.testing.assert_allclose(nu_dot[:, [0, 2, 3, 4]], exact[:, [0, 2, 3, 4]], rtol=0, atol=1e-9)
 
 
 def test_zero_command_at_rest_is_the_restoring_force() -> None:

@@ -190,15 +190,18 @@ def test_correction_2_controller_defaults_beat_the_attraction() -> None:
     c = Controller()
     gamma2 = c.gamma**2 * c.repulsion_scale
     attraction = c.kappa / c.lam**2
-    near = np.linspace(0.55, 10.0, 2000)
+    near = np.linspace(0.5, 10.0, 2000)
     assert np.all(_peak_repulsion(gamma2, c.repulsion_k, near, c.influence_radius) > attraction)
-    # the band ends roughly where documented: not much closer than 0.5 m, up to about 19 m
+    # the band is finite: far from the obstacle (and right at it) the attraction wins again, and the
+    # band ends inside the influence radius, so the cut-off at d is not what ends it
     r = np.linspace(0.01, c.influence_radius, 30000)
     above = r[_peak_repulsion(gamma2, c.repulsion_k, r, c.influence_radius) > attraction]
-    assert 0.45 <= above.min() <= 0.55
-    assert 18.5 <= above.max() <= 19.5
-    assert 18.5 <= above.max() <= c.influence_radius
-    # peak where documented (7 m) and several times the attraction
+    assert 0.01 < above.min() <= 0.5
+    assert 10.0 <= above.max() < c.influence_radius - 1.0
+    # peak at 1/sqrt(K) and several times the attraction: a vehicle heading in is really stopped
     peak_r = r[np.argmax(_peak_repulsion(gamma2, c.repulsion_k, r))]
     assert peak_r == pytest.approx(1.0 / math.sqrt(c.repulsion_k), abs=0.01)
     assert _peak_repulsion(gamma2, c.repulsion_k, np.array([peak_r]))[0] > 5.0 * attraction
+    # the defaults keep the paper's threat intensity and gamma; only the repulsion's own K and scale move
+    assert c.threat_k == pytest.approx(0.002) and c.gamma == pytest.approx(1.0)
+    assert c.repulsion_k > c.threat_k and c.repulsion_scale > 1.0

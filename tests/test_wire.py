@@ -127,7 +127,9 @@ def test_decoded_arrays_do_not_alias_the_buffer() -> None:
     out = decode(bytes(buf))
     assert isinstance(out, Truth)
     out.eta[0, 0] = 1e6  # writable copies
-    assert decode(bytes(buf)).eta[0, 0] != 1e6
+    again = decode(bytes(buf))
+    assert isinstance(again, Truth)
+    assert again.eta[0, 0] != 1e6
 
 
 @pytest.mark.parametrize("msg", _all_messages(), ids=lambda m: type(m).__name__)

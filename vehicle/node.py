@@ -5,8 +5,9 @@ Per sensor bundle of step ``k`` the node
 1. feeds the bundle to its :class:`~vehicle.estimator.NavigationEstimator` and its sonar fan to its
    :class:`~vehicle.perception.ObstacleMemory` (the vehicle knows the world only through these),
 2. builds a :class:`~vehicle.autopilot.FleetView` from its neighbours' :class:`~common.wire.NavState`
-   of step ``k - 1`` -- the one-tick communication delay of the lab runner -- waiting (briefly) until
-   every live neighbour has delivered it, so a lockstep run is deterministic,
+   of step ``k - 1`` -- the one-tick communication delay of the lab runner -- waiting until every
+   neighbour the simulator lists as having answered step ``k - 1`` (``SensorBundle.answered``) has
+   delivered it, so a lockstep run is deterministic however loaded the machine is,
 3. runs :class:`~vehicle.autopilot.FormationAutopilot` for its own fleet row and publishes its
    NavState of step ``k`` *before* its ActuatorCommand of step ``k``: the simulator only sends bundle
    ``k + 1`` once every command of ``k`` is in, so each neighbour's NavState ``k`` is already on its
@@ -38,8 +39,7 @@ from common import wire
 from common.auv_model import FloatArray, VehicleParams
 from common.scenario import Scenario
 from vehicle.autopilot import FleetView, FormationAutopilot
-from vehicle.estimator import NavigationEstimator, to_eta_nu
-from vehicle.perception import ObstacleMemory
+from vehicle.navigation import VehicleNav
 
 log = logging.getLogger("shoal.vehicle")
 
@@ -100,7 +100,8 @@ class VehicleNode:
     run_dir : Path, optional
         If given, the estimated position per tick is appended to ``run_dir/nav_<id>.bin``.
     neighbour_timeout : float
-        s of wall time to wait for a live neighbour's NavState of the previous step.
+        s of wall time after which a missing NavState of the previous step is given up on: a safety
+        valve only, since every awaited message was sent before the bundle that waits for it.
     start_timeout : float
         s of wall time to wait at step 0 until every other vehicle's liveliness token is visible (the
         peer-to-peer links are set up by gossip, after the connection to the simulator).
@@ -115,7 +116,7 @@ class VehicleNode:
         params: VehicleParams | None = None,
         *,
         run_dir: Path | None = None,
-        neighbour_timeout: float = 3.0,
+        neighbour_timeout: float = 10.0,
         start_timeout: float = 10.0,
         flush_interval: float = 1.0,
     ) -> None:
@@ -131,12 +132,7 @@ class VehicleNode:
         self.neighbour_timeout = neighbour_timeout
         self.start_timeout = start_timeout
         self.stats = NodeStats()
-        start = scenario.vehicles[self.row]
-        self.estimator = NavigationEstimator(
-            scenario.sensors, scenario.world.origin_lat, scenario.world.origin_lon,
-            np.asarray(start.start, dtype=float), start.heading)
-        self.memory = ObstacleMemory(scenario.sensors.sonar)
-        self.radius = scenario.controller.influence_radius
+        self.nav = VehicleNav(scenario, self.row)
         self.autopilot = FormationAutopilot(scenario, np.array([self.row]), params)
         self._seed = scenario.sim.seed
         self._loss = scenario.comms.loss_probability
@@ -147,7 +143,6 @@ class VehicleNode:
 
         self._inbox: queue.Queue[tuple[str, str, Any]] = queue.Queue()
         self._alive: set[int] = set()  # other vehicles whose liveliness token is up
-        self._lagging: set[int] = set()  # missed a deadline: not waited for until they catch up
         self._nav: dict[int, dict[int, wire.NavState]] = {}  # sender -> step -> message
         self._pending: list[wire.SensorBundle] = []
         self._pending_since = 0.0
@@ -220,7 +215,6 @@ class VehicleNode:
                     self._alive.add(vid)
                 else:
                     self._alive.discard(vid)
-                    self._lagging.discard(vid)
             return
         try:
             msg = wire.decode(value)
@@ -259,8 +253,6 @@ class VehicleNode:
         # Keep a few steps only: anything older than the step we need next is of no use.
         for s in [s for s in by_step if s < self._last_step - 1]:
             del by_step[s]
-        if sender in self._lagging and msg.step >= self._last_step:
-            self._lagging.discard(sender)
 
     def _drain(self, timeout: float) -> None:
         try:
@@ -275,22 +267,28 @@ class VehicleNode:
 
     # ---- control tick ------------------------------------------------------------------------------
 
-    def _awaited(self, step: int) -> list[int]:
-        """Neighbours whose NavState of ``step - 1`` the tick of ``step`` still waits for."""
+    def _awaited(self, bundle: wire.SensorBundle) -> list[int]:
+        """Neighbours whose NavState of ``step - 1`` the tick of ``bundle.step`` still waits for.
+
+        Exactly those the simulator says answered step ``- 1`` (``bundle.answered``): each sent that
+        NavState before its command, so it is on its way and a lockstep run stays deterministic.
+        """
+        step = bundle.step
         if step == 0:
             # Before the first tick: wait until every other vehicle is visible (its links are up),
             # so that no one's step-0 NavState goes to a peer not yet connected.
             return [v for v in range(1, self.n + 1) if v != self.id and v not in self._alive]
         return [
-            v for v in sorted(self._alive - self._lagging)
-            if step - 1 not in self._nav.get(v, {})
+            v for v in range(1, self.n + 1)
+            if v != self.id and bundle.answered >> (v - 1) & 1
+            and step - 1 not in self._nav.get(v, {})
             and not comms_dropped(self._seed, v, self.id, step - 1, self._loss)
         ]
 
     def _ready(self, now: float) -> bool:
         """Whether the oldest pending bundle can be processed now."""
         bundle = self._pending[0]
-        awaited = self._awaited(bundle.step)
+        awaited = self._awaited(bundle)
         if not awaited:
             return True
         if len(self._pending) > 1:
@@ -305,7 +303,6 @@ class VehicleNode:
             log.warning("step %d: no NavState %d from %s within %.1f s", bundle.step, bundle.step - 1,
                         awaited, limit)
             self.stats.neighbour_timeouts += 1
-            self._lagging |= set(awaited)
         return True
 
     def _fleet_view(self, step: int) -> FleetView:
@@ -316,9 +313,12 @@ class VehicleNode:
         wp = np.zeros(self.n, dtype=int)
         known = np.zeros(self.n, dtype=bool)
         for sender, by_step in self._nav.items():
-            msg = by_step.get(step - 1)
-            if msg is None:
+            # Lockstep waited for step - 1 exactly; on the realtime clock a neighbour may have skipped
+            # it, so its latest older message stands in.
+            older = [s for s in by_step if s <= step - 1]
+            if not older:
                 continue
+            msg = by_step[max(older)]
             j = sender - 1
             pos[j], vel[j], off[j] = msg.position, msg.velocity, msg.offset
             wp[j] = (msg.flags >> WAYPOINT_SHIFT) & 0xFF
@@ -326,26 +326,21 @@ class VehicleNode:
         return FleetView(pos, vel, off, wp, known)
 
     def _tick(self, bundle: wire.SensorBundle) -> None:
-        self.estimator.ingest(bundle)
-        est = self.estimator.state
-        eta, nu = to_eta_nu(est)
-        if bundle.sonar is not None and bundle.sonar_t is not None:
-            self.memory.add_scan(bundle.sonar_t, bundle.sonar.astype(np.float64), eta[:3], eta[3], eta[4])
-        points = self.memory.reference_points(bundle.t, eta[:3], self.radius)
-        out = self.autopilot.step(eta[None, :], nu[None, :], est.velocity_ned[None, :],
-                                  self._fleet_view(bundle.step), [points])
+        nav = self.nav.update(bundle)
+        out = self.autopilot.step(nav.eta[None, :], nav.nu[None, :], nav.velocity_ned[None, :],
+                                  self._fleet_view(bundle.step), [nav.reference_points])
         flags = (FLAG_ARRIVED if bool(out.arrived[0]) else 0) | (
             FLAG_OBSTACLE if bool(out.obstacle_in_view[0]) else 0) | (
             (int(out.waypoint[0]) & 0xFF) << WAYPOINT_SHIFT)
-        nav = wire.NavState(self.id, bundle.step, bundle.t, _vec3(eta[:3]), _vec3(est.velocity_ned),
-                            _vec3(out.offset[0]), flags)
+        state = wire.NavState(self.id, bundle.step, bundle.t, _vec3(nav.eta[:3]),
+                              _vec3(nav.velocity_ned), _vec3(out.offset[0]), flags)
         # NavState first: see the module docstring for why the order matters.
-        self._nav_pub.put(wire.encode(nav))
+        self._nav_pub.put(wire.encode(state))
         tau = tuple(float(x) for x in out.tau[0])
         self._act_pub.put(wire.encode(wire.ActuatorCommand(self.id, bundle.step, tau)))  # type: ignore[arg-type]
         self._last_step = bundle.step
         self.stats.steps += 1
-        self._record(bundle.t, eta[:3])
+        self._record(bundle.t, nav.eta[:3])
 
     def _record(self, t: float, position: FloatArray) -> None:
         if self._nav_file is None:
