@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int_]
 
 #: Index of the 5 DOFs inside Fossen's 6-DOF ordering [u, v, w, p, q, r].
 DOF5 = (0, 1, 2, 4, 5)
@@ -151,23 +152,33 @@ class VehicleParams:
         )
 
 
-def kinematics(eta: FloatArray, nu: FloatArray) -> FloatArray:
+Trig = tuple[FloatArray, FloatArray, FloatArray, FloatArray]
+
+
+def attitude_trig(eta: FloatArray) -> Trig:
+    """``(cos theta, sin theta, cos psi, sin psi)``, each (N,): computed once per model evaluation."""
+    th, psi = eta[:, 3], eta[:, 4]
+    return np.cos(th), np.sin(th), np.cos(psi), np.sin(psi)
+
+
+def kinematics(eta: FloatArray, nu: FloatArray, trig: Trig | None = None) -> FloatArray:
     """Time derivative of ``eta`` for zero roll: ``eta' = J(eta) nu`` (paper eq. 1, Fossen eq. 2.53).
 
     Parameters
     ----------
     eta, nu : (N, 5) arrays
+    trig : optional :func:`attitude_trig` of ``eta``, to share it with the other terms
 
     Returns
     -------
     (N, 5) array ``[x', y', z', theta', psi']`` in m/s and rad/s.
     """
     u, v, w, q, r = nu.T
-    cth, sth = np.cos(eta[:, 3]), np.sin(eta[:, 3])
-    cps, sps = np.cos(eta[:, 4]), np.sin(eta[:, 4])
+    cth, sth, cps, sps = trig or attitude_trig(eta)
+    h = cth * u + sth * w  # horizontal speed along the heading
     out = np.empty_like(nu)
-    out[:, 0] = cps * cth * u - sps * v + cps * sth * w
-    out[:, 1] = sps * cth * u + cps * v + sps * sth * w
+    out[:, 0] = cps * h - sps * v
+    out[:, 1] = sps * h + cps * v
     out[:, 2] = -sth * u + cth * w
     out[:, 3] = q
     out[:, 4] = r / cth
@@ -227,7 +238,7 @@ def damping_force(p: VehicleParams, nu_r: FloatArray) -> FloatArray:
     return (p.D_lin + p.D_quad * np.abs(nu_r)) * nu_r
 
 
-def restoring_force(p: VehicleParams, eta: FloatArray) -> FloatArray:
+def restoring_force(p: VehicleParams, eta: FloatArray, trig: Trig | None = None) -> FloatArray:
     """``g(eta)`` (N, 5) for zero roll, Fossen 2021 eq. (4.6).
 
     ``W - B < 0`` (positively buoyant) pushes the vehicle up; ``z_g W - z_b B > 0`` rights the pitch.
@@ -235,7 +246,7 @@ def restoring_force(p: VehicleParams, eta: FloatArray) -> FloatArray:
     W, B = p.weight, p.buoyancy
     xg, _, zg = p.r_g
     xb, _, zb = p.r_b
-    cth, sth = np.cos(eta[:, 3]), np.sin(eta[:, 3])
+    cth, sth, _, _ = trig or attitude_trig(eta)
     out = np.zeros_like(eta)
     out[:, 0] = (W - B) * sth
     out[:, 2] = -(W - B) * cth
@@ -251,13 +262,15 @@ def current_in_body(eta: FloatArray, current_ned: FloatArray) -> FloatArray:
     return out
 
 
-def hydrodynamic_forces(p: VehicleParams, eta: FloatArray, nu_r: FloatArray) -> FloatArray:
+def hydrodynamic_forces(p: VehicleParams, eta: FloatArray, nu_r: FloatArray,
+                        trig: Trig | None = None) -> FloatArray:
     """``C(nu_r) nu_r + D(nu_r) nu_r + g(eta)`` (N, 5): everything but inertia and thrust."""
-    return coriolis_force(p, nu_r) + damping_force(p, nu_r) + restoring_force(p, eta)
+    return coriolis_force(p, nu_r) + damping_force(p, nu_r) + restoring_force(p, eta, trig)
 
 
 def accelerations(
-    p: VehicleParams, eta: FloatArray, nu: FloatArray, tau: FloatArray, current_ned: FloatArray
+    p: VehicleParams, eta: FloatArray, nu: FloatArray, tau: FloatArray, current_ned: FloatArray,
+    trig: Trig | None = None,
 ) -> FloatArray:
     """``nu'`` (N, 5) from eq. (1) with the current entering through the relative velocity.
 
@@ -265,15 +278,26 @@ def accelerations(
     rotation of the body: ``nu_c' = -omega x nu_c`` with ``omega = (0, q, r)``. So
     ``nu' = M^-1 (tau - C nu_r - D nu_r - g) - omega x nu_c``.
     """
+    trig = trig or attitude_trig(eta)
+    if not np.any(current_ned):
+        return (tau - hydrodynamic_forces(p, eta, nu, trig)) @ p.M_inv.T
     nu_c = current_in_body(eta, current_ned)
     nu_r = nu - nu_c
-    nu_r_dot = (tau - hydrodynamic_forces(p, eta, nu_r)) @ p.M_inv.T
+    nu_r_dot = (tau - hydrodynamic_forces(p, eta, nu_r, trig)) @ p.M_inv.T
     q, r = nu[:, 3], nu[:, 4]
     cu, cv, cw = nu_c[:, 0], nu_c[:, 1], nu_c[:, 2]
     nu_r_dot[:, 0] -= q * cw - r * cv
     nu_r_dot[:, 1] -= r * cu
     nu_r_dot[:, 2] -= -q * cu
     return nu_r_dot
+
+
+def state_derivative(
+    p: VehicleParams, eta: FloatArray, nu: FloatArray, tau: FloatArray, current_ned: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """``(eta', nu')`` of eq. (1) for all vehicles, sharing one evaluation of the attitude trig."""
+    trig = attitude_trig(eta)
+    return kinematics(eta, nu, trig), accelerations(p, eta, nu, tau, current_ned, trig)
 
 
 def mechanical_energy(p: VehicleParams, eta: FloatArray, nu: FloatArray) -> FloatArray:

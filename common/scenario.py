@@ -387,7 +387,8 @@ def _sensors(r: _Reader) -> Sensors:
         if isinstance(getattr(d, f.name), SensorNoise):
             kw[f.name] = _noise(r.sub(f.name), getattr(d, f.name))
         else:
-            kw[f.name] = r.number(f.name, getattr(d, f.name), lo=0.0)
+            hi = 1.0 if f.name == "dvl_dropout" else None  # a probability
+            kw[f.name] = r.number(f.name, getattr(d, f.name), lo=0.0, hi=hi)
     s = r.sub("sonar")
     ds = Sonar()
     sonar = Sonar(
@@ -407,6 +408,10 @@ def _sensors(r: _Reader) -> Sensors:
     return replace(d, sonar=sonar, **kw)
 
 
+#: Gains the law divides by (or scales speeds with): zero would be a division by zero, not a choice.
+_DIVISOR_GAINS = {"kappa", "lam", "omega", "cruise_speed", "max_speed", "accel_max", "model_mismatch"}
+
+
 def _controller(r: _Reader) -> Controller:
     d = Controller()
     kw: dict[str, Any] = {"kind": r.enum("kind", ControllerKind, d.kind)}
@@ -417,6 +422,8 @@ def _controller(r: _Reader) -> Controller:
         default = getattr(d, f.name)
         if f.name == "seed":
             kw[f.name] = r.integer(key, default)
+        elif f.name in _DIVISOR_GAINS:
+            kw[f.name] = r.number(key, default, positive=True)
         else:
             kw[f.name] = r.number(key, default, lo=0.0)
     r.finish()

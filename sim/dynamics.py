@@ -16,7 +16,7 @@ import numpy as np
 
 from numpy.typing import NDArray
 
-from common.auv_model import FloatArray, VehicleParams, accelerations, kinematics
+from common.auv_model import FloatArray, VehicleParams, state_derivative
 
 BoolArray = NDArray[np.bool_]
 
@@ -46,13 +46,6 @@ def saturate(tau: FloatArray, tau_max: FloatArray) -> FloatArray:
     return np.clip(tau, -tau_max, tau_max)
 
 
-def derivatives(
-    p: VehicleParams, eta: FloatArray, nu: FloatArray, tau: FloatArray, current_ned: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """``(eta', nu')`` of eq. (1) for all vehicles."""
-    return kinematics(eta, nu), accelerations(p, eta, nu, tau, current_ned)
-
-
 def rk4_step(
     p: VehicleParams,
     state: PlantState,
@@ -69,11 +62,11 @@ def rk4_step(
         state): what the IMU reads at the new time.
     """
     eta, nu = state.eta, state.nu
-    k1e, k1n = derivatives(p, eta, nu, tau, current_ned)
+    k1e, k1n = state_derivative(p, eta, nu, tau, current_ned)
     h = 0.5 * dt
-    k2e, k2n = derivatives(p, eta + h * k1e, nu + h * k1n, tau, current_ned)
-    k3e, k3n = derivatives(p, eta + h * k2e, nu + h * k2n, tau, current_ned)
-    k4e, k4n = derivatives(p, eta + dt * k3e, nu + dt * k3n, tau, current_ned)
+    k2e, k2n = state_derivative(p, eta + h * k1e, nu + h * k1n, tau, current_ned)
+    k3e, k3n = state_derivative(p, eta + h * k2e, nu + h * k2n, tau, current_ned)
+    k4e, k4n = state_derivative(p, eta + dt * k3e, nu + dt * k3n, tau, current_ned)
     s = dt / 6.0
     state.eta = eta + s * (k1e + 2.0 * (k2e + k3e) + k4e)
     state.nu = nu + s * (k1n + 2.0 * (k2n + k3n) + k4n)

@@ -58,12 +58,13 @@ def generate_obstacles(
     a crowded region yields fewer obstacles rather than an endless loop.
     """
     rng = np.random.default_rng(spec.seed)
+    keep_out = np.asarray(keep_out, dtype=float)
     (n0, e0), (n1, e1) = spec.region
     rmin, rmax = spec.radius
     centres = np.zeros((spec.count, 2))
     radii = np.zeros(spec.count)
     placed = 0
-    keep = np.asarray(keep_out, dtype=float).reshape(-1, keep_out.shape[-1])[:, :2]
+    keep = keep_out.reshape(-1, keep_out.shape[-1])[:, :2]
     for _ in range(200 * max(spec.count, 1)):
         if placed == spec.count:
             break
@@ -171,7 +172,7 @@ class CollisionMonitor:
         for i, j in zip(*np.nonzero(np.triu(close & ~self._vehicle)), strict=True):
             events.append(Contact(t, ContactKind.VEHICLE, int(i), int(j), float(sep[i, j])))
         self._vehicle = close
-        floor = np.asarray(floor_contact, dtype=bool)
+        floor = np.array(floor_contact, dtype=bool)  # a copy: the caller may reuse its mask
         events.extend(Contact(t, ContactKind.SEAFLOOR, int(i), -1, 0.0)
                       for i in np.nonzero(floor & ~self._floor)[0])
         self._floor = floor

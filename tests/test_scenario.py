@@ -226,3 +226,22 @@ def test_scenario_error_is_a_value_error_with_parts() -> None:
     err = ScenarioError("f.toml", "a.b", "why")
     assert isinstance(err, ValueError)
     assert str(err) == "f.toml: a.b: why"
+
+
+@pytest.mark.parametrize(("edit", "dotted"), [
+    ("kappa = 0.1|kappa = 0.0", "controller.kappa"),
+    ("lambda = 1.0|lambda = 0.0", "controller.lambda"),
+    ("kind = \"iapf\"|kind = \"iapf\"\nomega = 0.0", "controller.omega"),
+], ids=["kappa", "lambda", "omega"])
+def test_zero_divisor_gains_are_rejected(tmp_path: Path, edit: str, dotted: str) -> None:
+    path = _write(tmp_path, _apply(edit))
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert info.value.field == dotted
+
+
+def test_dvl_dropout_is_a_probability(tmp_path: Path) -> None:
+    path = _write(tmp_path, _paper_text() + "\n[sensors]\ndvl_dropout = 3.0\n")
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert info.value.field == "sensors.dvl_dropout"

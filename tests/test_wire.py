@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import struct
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -50,7 +51,17 @@ def _bundle(rng: np.random.Generator, *, with_sonar: bool = True, rows: int = 3)
         usbl=rng.normal(size=(1, 5)),
         sonar_t=123.35 if with_sonar else None,
         sonar=sonar if with_sonar else None,
+        answered=(1 << 63) | 0b1011 if with_sonar else 0,  # every bit of the 64-bit mask survives
     )
+
+
+def _empty_bundle() -> SensorBundle:
+    e = {n: empty_samples(Sample[n.upper()]) for n in ("imu", "dvl", "depth", "ahrs", "gps", "usbl")}
+    return SensorBundle(vehicle=1, step=0, t=0.0, **e)  # type: ignore[arg-type]
+
+
+#: Header plus the bundle's fixed part: the shortest valid SENSORS payload.
+BUNDLE_MIN = len(encode(_empty_bundle()))
 
 
 def _truth(n: int = 4) -> Truth:
@@ -78,7 +89,8 @@ def _assert_same(a: Message, b: Message) -> None:
     assert type(a) is type(b)
     if isinstance(a, SensorBundle):
         assert isinstance(b, SensorBundle)
-        assert (a.vehicle, a.step, a.t, a.sonar_t) == (b.vehicle, b.step, b.t, b.sonar_t)
+        assert (a.vehicle, a.step, a.t, a.sonar_t, a.answered) == (b.vehicle, b.step, b.t, b.sonar_t,
+                                                                    b.answered)
         for name in ("imu", "dvl", "depth", "ahrs", "gps", "usbl"):
             x, y = getattr(a, name), getattr(b, name)
             assert y.shape == (x.shape[0], empty_samples(Sample[name.upper()]).shape[1]), name
@@ -114,6 +126,36 @@ def test_round_trip_covers_every_kind() -> None:
     assert kinds == {k.value for k in Kind}
 
 
+def test_bundle_answered_mask_round_trips() -> None:
+    for mask in (0, 1, 0b1010, (1 << 64) - 1):
+        out = decode(encode(replace(_empty_bundle(), answered=mask)))
+        assert isinstance(out, SensorBundle)
+        assert out.answered == mask
+
+
+#: Golden payloads of wire VERSION 1. If a layout changes, these fail: bump VERSION with it, so that a
+#: peer of the other layout gets WireError("wire version ...") instead of a silently misparsed message.
+GOLDEN_V1 = {
+    "clock": "534801010000000007000000000000000000e03f01",
+    "actuators": "534801030200000009000000000000000000f03f00000000000000c0000000000000e03f"
+                 "00000000000000000000000000002440",
+    "sensors": "534801020300000005000000000000000000e03f0600000000000000",
+}
+
+
+def test_layout_matches_the_golden_payloads_of_this_version() -> None:
+    assert VERSION == 1, "new wire version: replace GOLDEN_V1 with the new layout's payloads"
+    bundle = replace(_empty_bundle(), vehicle=3, step=5, t=0.5, answered=6)
+    got = {
+        "clock": encode(Clock(7, 0.5, True)).hex(),
+        "actuators": encode(ActuatorCommand(2, 9, (1.0, -2.0, 0.5, 0.0, 10.0))).hex(),
+        "sensors": encode(bundle).hex(),
+    }
+    assert got == GOLDEN_V1
+    for hexed in GOLDEN_V1.values():
+        assert encode(decode(bytes.fromhex(hexed))).hex() == hexed
+
+
 def test_sonar_nan_is_kept_as_nan_and_float32() -> None:
     msg = _bundle(np.random.default_rng(2))
     out = decode(encode(msg))
@@ -137,7 +179,7 @@ def test_every_truncation_raises_wire_error(msg: Message) -> None:
     buf = encode(msg)
     for n in range(len(buf)):
         cut = buf[:n]
-        if isinstance(msg, SensorBundle) and n >= HEADER.size + 12:
+        if isinstance(msg, SensorBundle) and n >= BUNDLE_MIN:
             # A bundle is a sequence of records: a cut exactly at a record boundary is itself a valid
             # (shorter) bundle. Every other cut must be rejected.
             try:

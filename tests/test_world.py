@@ -153,10 +153,6 @@ def test_collision_monitor_vehicle_and_seafloor_contacts() -> None:
     assert sorted(e.kind.value for e in ev) == ["seafloor", "vehicle"]
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "sim/world.py CollisionMonitor.update keeps a reference to the caller's floor_contact array "
-    "(np.asarray without copy, then self._floor = floor): a caller that reuses one mask and sets it "
-    "in place never gets the seafloor event. SimEngine passes a fresh array each tick, so latent."))
 def test_collision_monitor_does_not_alias_the_floor_mask() -> None:
     mon = CollisionMonitor(Obstacles(), 2, 0.8)
     pos = np.array([[0.0, 0.0, 5.0], [0.0, 10.0, 5.0]])

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.auv_model import FloatArray
+from common.auv_model import FloatArray, IntArray
 from common.scenario import CommGraph, FormationShape
 
 
@@ -64,7 +64,7 @@ def formation_offsets(n: int, shape: FormationShape, spacing: float, course: flo
 
 
 def consensus_input(
-    rows: FloatArray,
+    rows: IntArray,
     position: FloatArray,
     velocity: FloatArray,
     offset: FloatArray,

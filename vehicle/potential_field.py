@@ -23,7 +23,7 @@ issue predicted it; ``tests/test_potential_field.py`` and the README show the co
 the Gaussian form and the paper's ``K = 0.002 I`` for the threat map (eq. 17), but gives the repulsion
 its own intensity ``repulsion_k`` (default ``0.05``, peak at 4.5 m from the obstacle surface) and gain
 ``repulsion_scale`` (multiplies ``gamma^2``, default 6), so that the repulsion exceeds the attraction
-everywhere between 0.4 m and 12 m from an obstacle.
+everywhere between 0.35 m and 12 m from an obstacle.
 
 Auxiliary field (eqs. 21-23): a force perpendicular to the direction of travel ``theta_1``, of
 magnitude ``g_v (1 + v)^2`` with the random gain ``g_v = k_o^2 (1 + r_n)``, pointing away from the
