@@ -63,7 +63,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"lab_paper_rtf: {results['lab_paper_rtf']}", flush=True)
     results["lab_paper_rtf_ideal_nav"] = round(bench_lab(ideal_nav=True), 1)
     print(f"lab_paper_rtf_ideal_nav: {results['lab_paper_rtf_ideal_nav']}", flush=True)
-    results["machine"] = {"cpu_count": os.cpu_count(), "processor": platform.processor() or platform.machine(),
+    results["machine"] = {"cpu_count": os.cpu_count(),
+                          "processor": platform.processor() or platform.machine(),
                           "python": platform.python_version(), "numpy": np.__version__,
                           "date": time.strftime("%Y-%m-%d")}
     args.out.write_text(json.dumps(results, indent=2))

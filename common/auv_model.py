@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int_]
+BoolArray = NDArray[np.bool_]
 
 #: Index of the 5 DOFs inside Fossen's 6-DOF ordering [u, v, w, p, q, r].
 DOF5 = (0, 1, 2, 4, 5)
@@ -221,7 +222,7 @@ def coriolis_force(p: VehicleParams, nu_r: FloatArray) -> FloatArray:
     u, v, w, q, r = nu_r.T
     # m6 = M6 nu6 with nu6 = [u, v, w, 0, q, r]: one product with the 5 used columns.
     m6 = nu_r @ p.M6[:, DOF5].T
-    a1, a2, a3, b1, b2, b3 = m6.T
+    a1, a2, a3, b1 = m6[:, 0], m6[:, 1], m6[:, 2], m6[:, 3]
     out = np.empty_like(nu_r)
     # nu2 = (0, q, r): nu2 x a
     out[:, 0] = q * a3 - r * a2

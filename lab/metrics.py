@@ -77,7 +77,8 @@ def arrival(scenario: Scenario, t: FloatArray, eta: FloatArray) -> tuple[list[bo
 def stuck(scenario: Scenario, t: FloatArray, eta: FloatArray, nu: FloatArray) -> list[bool]:
     """Vehicles that sat still (< STUCK_SPEED) away from their slot for STUCK_TIME_S at a stretch."""
     speed = np.linalg.norm(nu[:, :, :3], axis=-1)
-    far = np.linalg.norm(eta[:, :, :3] - final_slots(scenario), axis=-1) > 2 * scenario.mission.acceptance_radius
+    far = (np.linalg.norm(eta[:, :, :3] - final_slots(scenario), axis=-1)
+           > 2 * scenario.mission.acceptance_radius)
     slow = (speed < STUCK_SPEED) & far & (t[:, None] > STUCK_TIME_S)  # not the start from rest
     dt = float(np.median(np.diff(t))) if t.shape[0] > 1 else 0.0
     out = []

@@ -12,13 +12,13 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from common.auv_model import FloatArray  # noqa: E402
-from common.scenario import Scenario  # noqa: E402
-from lab.metrics import TimeSeries, final_slots  # noqa: E402
-from sim.world import Obstacles, threat_map  # noqa: E402
+from common.auv_model import BoolArray, FloatArray
+from common.scenario import Scenario
+from lab.metrics import TimeSeries, final_slots
+from sim.world import Obstacles, threat_map
 
 _COLORS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
 
@@ -28,7 +28,7 @@ def plot_paths(path: Path, scenario: Scenario, obstacles: Obstacles, t: FloatArr
     """Fig. 5: vehicle paths (east horizontal, north vertical) over threat-map contours and obstacles."""
     pos = eta[:, :, :3]
     n_min = min(pos[..., 0].min(), 0.0) - 20
-    n_max = max(pos[..., 0].max(), max(w[0] for w in scenario.mission.waypoints)) + 20
+    n_max = max(pos[..., 0].max(), *(w[0] for w in scenario.mission.waypoints)) + 20
     e_min = pos[..., 1].min() - 30
     e_max = pos[..., 1].max() + 30
     fig, ax = plt.subplots(figsize=(7.5, 8))
@@ -48,7 +48,7 @@ def plot_paths(path: Path, scenario: Scenario, obstacles: Obstacles, t: FloatArr
     slots = final_slots(scenario)
     ax.plot(slots[:, 1], slots[:, 0], "k+", ms=10, label="targets")
     # Formation snapshots every ~30 s show the split and the re-forming.
-    every = max(1, int(round(30.0 / max(float(np.median(np.diff(t))), 1e-6)))) if t.size > 1 else 1
+    every = max(1, round(30.0 / max(float(np.median(np.diff(t))), 1e-6))) if t.size > 1 else 1
     for k in range(0, t.shape[0], every):
         ax.plot(pos[k, :, 1], pos[k, :, 0], color="0.4", lw=0.6, ls=":")
     ax.set_xlabel("east (m)")
@@ -98,7 +98,7 @@ def plot_states(run_dir: Path, t: FloatArray, eta: FloatArray, nu: FloatArray) -
     return out
 
 
-def plot_formation(path: Path, ts: TimeSeries, in_view: FloatArray | None = None) -> None:
+def plot_formation(path: Path, ts: TimeSeries, in_view: BoolArray | None = None) -> None:
     """Formation error and minimum separation / clearance against time."""
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
     a1.plot(ts.t, ts.formation_error, color="C0")

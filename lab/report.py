@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from common.auv_model import FloatArray
+from common.auv_model import BoolArray, FloatArray
 from common.scenario import Scenario
 from lab.metrics import time_series
 from lab.plots import plot_formation, plot_paths, plot_states
@@ -13,7 +13,7 @@ from sim.world import Obstacles
 
 def write_figures(run_dir: Path, scenario: Scenario, obstacles: Obstacles, hull_radius: float,
                   t: FloatArray, eta: FloatArray, nu: FloatArray,
-                  in_view: FloatArray | None = None) -> list[Path]:
+                  in_view: BoolArray | None = None) -> list[Path]:
     """paths.png (Fig. 5), positions/velocities/attitude.png (Figs. 6-8) and formation.png."""
     run_dir.mkdir(parents=True, exist_ok=True)
     plot_paths(run_dir / "paths.png", scenario, obstacles, t, eta,

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common.auv_model import FloatArray, VehicleParams
+from common.auv_model import BoolArray, FloatArray, VehicleParams
 from common.scenario import Scenario
 from lab.metrics import summarize
 from sim.engine import SimEngine
@@ -36,7 +36,7 @@ class RunRecord:
     tau: FloatArray  # (T, N, 5)
     est_pos: FloatArray  # (T, N, 3) estimate
     offset: FloatArray  # (T, N, 3) corrected desired offsets
-    obstacle_in_view: FloatArray  # (T, N) bool
+    obstacle_in_view: BoolArray  # (T, N)
     rows: int = 0
     contacts: list[object] = field(default_factory=list)
 
@@ -76,7 +76,7 @@ def run_lab(
     navs = [VehicleNav(scenario, i, ideal=ideal_nav) for i in range(n)]
     comms_rng = np.random.default_rng(np.random.SeedSequence([engine.seed, _COMMS_STREAM]))
     loss = scenario.comms.loss_probability
-    steps = int(round(scenario.sim.duration * scenario.sim.control_rate)) + 1
+    steps = round(scenario.sim.duration * scenario.sim.control_rate) + 1
     rec = RunRecord.allocate(steps, n)
     # Last navigation message of every vehicle, as its neighbours receive it.
     msg_pos = np.array([v.start for v in scenario.vehicles], dtype=float)

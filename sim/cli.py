@@ -12,6 +12,8 @@ from pathlib import Path
 
 from common.scenario import ClockMode, ScenarioError, load_scenario
 from common.zenoh_config import DEFAULT_SIM_ENDPOINT, add_zenoh_args, zenoh_settings_from_args
+from sim.engine import SimEngine
+from sim.server import SimServer
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,7 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--run-dir", type=Path, default=None,
                    help="write the truth log and world here (default: no log)")
     p.add_argument("--start-timeout", type=float, default=30.0,
-                   help="s to wait for vehicles before declaring the missing ones dead (default: %(default)s)")
+                   help="s to wait for vehicles before declaring the missing ones dead "
+                   "(default: %(default)s)")
     p.add_argument("--no-stop-when-arrived", dest="stop_when_arrived", action="store_false",
                    help="keep running after every vehicle reports arrival")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
@@ -50,10 +53,6 @@ def main(argv: list[str] | None = None) -> int:
     except (ScenarioError, ValueError) as exc:
         print(f"shoal-sim: error: {exc}", file=sys.stderr)
         return 2
-    # Imported late so that --help and argument errors stay fast.
-    from sim.engine import SimEngine
-    from sim.server import SimServer
-
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

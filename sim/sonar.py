@@ -85,7 +85,7 @@ _QJ = np.array([0, 1, 2, 1, 2, 2])
 _QW = np.array([1.0, 1.0, 1.0, 2.0, 2.0, 2.0])
 
 
-def true_ranges(  # noqa: PLR0917 -- the simulator's positional call, as specified
+def true_ranges(
     position: ArrayLike,
     theta: ArrayLike,
     psi: ArrayLike,

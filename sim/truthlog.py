@@ -46,11 +46,14 @@ class TruthLog:
         }
         (self.dir / "schema.json").write_text(json.dumps(schema, indent=2))
         self._buf = {k: np.zeros((chunk_rows, *s), dtype=d) for k, (d, s) in self.columns.items()}
-        self._files: dict[str, IO[bytes]] = {k: open(self.dir / f"{k}.bin", "wb") for k in self.columns}
+        # Long-lived append handles, closed by close(): a context manager cannot span the run.
+        self._files: dict[str, IO[bytes]] = {
+            k: open(self.dir / f"{k}.bin", "wb") for k in self.columns  # noqa: SIM115
+        }
         self._rows = 0
         self._flush_interval = flush_interval
         self._last_flush = time.monotonic()
-        self._contacts_file = open(self.dir / "contacts.csv", "w", newline="")
+        self._contacts_file = open(self.dir / "contacts.csv", "w", newline="")  # noqa: SIM115
         self._contacts = csv.writer(self._contacts_file)
         self._contacts.writerow(["t", "kind", "vehicle", "other", "distance_m"])
         self._contacts_file.flush()

@@ -87,7 +87,7 @@ def generate_obstacles(
 
 def build_obstacles(world: World, keep_out: FloatArray, keep_out_radius: float = 15.0) -> Obstacles:
     """The scenario's explicit obstacles plus its seeded random field."""
-    spheres = [list(o.center) + [o.radius] for o in world.obstacles if o.kind is ObstacleKind.SPHERE]
+    spheres = [[*o.center, o.radius] for o in world.obstacles if o.kind is ObstacleKind.SPHERE]
     cyl = [[o.center[0], o.center[1], o.radius] for o in world.obstacles
            if o.kind is ObstacleKind.CYLINDER]
     fixed = Obstacles(np.array(spheres, dtype=float).reshape(-1, 4),

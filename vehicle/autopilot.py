@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common.auv_model import FloatArray, VehicleParams
+from common.auv_model import BoolArray, FloatArray, IntArray, VehicleParams
 from common.scenario import ControllerKind, Scenario
 from vehicle.consensus import adjacency, consensus_input, formation_offsets
 from vehicle.feedback_linearisation import attitude_acceleration, linearising_thrust
@@ -56,17 +56,17 @@ class FleetView:
     position: FloatArray  # (N, 3) NED m
     velocity: FloatArray  # (N, 3) NED m/s
     offset: FloatArray  # (N, 3) corrected desired offsets h_j, NED m
-    waypoint: FloatArray  # (N,) int, index of the waypoint each vehicle is heading for
-    known: FloatArray  # (N,) bool
+    waypoint: IntArray  # (N,) index of the waypoint each vehicle is heading for
+    known: BoolArray  # (N,)
 
 
 @dataclass(frozen=True)
 class AutopilotOutput:
     tau: FloatArray  # (R, 5) saturated body forces and moments
     offset: FloatArray  # (R, 3) corrected desired offset h_i, NED m
-    waypoint: FloatArray  # (R,) int
-    arrived: FloatArray  # (R,) bool
-    obstacle_in_view: FloatArray  # (R,) bool
+    waypoint: IntArray  # (R,)
+    arrived: BoolArray  # (R,)
+    obstacle_in_view: BoolArray  # (R,)
     force: FloatArray  # (R, 3) field force F_i, m/s^2 (for logs and plots)
 
 
@@ -80,7 +80,7 @@ def leg_courses(starts: FloatArray, waypoints: FloatArray) -> FloatArray:
 class FormationAutopilot:
     """The control law for the fleet rows ``rows``: one row in a vehicle process, all in the lab."""
 
-    def __init__(self, scenario: Scenario, rows: FloatArray, params: VehicleParams) -> None:
+    def __init__(self, scenario: Scenario, rows: IntArray, params: VehicleParams) -> None:
         c = scenario.controller
         self.c = c
         self.rows = np.asarray(rows, dtype=int)

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.auv_model import FloatArray, IntArray
+from common.auv_model import BoolArray, FloatArray, IntArray
 from common.scenario import CommGraph, FormationShape
 
 
@@ -68,7 +68,7 @@ def consensus_input(
     position: FloatArray,
     velocity: FloatArray,
     offset: FloatArray,
-    known: FloatArray,
+    known: BoolArray,
     a: FloatArray,
     k_p: float,
     k_v: float,

@@ -50,7 +50,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.auv_model import FloatArray
+from common.auv_model import BoolArray, FloatArray
 
 _EPS = 1e-9
 
@@ -70,7 +70,7 @@ def attractive_gradient(position: FloatArray, target: FloatArray, kappa: float, 
 
 
 def repulsive_potential(
-    position: FloatArray, points: FloatArray, mask: FloatArray, gamma2: float, k: float, d: float
+    position: FloatArray, points: FloatArray, mask: BoolArray, gamma2: float, k: float, d: float
 ) -> FloatArray:
     """``U_req`` of eq. (19), made continuous at ``d`` (correction 1), summed over reference points.
 
@@ -95,7 +95,7 @@ def repulsive_potential(
 
 
 def repulsive_gradient(
-    position: FloatArray, points: FloatArray, mask: FloatArray, gamma2: float, k: float, d: float
+    position: FloatArray, points: FloatArray, mask: BoolArray, gamma2: float, k: float, d: float
 ) -> FloatArray:
     """``grad U_req1`` of eq. (20) (N, 3), horizontal; ``-grad`` pushes away from the points.
 
@@ -110,7 +110,7 @@ def repulsive_gradient(
     return out
 
 
-def auxiliary_direction(theta1: FloatArray, theta2: FloatArray) -> tuple[FloatArray, FloatArray]:
+def auxiliary_direction(theta1: FloatArray, theta2: FloatArray) -> tuple[FloatArray, BoolArray]:
     """Rotation angle ``beta`` of eq. (22) and whether the field is active, both (N,).
 
     ``theta1`` is the direction of travel, ``theta2`` the bearing of the obstacle reference point,
@@ -129,7 +129,7 @@ def auxiliary_gain(k_o: float, r_n: FloatArray) -> FloatArray:
 
 
 def auxiliary_field(theta1: FloatArray, theta2: FloatArray, speed: FloatArray, g_v: FloatArray,
-                    active: FloatArray) -> FloatArray:
+                    active: BoolArray) -> FloatArray:
     """``-grad U_req2`` of eqs. (21)-(23) (N, 3): magnitude ``g_v (1 + v)^2`` at angle ``beta``.
 
     ``active`` (N,) bool switches the field on (an obstacle reference point within ``d``).
