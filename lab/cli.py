@@ -3,17 +3,31 @@
     shoal-lab run --scenario paper [--controller apf|iapf] [--seed N] [--run-dir DIR] [--ideal-nav]
 
 writes ``DIR/summary.json``, ``DIR/record.npz``, ``DIR/world.json`` and the figures, and prints a table.
+
+    shoal-lab sweep --scenario paper --seeds 0..99 [--controller apf,iapf] [--jobs N] [--run-dir DIR]
+                    [--ideal-nav] [--set KEY=VALUE ...]
+
+runs every controller for every seed in parallel, appending to ``DIR/runs.csv`` (rerun the same
+command to resume an interrupted sweep), and writes ``DIR/sweep.json`` and ``DIR/sweep_*.png``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
+from rich.console import Console
+from rich.markup import escape
+from rich.table import Table
+
 from common.scenario import ControllerKind, Scenario, ScenarioError, load_scenario
+from lab.overrides import load_with_overrides
+from lab.sweep import aggregate, make_tasks, parse_controllers, parse_seeds, plot_sweep, run_sweep, write_json
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -32,6 +46,27 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--ideal-nav", action="store_true",
                      help="feed the autopilot the true state instead of the estimator's")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+
+    kinds = ",".join(k.value for k in ControllerKind)
+    cpus = os.cpu_count() or 1
+    sw = sub.add_parser("sweep", help="run a scenario over many seeds and controllers in parallel")
+    sw.add_argument("--scenario", required=True, metavar="NAME|PATH",
+                    help="shipped scenario name (e.g. paper, traps/line) or path to a TOML file")
+    sw.add_argument("--seeds", required=True, metavar="A..B[,C,...]",
+                    help="seeds: inclusive ranges and single seeds, comma separated (e.g. 0..99, 1,5,7)")
+    sw.add_argument("--controller", default=kinds, metavar="KIND[,KIND]",
+                    help=f"comma-separated controller kinds (default: {kinds})")
+    sw.add_argument("--jobs", type=int, default=cpus, metavar="N",
+                    help=f"worker processes; 1 runs in this process (default: {cpus}, the CPU count)")
+    sw.add_argument("--run-dir", type=Path, default=None, metavar="DIR",
+                    help="output directory; an existing runs.csv there is resumed "
+                         "(default: runs/sweep-<scenario name>)")
+    sw.add_argument("--ideal-nav", action="store_true",
+                    help="feed the autopilot the true state instead of the estimator's")
+    sw.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a scenario field, VALUE in TOML syntax, repeatable "
+                         "(e.g. sensors.sonar.max_range=40, world.current=[0.3,0,0])")
+    sw.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     return p
 
 
@@ -82,10 +117,90 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fmt_rate(stats: dict[str, object], name: str) -> str:
+    rate, ci = stats[name], stats[f"{name}_ci95"]
+    if not isinstance(rate, float) or not isinstance(ci, list):
+        return "-"
+    return f"{rate:.2f} [{ci[0]:.2f}, {ci[1]:.2f}]"
+
+
+def _fmt_q(stats: dict[str, object], name: str) -> str:
+    q = stats[name]
+    if not isinstance(q, dict):
+        return "-"
+    return f"{q['p50']:.1f} [{q['p5']:.1f}, {q['p95']:.1f}]"
+
+
+def _print_sweep_table(agg: dict[str, dict[str, object]], title: str) -> None:
+    """One column per controller: rates with 95 % Wilson intervals, medians with [p5, p95]."""
+    table = Table(title=title, caption=escape("rates: value [95 % Wilson CI]; metres and seconds: "
+                                              "median [p5, p95]; time: successful runs only"))
+    table.add_column("metric", no_wrap=True)
+    for ctrl in agg:
+        table.add_column(ctrl, justify="right")
+    lines: list[tuple[str, Callable[[dict[str, object]], str]]] = [
+        ("runs (errors)", lambda st: f"{st['runs']} ({st['errors']})"),
+        ("success rate", lambda st: _fmt_rate(st, "success_rate")),
+        ("stuck rate", lambda st: _fmt_rate(st, "stuck_rate")),
+        ("collision rate", lambda st: _fmt_rate(st, "collision_rate")),
+        ("min separation (m)", lambda st: _fmt_q(st, "min_separation_m")),
+        ("min clearance (m)", lambda st: _fmt_q(st, "min_obstacle_clearance_m")),
+        ("time to target (s)", lambda st: _fmt_q(st, "time_to_target_s")),
+    ]
+    for label, cell in lines:
+        table.add_row(label, *(cell(st) for st in agg.values()))
+    Console().print(table)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    def fail(msg: str) -> int:
+        print(f"shoal-lab: error: {msg}", file=sys.stderr)
+        return 2
+
+    try:
+        seeds = parse_seeds(args.seeds)
+    except ValueError as exc:
+        return fail(f"--seeds: {exc}")
+    try:
+        controllers = parse_controllers(args.controller)
+    except ValueError as exc:
+        return fail(f"--controller: {exc}")
+    if args.jobs < 1:
+        return fail(f"--jobs: must be >= 1, got {args.jobs}")
+    try:
+        # Validate the file and the overrides here, once, rather than in every worker.
+        scenario = load_with_overrides(args.scenario, args.overrides)
+        tasks = make_tasks(args.scenario, controllers, seeds, args.overrides, args.ideal_nav)
+    except ValueError as exc:  # ScenarioError and OverrideError are ValueErrors
+        return fail(str(exc))
+    run_dir = args.run_dir or Path("runs") / f"sweep-{scenario.name}"
+    table = run_dir / "runs.csv"
+    try:
+        rows = run_sweep(tasks, args.jobs, table, progress=True)
+    except KeyboardInterrupt:
+        print(f"shoal-lab: interrupted; finished runs are in {table}, rerun the same command to resume",
+              file=sys.stderr)
+        return 130
+    except (ValueError, OSError) as exc:
+        return fail(str(exc))
+    agg = aggregate(rows)
+    write_json(run_dir / "sweep.json", {
+        "scenario": args.scenario, "scenario_name": scenario.name, "seeds": seeds,
+        "controllers_run": controllers, "overrides": list(tasks[0].overrides) if tasks else [],
+        "ideal_nav": args.ideal_nav, "tasks": len(tasks), "table": str(table), "controllers": agg,
+    })
+    if not args.no_plots:
+        plot_sweep(rows, run_dir)
+    _print_sweep_table(agg, f"shoal-lab sweep: {run_dir} ({len(rows)} runs)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "run":
         return cmd_run(args)
+    if args.command == "sweep":
+        return cmd_sweep(args)
     return 2
 
 

@@ -69,7 +69,7 @@ def run_lab(
     """Run ``scenario`` to arrival or its duration; returns the summary, the record and the engine."""
     wall0 = time.perf_counter()
     params = params or VehicleParams.from_toml()
-    engine = SimEngine(scenario, params)
+    engine = SimEngine(scenario, params, navigation_sensors=not ideal_nav)
     n = engine.n
     rows = np.arange(n)
     autopilot = FormationAutopilot(scenario, rows, params)

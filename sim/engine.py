@@ -18,11 +18,15 @@ from numpy.typing import NDArray
 
 from common.auv_model import FloatArray, VehicleParams
 from common.scenario import Scenario
-from common.wire import SensorBundle, Truth
+from common.wire import Sample, SensorBundle, Truth, empty_samples
 from sim.dynamics import PlantState, apply_water_column, rk4_step, saturate
-from sim.sensors import NavigationSensors
+from sim.sensors import NavigationSensors, SensorRows
 from sim.sonar import measured_ranges, true_ranges
 from sim.world import CollisionMonitor, Contact, Obstacles, build_obstacles
+
+_NO_SAMPLES = SensorRows(imu=empty_samples(Sample.IMU), dvl=empty_samples(Sample.DVL),
+                         depth=empty_samples(Sample.DEPTH), ahrs=empty_samples(Sample.AHRS),
+                         gps=empty_samples(Sample.GPS), usbl=empty_samples(Sample.USBL))
 
 #: Seed-sequence stream ids: keep each random source independent of the others.
 _SONAR_STREAM = 7
@@ -39,7 +43,9 @@ class SimEngine:
     """Ground truth of a whole scenario, stepped by control ticks."""
 
     def __init__(self, scenario: Scenario, params: VehicleParams | None = None,
-                 seed: int | None = None) -> None:
+                 seed: int | None = None, *, navigation_sensors: bool = True) -> None:
+        """``navigation_sensors=False`` leaves the IMU, DVL, depth, AHRS, GPS and USBL out (their
+        records stay empty; the sonar still runs): for lab runs whose vehicles navigate on truth."""
         self.scenario = scenario
         self.params = params or VehicleParams.from_toml()
         self.seed = scenario.sim.seed if seed is None else seed
@@ -56,7 +62,8 @@ class SimEngine:
         self.step = 0
         self.t = 0.0
         self.tau = np.zeros((self.n, 5))
-        self.sensors = NavigationSensors(scenario.sensors, scenario.world, self.n, self.seed)
+        self.sensors = (NavigationSensors(scenario.sensors, scenario.world, self.n, self.seed)
+                        if navigation_sensors else None)
         self.sonar_cfg = scenario.sensors.sonar
         self._sonar_dirs = self.sonar_cfg.directions()
         self._sonar_rng = np.random.default_rng(np.random.SeedSequence([self.seed, _SONAR_STREAM]))
@@ -95,14 +102,15 @@ class SimEngine:
             floor |= apply_water_column(self.state, world.seafloor_depth, self.params.hull_radius)
             # Integer step counts keep sample times exact on long runs.
             t = (self.step * self.substeps + i + 1) * self.dt
-            self.sensors.sample(t, self.state.eta, self.state.nu, nu_dot)
+            if self.sensors is not None:
+                self.sensors.sample(t, self.state.eta, self.state.nu, nu_dot)
         self.step += 1
         self.t = self.step * self.substeps * self.dt
         contacts = self.collisions.update(self.t, self.state.eta[:, :3], floor)
         return self._collect(contacts)
 
     def _collect(self, contacts: list[Contact]) -> TickResult:
-        samples = self.sensors.drain()
+        samples = self.sensors.drain() if self.sensors is not None else [_NO_SAMPLES] * self.n
         sonar = None
         sonar_t = None
         if self.t + 1e-9 >= self._sonar_due / self.sonar_cfg.rate:

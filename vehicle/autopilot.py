@@ -35,6 +35,7 @@ from vehicle.potential_field import (
     attractive_gradient,
     auxiliary_field,
     auxiliary_gain,
+    auxiliary_side,
     repulsive_gradient,
 )
 
@@ -47,6 +48,7 @@ _VEHICLE_REPULSION_GAIN = 2.0  # (m/s)^2
 # thrusters saturates them and, through the Munk moment of the sideslip, the yaw moment too. So the
 # sway channel only damps the sideslip, and the heading law turns the bow into the commanded velocity.
 _SWAY_DECAY = 0.5  # 1/s
+_FORMATION_SPEED_FRACTION = 0.6  # cap of the formation term's velocity, as a fraction of cruise speed
 
 
 @dataclass(frozen=True)
@@ -101,6 +103,8 @@ class FormationAutopilot:
         self._rng = [np.random.default_rng(np.random.SeedSequence([c.seed, int(r), 22]))
                      for r in self.rows]
         self._psi_hold: FloatArray | None = None
+        self._aux_side = np.zeros(self.rows.shape[0], dtype=int)
+
 
     def targets(self) -> FloatArray:
         """Each controlled vehicle's target (R, 3): its slot at its current waypoint."""
@@ -153,7 +157,13 @@ class FormationAutopilot:
             near_rel = rel[np.arange(rows.shape[0]), nearest]
             theta2 = np.arctan2(near_rel[:, 1], near_rel[:, 0])
             r_n = np.array([g.random() for g in self._rng])
-            u_obs = u_obs + auxiliary_field(theta1, theta2, speed, auxiliary_gain(c.k_o, r_n), in_view)
+            # Correction 3: commit to the side eq. (22) picks when the field switches on, until no
+            # obstacle is within d. Re-deciding every tick flips the push between two obstacles of
+            # a pocket -- their nearest points alternate -- and the vehicle stays in it.
+            fresh = auxiliary_side(theta1, theta2)
+            self._aux_side = np.where(in_view, np.where(self._aux_side != 0, self._aux_side, fresh), 0)
+            u_obs = u_obs + auxiliary_field(theta1, theta2, speed, auxiliary_gain(c.k_o, r_n), in_view,
+                                            side=self._aux_side)
 
         position = fleet.position.copy()
         velocity = fleet.velocity.copy()
@@ -180,8 +190,14 @@ class FormationAutopilot:
         # The formation term enters the velocity command (u_in / omega), so that the caps, and the
         # heading, apply to the vehicle's whole intended motion: a sideways correction is then flown
         # by turning and surging, not by the weak, heavily damped sway.
+        # The formation term is capped below the cruise speed: keeping the shape may slow a vehicle
+        # or bend its path, never cancel its goal -- else a vehicle held behind an obstacle pins the
+        # ones that got past (and itself, pulled into the obstacle by them): a formation deadlock.
+        v_form = u_in[:, :2] / c.omega
+        v_form_norm = np.linalg.norm(v_form, axis=1, keepdims=True)
+        v_form *= np.minimum(1.0, _FORMATION_SPEED_FRACTION * c.cruise_speed / np.maximum(v_form_norm, 1e-9))
         v_des = np.zeros((rows.shape[0], 3))
-        v_des[:, :2] = c.cruise_speed * force[:, :2] / (c.kappa / c.lam**2) + u_in[:, :2] / c.omega
+        v_des[:, :2] = c.cruise_speed * force[:, :2] / (c.kappa / c.lam**2) + v_form
         rho = np.hypot(*(target - pos)[:, :2].T)
         cap = np.minimum(c.max_speed, np.sqrt(2.0 * c.brake_accel * rho) + 0.05)
         norm = np.linalg.norm(v_des[:, :2], axis=1)

@@ -50,7 +50,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.auv_model import BoolArray, FloatArray
+from common.auv_model import BoolArray, FloatArray, IntArray
 
 _EPS = 1e-9
 
@@ -128,13 +128,26 @@ def auxiliary_gain(k_o: float, r_n: FloatArray) -> FloatArray:
     return k_o**2 * (1.0 + r_n)
 
 
+def auxiliary_side(theta1: FloatArray, theta2: FloatArray) -> IntArray:
+    """The turn of eq. (22) as a sign (N,): +1 for ``beta = theta1 + pi/2``, -1 for ``theta1 - pi/2``,
+    0 where the field is off (obstacle astern)."""
+    beta, valid = auxiliary_direction(theta1, theta2)
+    return np.where(valid, np.sign(np.angle(np.exp(1j * (beta - theta1)))), 0).astype(int)
+
+
 def auxiliary_field(theta1: FloatArray, theta2: FloatArray, speed: FloatArray, g_v: FloatArray,
-                    active: BoolArray) -> FloatArray:
+                    active: BoolArray, side: IntArray | None = None) -> FloatArray:
     """``-grad U_req2`` of eqs. (21)-(23) (N, 3): magnitude ``g_v (1 + v)^2`` at angle ``beta``.
 
-    ``active`` (N,) bool switches the field on (an obstacle reference point within ``d``).
+    ``active`` (N,) bool switches the field on (an obstacle reference point within ``d``). ``side``
+    (N,), where non-zero, replaces the turn eq. (22) would choose now by a turn committed earlier
+    (see :class:`vehicle.autopilot.FormationAutopilot`: *correction 3*).
     """
     beta, valid = auxiliary_direction(theta1, theta2)
+    if side is not None:
+        committed = side != 0
+        beta = np.where(committed, theta1 + side * (np.pi / 2), beta)
+        valid = valid | committed
     mag = np.where(active & valid, g_v * (1.0 + speed) ** 2, 0.0)
     out = np.zeros((theta1.shape[0], 3))
     out[:, 0] = mag * np.cos(beta)

@@ -1,0 +1,121 @@
+"""Designed traps: every shipped ``scenarios/traps/*.toml`` flown by the classic and the improved field.
+
+Each trap is a small scenario built round one known failure of potential-field navigation (an
+obstacle on the line to the goal, a concave cup, a gap narrower than the formation, an obstacle on
+one wing's track; the header of each file says what it tests). :func:`run_traps` flies each one
+with ``apf`` (attraction plus repulsion) and ``iapf`` (plus the auxiliary field of eqs. 21-23) and
+keeps the ground-truth outcome of :func:`lab.metrics.summarize`; :func:`traps_markdown` tabulates
+the two side by side with a verdict derived from those metrics only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from common.scenario import ControllerKind, load_scenario, shipped_scenarios
+from lab.runner import run_lab
+
+#: Controllers compared, classic first: the verdict reads "classic ..., improved ...".
+CONTROLLERS = (ControllerKind.APF, ControllerKind.IAPF)
+
+
+def trap_names() -> list[str]:
+    """Shipped trap scenarios, e.g. ``["traps/line", "traps/narrow_gap", ...]``."""
+    return [n for n in shipped_scenarios() if n.startswith("traps/")]
+
+
+def run_traps(names: list[str] | None = None, ideal_nav: bool = True) -> list[dict[str, object]]:
+    """Fly each trap with both controllers; one row per (trap, controller), traps in ``names`` order.
+
+    Parameters
+    ----------
+    names : trap scenario names (default: every shipped ``traps/*``)
+    ideal_nav : feed the autopilot the true state, so that an outcome is the field's, not the
+        estimator's
+
+    Returns
+    -------
+    rows with keys ``trap``, ``controller`` (``"apf"``/``"iapf"``), ``success``, ``collisions``,
+    ``stuck`` (any vehicle), ``arrived`` (every vehicle), ``min_obstacle_clearance_m``,
+    ``time_to_target_s`` (``None`` if never all arrived), and, for the verdict, ``vehicles``,
+    ``n_stuck``, ``n_arrived`` and ``sim_time_s``.
+    """
+    rows: list[dict[str, object]] = []
+    for name in trap_names() if names is None else names:
+        base = load_scenario(name)
+        for kind in CONTROLLERS:
+            scenario = replace(base, controller=replace(base.controller, kind=kind))
+            s = run_lab(scenario, ideal_nav=ideal_nav).summary
+            stuck = list(s["stuck"])  # type: ignore[call-overload]
+            arrived = list(s["arrived"])  # type: ignore[call-overload]
+            rows.append({
+                "trap": name,
+                "controller": kind.value,
+                "success": bool(s["success"]),
+                "collisions": int(s["collisions"]),  # type: ignore[call-overload]
+                "stuck": any(stuck),
+                "arrived": all(arrived),
+                "min_obstacle_clearance_m": s["min_obstacle_clearance_m"],
+                "time_to_target_s": s["time_to_target_s"],
+                "vehicles": len(arrived),
+                "n_stuck": sum(stuck),
+                "n_arrived": sum(arrived),
+                "sim_time_s": s["sim_time_s"],
+            })
+    return rows
+
+
+def _why(row: dict[str, object]) -> str:
+    """What went wrong in a failed run, from its metrics only."""
+    parts = []
+    if row["collisions"]:
+        parts.append(f"{row['collisions']} collision(s)")
+    if row["n_stuck"]:
+        parts.append(f"{row['n_stuck']}/{row['vehicles']} stuck")
+    if not row["arrived"]:
+        parts.append(f"{row['n_arrived']}/{row['vehicles']} arrived in {row['sim_time_s']:.0f} s")
+    if not parts:  # every vehicle arrived without a collision, yet no success: not expected
+        parts.append("not successful")
+    return ", ".join(parts)
+
+
+def verdict(apf: dict[str, object], iapf: dict[str, object]) -> str:
+    """One-line comparison of a trap's classic (``apf``) and improved (``iapf``) rows."""
+    a, i = bool(apf["success"]), bool(iapf["success"])
+    if a and i:
+        return "both pass"
+    if not a and not i:
+        return f"both fail: apf {_why(apf)}; iapf {_why(iapf)}"
+    if i:
+        return ("classic stuck, improved escapes" if apf["stuck"]
+                else f"classic fails ({_why(apf)}), improved passes")
+    return f"classic passes, improved fails: {_why(iapf)}"
+
+
+def _cell(value: object, fmt: str = "{:.1f}") -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return fmt.format(value)
+    return str(value)
+
+
+def traps_markdown(rows: list[dict[str, object]]) -> str:
+    """Markdown table, one line per trap: apf and iapf metrics side by side, then the verdict.
+
+    Rows from :func:`run_traps`; a trap missing either controller's row is an error (``KeyError``).
+    """
+    by_trap: dict[str, dict[str, dict[str, object]]] = {}
+    for row in rows:
+        by_trap.setdefault(str(row["trap"]), {})[str(row["controller"])] = row
+    cols = ("success", "collisions", "stuck", "arrived", "min_obstacle_clearance_m", "time_to_target_s")
+    short = ("ok", "coll", "stuck", "arrived", "clear m", "t s")
+    head = ["trap"] + [f"{c} {h}" for c in ("apf", "iapf") for h in short] + ["verdict"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for trap, pair in by_trap.items():
+        cells = [trap, *(_cell(pair[c][k]) for c in ("apf", "iapf") for k in cols),
+                 verdict(pair["apf"], pair["iapf"])]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,61 @@
+"""Designed traps: every shipped trap loads and is small; the verdict logic; the U-shaped cup as
+observed (both fields stuck in it). ``traps/line`` is covered by ``tests/test_lab_scenarios.py``."""
+
+from __future__ import annotations
+
+import pytest
+
+from common.scenario import SCENARIO_DIR, load_scenario
+from lab.traps import run_traps, trap_names, traps_markdown, verdict
+
+
+def _row(trap: str, controller: str, *, success: bool, stuck: int = 0, arrived: int = 1,
+         collisions: int = 0, n: int = 1) -> dict[str, object]:
+    return {"trap": trap, "controller": controller, "success": success, "collisions": collisions,
+            "stuck": stuck > 0, "arrived": arrived == n, "min_obstacle_clearance_m": 5.0,
+            "time_to_target_s": 100.0 if success else None, "vehicles": n, "n_stuck": stuck,
+            "n_arrived": arrived, "sim_time_s": 400.0}
+
+
+def test_every_shipped_trap_loads_and_is_small() -> None:
+    names = trap_names()
+    assert {"traps/line", "traps/u_shape", "traps/narrow_gap", "traps/neighbour_path"} <= set(names)
+    for name in names:
+        sc = load_scenario(name)
+        assert 1 <= sc.n_vehicles <= 4 and sc.sim.duration <= 400.0
+        assert sc.world.obstacles and sc.world.random_obstacles is None  # designed, not drawn
+        header = (SCENARIO_DIR / f"{name}.toml").read_text().splitlines()[0]
+        assert header.startswith("# Designed trap:")
+
+
+def test_verdicts() -> None:
+    assert verdict(_row("t", "apf", success=False, stuck=1, arrived=0),
+                   _row("t", "iapf", success=True)) == "classic stuck, improved escapes"
+    assert verdict(_row("t", "apf", success=True), _row("t", "iapf", success=True)) == "both pass"
+    both = verdict(_row("t", "apf", success=False, stuck=3, arrived=0, n=3),
+                   _row("t", "iapf", success=False, arrived=1, collisions=2, n=3))
+    assert both == "both fail: apf 3/3 stuck, 0/3 arrived in 400 s; iapf 2 collision(s), 1/3 arrived in 400 s"
+    assert verdict(_row("t", "apf", success=True), _row("t", "iapf", success=False, arrived=0)).startswith(
+        "classic passes, improved fails: 0/1 arrived")
+
+
+def test_markdown_has_one_line_per_trap() -> None:
+    rows = [_row("traps/a", "apf", success=False, stuck=1, arrived=0), _row("traps/a", "iapf", success=True),
+            _row("traps/b", "apf", success=True), _row("traps/b", "iapf", success=True)]
+    lines = traps_markdown(rows).strip().splitlines()
+    assert len(lines) == 4
+    assert lines[2].startswith("| traps/a | no | 0 | yes | no | 5.0 | - | yes |")
+    assert lines[2].endswith("| classic stuck, improved escapes |")
+    assert lines[3].endswith("| both pass |")
+
+
+@pytest.mark.slow
+def test_u_shape_cup_holds_both_fields() -> None:
+    # Observed: the lone vehicle flies into the 35 m cup and the classic field stops it ~12 m short
+    # of the bottom; the improved field keeps it moving (stuck or not depends on the auxiliary
+    # field's side rule) but it does not leave the cup within the 400 s either.
+    apf, iapf = run_traps(["traps/u_shape"])
+    assert apf["stuck"] is True and apf["arrived"] is False
+    assert iapf["arrived"] is False
+    assert apf["collisions"] == 0 and iapf["collisions"] == 0
+    assert "| both fail: apf 1/1 stuck, 0/1 arrived in 400 s; iapf " in traps_markdown([apf, iapf])
