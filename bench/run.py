@@ -4,6 +4,7 @@
 * ``sonar_ms_per_scan_200_obstacles``: one vehicle's fan against 200 obstacles (goal <= 0.5 ms)
 * ``lab_paper_rtf`` / ``lab_paper_rtf_ideal_nav``: real-time factor of the paper scenario in the lab
   runner with the estimators on / with perfect navigation (goals >= 200 / >= 1000)
+* ``sweep_runs_per_minute``: paper-scenario sweep throughput on all cores (goal: 500 runs < 10 min)
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import argparse
 import json
 import os
 import platform
+import tempfile
 import time
 from pathlib import Path
 
@@ -19,8 +21,9 @@ import numpy as np
 
 from bench.bench_sonar import bench_sonar
 from common.auv_model import VehicleParams
-from common.scenario import load_scenario
+from common.scenario import ControllerKind, load_scenario
 from lab.runner import run_lab
+from lab.sweep import make_tasks, run_sweep
 from sim.dynamics import PlantState, rk4_step
 
 
@@ -46,6 +49,17 @@ def bench_lab(ideal_nav: bool) -> float:
     return float(run_lab(scenario, ideal_nav=ideal_nav).summary["real_time_factor"])  # type: ignore[arg-type]
 
 
+def bench_sweep(runs: int = 12, jobs: int = 2) -> float:
+    """Paper-scenario sweep throughput, runs per minute, in the study's configuration (improved field,
+    ideal navigation, 10 Hz physics), ``jobs`` worker processes."""
+    tasks = make_tasks("paper", [ControllerKind.IAPF.value], list(range(1000, 1000 + runs)),
+                       ["sim.physics_rate=10"], True)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        run_sweep(tasks, jobs, Path(tmp) / "runs.csv", progress=False)
+        return runs / (time.perf_counter() - t0) * 60.0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.run", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -63,6 +77,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"lab_paper_rtf: {results['lab_paper_rtf']}", flush=True)
     results["lab_paper_rtf_ideal_nav"] = round(bench_lab(ideal_nav=True), 1)
     print(f"lab_paper_rtf_ideal_nav: {results['lab_paper_rtf_ideal_nav']}", flush=True)
+    results["sweep_runs_per_minute"] = round(bench_sweep(), 1)
+    results["sweep_500_runs_minutes"] = round(500 / float(results["sweep_runs_per_minute"]), 1)  # type: ignore[arg-type]
+    print(f"sweep_runs_per_minute: {results['sweep_runs_per_minute']} "
+          f"(500 runs in {results['sweep_500_runs_minutes']} min)", flush=True)
     results["machine"] = {"cpu_count": os.cpu_count(),
                           "processor": platform.processor() or platform.machine(),
                           "python": platform.python_version(), "numpy": np.__version__,
@@ -72,5 +90,5 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == "__main__":  # the sweep's worker processes import this module: keep main() guarded
     raise SystemExit(main())

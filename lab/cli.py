@@ -14,7 +14,6 @@ command to resume an interrupted sweep), and writes ``DIR/sweep.json`` and ``DIR
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from collections.abc import Callable
@@ -23,11 +22,24 @@ from pathlib import Path
 
 from rich.console import Console
 from rich.markup import escape
+from rich.progress import Progress
 from rich.table import Table
 
 from common.scenario import ControllerKind, Scenario, ScenarioError, load_scenario
 from lab.overrides import load_with_overrides
-from lab.sweep import aggregate, make_tasks, parse_controllers, parse_seeds, plot_sweep, run_sweep, write_json
+from lab.report import write_figures
+from lab.runner import run_lab, save_run
+from lab.study import StudyConfig, run_study
+from lab.sweep import (
+    aggregate,
+    make_tasks,
+    normalise_overrides,
+    parse_controllers,
+    parse_seeds,
+    plot_sweep,
+    run_sweep,
+    write_json,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -67,6 +79,22 @@ def build_parser() -> argparse.ArgumentParser:
                     help="override a scenario field, VALUE in TOML syntax, repeatable "
                          "(e.g. sensors.sonar.max_range=40, world.current=[0.3,0,0])")
     sw.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+
+    st = sub.add_parser("study", help="the evaluation study: sweep, traps, energy check, sensitivity, report")
+    st.add_argument("--scenario", default="paper", metavar="NAME|PATH",
+                    help="scenario to sweep (default: %(default)s)")
+    st.add_argument("--seeds", default="0..499", metavar="A..B[,C,...]",
+                    help="seeds of the apf/iapf sweep (default: %(default)s)")
+    st.add_argument("--sensitivity-seeds", default="0..19", metavar="A..B[,C,...]",
+                    help="seeds per sensitivity point (default: %(default)s)")
+    st.add_argument("--jobs", type=int, default=cpus, metavar="N",
+                    help=f"worker processes (default: {cpus}, the CPU count)")
+    st.add_argument("--run-dir", type=Path, default=Path("runs/study"), metavar="DIR",
+                    help="output directory; finished runs there are not redone (default: %(default)s)")
+    st.add_argument("--ideal-nav", action="store_true",
+                    help="feed the autopilot the true state instead of the estimator's")
+    st.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a scenario field for every run, repeatable (e.g. sim.physics_rate=10)")
     return p
 
 
@@ -79,9 +107,6 @@ def configure(scenario: Scenario, controller: str | None, seed: int | None) -> S
 
 
 def _print_table(summary: dict[str, object], run_dir: Path) -> None:
-    from rich.console import Console
-    from rich.table import Table
-
     table = Table(title=f"shoal-lab: {run_dir}")
     table.add_column("metric")
     table.add_column("value", justify="right")
@@ -96,13 +121,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     except ScenarioError as exc:
         print(f"shoal-lab: error: {exc}", file=sys.stderr)
         return 2
-    from lab.report import write_figures
-    from lab.runner import run_lab, save_run
-
     run_dir = args.run_dir or Path("runs") / (
         f"lab-{scenario.name}-{scenario.controller.kind.value}-{scenario.sim.seed}")
-    from rich.progress import Progress
-
     with Progress(transient=True) as bar:
         task = bar.add_task(f"{scenario.name} ({scenario.controller.kind.value})",
                             total=scenario.sim.duration)
@@ -195,12 +215,36 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_study(args: argparse.Namespace) -> int:
+    try:
+        seeds = parse_seeds(args.seeds)
+        sens_seeds = parse_seeds(args.sensitivity_seeds)
+        load_with_overrides(args.scenario, args.overrides)
+        overrides = normalise_overrides(args.overrides)
+    except ValueError as exc:
+        print(f"shoal-lab: error: {exc}", file=sys.stderr)
+        return 2
+    if args.jobs < 1:
+        print(f"shoal-lab: error: --jobs: must be >= 1, got {args.jobs}", file=sys.stderr)
+        return 2
+    cfg = StudyConfig(args.scenario, seeds, sens_seeds, args.jobs, args.run_dir, args.ideal_nav, overrides)
+    try:
+        report = run_study(cfg)
+    except KeyboardInterrupt:
+        print(f"shoal-lab: interrupted; rerun the same command to resume in {args.run_dir}", file=sys.stderr)
+        return 130
+    Console().print(f"report: {report}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "run":
         return cmd_run(args)
     if args.command == "sweep":
         return cmd_sweep(args)
+    if args.command == "study":
+        return cmd_study(args)
     return 2
 
 

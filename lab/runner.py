@@ -18,12 +18,13 @@ import numpy as np
 
 from common.auv_model import BoolArray, FloatArray, VehicleParams
 from common.scenario import Scenario
-from lab.metrics import summarize
+from lab.metrics import STUCK_SPEED, STUCK_TIME_S, summarize
 from sim.engine import SimEngine
 from vehicle.autopilot import AutopilotOutput, FleetView, FormationAutopilot
 from vehicle.navigation import VehicleNav
 
 _COMMS_STREAM = 31
+STALL_END_S = 3.0 * STUCK_TIME_S  # s every unarrived vehicle must sit still before a run is ended
 
 
 @dataclass
@@ -86,6 +87,8 @@ def run_lab(
     msg_known = np.zeros(n, dtype=bool)
     result = engine.initial()
     settled_since: float | None = None
+    still_ticks = np.zeros(n, dtype=int)
+    stall_ticks = round(STALL_END_S * scenario.sim.control_rate)
     eta = np.zeros((n, 5))
     nu = np.zeros((n, 5))
     vel = np.zeros((n, 3))
@@ -99,7 +102,8 @@ def run_lab(
             nav = navs[i].update(result.bundles[i], (tr.eta[i], tr.nu[i]) if ideal_nav else None)
             eta[i], nu[i], vel[i] = nav.eta, nav.nu, nav.velocity_ned
             points.append(nav.reference_points)
-        # Each receiver hears each sender with probability 1 - loss; a vehicle always knows itself.
+        # Each sender's message of the last tick is lost, for every receiver, with probability loss
+        # (the autopilot overwrites a vehicle's own row with its own estimate).
         heard = comms_rng.random(n) >= loss if loss > 0 else np.ones(n, dtype=bool)
         fleet = FleetView(msg_pos, msg_vel, msg_off, msg_wp, msg_known & heard)
         out: AutopilotOutput = autopilot.step(eta, nu, vel, fleet, points)
@@ -114,6 +118,12 @@ def run_lab(
                 break
         else:
             settled_since = None
+        # A run whose every vehicle has arrived or sat still for STALL_END_S is over: a local
+        # minimum does not let go by itself, and sweeps should not pay the rest of the duration.
+        still = (np.linalg.norm(tr.nu[:, :3], axis=1) < STUCK_SPEED) & ~out.arrived
+        still_ticks = np.where(still, still_ticks + 1, 0)
+        if (~out.arrived).any() and np.all(out.arrived | (still_ticks >= stall_ticks)):
+            break
         if progress is not None and k % 200 == 0:
             progress(tr.t, scenario.sim.duration)
         if k + 1 < steps:

@@ -24,7 +24,7 @@ def _scan(sonar: Sonar, *, spheres: np.ndarray = NO_SPHERES, cylinders: np.ndarr
                        cylinders, FLOOR, sonar.max_range)[0]
 
 
-def _reference(  # noqa: PLR0917 -- mirrors true_ranges
+def _reference(
     position: np.ndarray, theta: np.ndarray, psi: np.ndarray, directions: np.ndarray,
     spheres: np.ndarray, cylinders: np.ndarray, floor: float, max_range: float,
 ) -> np.ndarray:

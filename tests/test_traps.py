@@ -58,4 +58,4 @@ def test_u_shape_cup_holds_both_fields() -> None:
     assert apf["stuck"] is True and apf["arrived"] is False
     assert iapf["arrived"] is False
     assert apf["collisions"] == 0 and iapf["collisions"] == 0
-    assert "| both fail: apf 1/1 stuck, 0/1 arrived in 400 s; iapf " in traps_markdown([apf, iapf])
+    assert "| both fail: apf 1/1 stuck, 0/1 arrived in " in traps_markdown([apf, iapf])
