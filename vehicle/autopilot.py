@@ -47,7 +47,9 @@ _VEHICLE_REPULSION_GAIN = 2.0  # (m/s)^2
 # The REMUS hull moves along its axis: flying the formation's lateral corrections with the tunnel
 # thrusters saturates them and, through the Munk moment of the sideslip, the yaw moment too. So the
 # sway channel only damps the sideslip, and the heading law turns the bow into the commanded velocity.
-_SWAY_DECAY = 0.5  # 1/s
+_SWAY_DECAY = 0.5  # 1/s, also the heave decay at speed
+_PITCH_STEER_SPEED = 0.8  # m/s, surge speed above which depth is held by pitch alone
+_MAX_PITCH = np.radians(20.0)  # rad, largest commanded pitch
 _FORMATION_SPEED_FRACTION = 0.6  # cap of the formation term's velocity, as a fraction of cruise speed
 
 
@@ -214,12 +216,19 @@ class FormationAutopilot:
             self._psi_hold = eta[:, 4].copy()
         moving = np.linalg.norm(v_des[:, :2], axis=1) > 0.3
         self._psi_hold = np.where(moving, np.arctan2(v_des[:, 1], v_des[:, 0]), self._psi_hold)
-        theta_dd, psi_dd = attitude_acceleration(eta, nu, self._psi_hold, np.zeros(rows.shape[0]))
+        # Depth by pitch at speed, by heave thrust when slow: the flight-path angle that gives the
+        # commanded depth rate, blended in with the surge speed.
+        surge = np.maximum(nu[:, 0], 0.0)
+        blend = np.clip(surge / _PITCH_STEER_SPEED, 0.0, 1.0)
+        gamma = -np.arcsin(np.clip(v_des[:, 2] / np.maximum(surge, _PITCH_STEER_SPEED), -1.0, 1.0))
+        theta_des = blend * np.clip(gamma, -_MAX_PITCH, _MAX_PITCH)
+        theta_dd, psi_dd = attitude_acceleration(eta, nu, self._psi_hold, theta_des)
 
         # 5. feedback linearisation and saturation
         y_ddot = np.column_stack([u, theta_dd, psi_dd])
-        tau = np.clip(linearising_thrust(self.params, eta, nu, y_ddot, sway_decay=_SWAY_DECAY),
-                      -self.tau_max, self.tau_max)
+        tau = linearising_thrust(self.params, eta, nu, y_ddot, sway_decay=_SWAY_DECAY,
+                                 heave_decay=(_SWAY_DECAY, blend))
+        tau = np.clip(tau, -self.tau_max, self.tau_max)
         speed3 = np.linalg.norm(velocity_ned, axis=1)
         arrived = (self.wp == last) & (np.linalg.norm(pos - target, axis=1) < self.acceptance) & (
             speed3 < 0.5)

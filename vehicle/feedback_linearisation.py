@@ -65,17 +65,24 @@ def desired_body_acceleration(eta: FloatArray, nu: FloatArray, y_ddot: FloatArra
 
 
 def linearising_thrust(p: VehicleParams, eta: FloatArray, nu: FloatArray, y_ddot: FloatArray,
-                       sway_decay: float | None = None) -> FloatArray:
+                       sway_decay: float | None = None,
+                       heave_decay: tuple[float, FloatArray] | None = None) -> FloatArray:
     """Eq. (15): body forces and moments ``tau`` (N, 5) that give ``y'' = y_ddot``, before saturation.
 
     With ``sway_decay`` (1/s) the sway channel is not linearised towards ``y_ddot`` but asked to let
     the sideslip decay, ``v' = -sway_decay v``: the vehicle then moves along its bow and steers by
     yaw, as a torpedo-shaped AUV must (its sway thrusters and sway damping cannot carry the
-    formation's lateral corrections). The other four channels stay exactly linearised.
+    formation's lateral corrections). ``heave_decay = (rate, weight)`` does the same for heave in the
+    proportion ``weight`` (N,) in [0, 1]: at speed an AUV changes depth by pitching, since the Munk
+    moment of a heave velocity (``(Z_wdot - X_udot) u w``) soon exceeds what its actuators can hold.
+    The remaining channels stay exactly linearised.
     """
     nu_dot = desired_body_acceleration(eta, nu, y_ddot)
     if sway_decay is not None:
         nu_dot[:, 1] = -sway_decay * nu[:, 1]
+    if heave_decay is not None:
+        rate, weight = heave_decay
+        nu_dot[:, 2] = (1.0 - weight) * nu_dot[:, 2] - weight * rate * nu[:, 2]
     return nu_dot @ p.M.T + hydrodynamic_forces(p, eta, nu)
 
 
