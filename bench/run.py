@@ -4,7 +4,8 @@
 * ``sonar_ms_per_scan_200_obstacles``: one vehicle's fan against 200 obstacles (goal <= 0.5 ms)
 * ``lab_paper_rtf`` / ``lab_paper_rtf_ideal_nav``: real-time factor of the paper scenario in the lab
   runner with the estimators on / with perfect navigation (goals >= 200 / >= 1000)
-* ``sweep_runs_per_minute``: paper-scenario sweep throughput on all cores (goal: 500 runs < 10 min)
+* ``sweep_runs_per_minute``: paper-scenario sweep throughput with ``os.cpu_count()`` worker processes
+  (goal: 500 runs < 10 min)
 """
 
 from __future__ import annotations
@@ -49,9 +50,10 @@ def bench_lab(ideal_nav: bool) -> float:
     return float(run_lab(scenario, ideal_nav=ideal_nav).summary["real_time_factor"])  # type: ignore[arg-type]
 
 
-def bench_sweep(runs: int = 12, jobs: int = 2) -> float:
+def bench_sweep(runs: int = 12, jobs: int | None = None) -> float:
     """Paper-scenario sweep throughput, runs per minute, in the study's configuration (improved field,
-    ideal navigation, 10 Hz physics), ``jobs`` worker processes."""
+    ideal navigation, 10 Hz physics), ``jobs`` worker processes (default: ``os.cpu_count()``)."""
+    jobs = jobs or os.cpu_count() or 1
     tasks = make_tasks("paper", [ControllerKind.IAPF.value], list(range(1000, 1000 + runs)),
                        ["sim.physics_rate=10"], True)
     with tempfile.TemporaryDirectory() as tmp:

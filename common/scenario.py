@@ -1,8 +1,9 @@
 """Scenario model: the TOML file that describes a world, a formation, a mission and a controller.
 
 The simulator reads the world and sensor sections; a vehicle reads its start, the mission, the
-formation, the controller and its own sensors' datasheet values (noise levels, sonar geometry), never
-the obstacles. The format is documented in ``docs/scenario.md``.
+formation, the controller, its own sensors' datasheet values (noise levels, sonar geometry) and the
+world's geodetic origin (to read GPS fixes), never the obstacles. The format is documented in
+``docs/scenario.md``.
 
 Every problem in a file raises :class:`ScenarioError` naming the file, the field and the reason.
 """
@@ -20,6 +21,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+
+#: A vehicle's NavState carries the index of the waypoint it heads for in 8 bits (0..255).
+MAX_WAYPOINTS = 256
 
 
 class ScenarioError(ValueError):
@@ -199,8 +203,7 @@ class Sensors:
 
 @dataclass(frozen=True)
 class Comms:
-    loss_probability: float = 0.0  # per neighbour message
-    rate: float = 10.0  # Hz, neighbour state broadcasts
+    loss_probability: float = 0.0  # per broadcast: a lost message is lost for every receiver
 
 
 @dataclass(frozen=True)
@@ -488,6 +491,9 @@ def parse_scenario(data: dict[str, Any], file: str = "<memory>", name: str = "sc
     wps = m.get("waypoints")
     if not isinstance(wps, list) or not wps:
         raise m.error("waypoints", "must be a non-empty list of [north, east, down] points")
+    if len(wps) > MAX_WAYPOINTS:
+        raise m.error("waypoints", f"at most {MAX_WAYPOINTS} waypoints (the NavState carries the index "
+                                   f"in 8 bits), got {len(wps)}")
     waypoints = tuple(m.vector(f"waypoints[{i}]", 3, value=wp) for i, wp in enumerate(wps))
     for i, wp in enumerate(waypoints):
         if not 0.0 <= wp[2] < world.seafloor_depth:
@@ -497,11 +503,16 @@ def parse_scenario(data: dict[str, Any], file: str = "<memory>", name: str = "sc
     m.finish()
 
     c = top.sub("comms")
-    comms = Comms(
-        loss_probability=c.number("loss_probability", 0.0, lo=0.0, hi=1.0),
-        rate=c.number("rate", 10.0, positive=True),
-    )
+    comms = Comms(loss_probability=c.number("loss_probability", 0.0, lo=0.0, hi=1.0))
     c.finish()
+
+    controller = _controller(top.sub("controller"))
+    sim = _sim(top.sub("sim"))
+    sensors = _sensors(top.sub("sensors"))
+    if sensors.sonar.rate > sim.control_rate:
+        raise ScenarioError(file, "sensors.sonar.rate",
+                            f"must be <= sim.control_rate ({sim.control_rate} Hz): the sonar scans on "
+                            f"control ticks, got {sensors.sonar.rate}")
 
     scenario = Scenario(
         name=str(top.get("name", name)),
@@ -509,9 +520,9 @@ def parse_scenario(data: dict[str, Any], file: str = "<memory>", name: str = "sc
         formation=formation,
         vehicles=tuple(vehicles),
         mission=mission,
-        controller=_controller(top.sub("controller")),
-        sim=_sim(top.sub("sim")),
-        sensors=_sensors(top.sub("sensors")),
+        controller=controller,
+        sim=sim,
+        sensors=sensors,
         comms=comms,
         source=file,
     )

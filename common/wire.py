@@ -87,13 +87,24 @@ def key_vehicle_alive(vehicle: int | str, prefix: str = DEFAULT_PREFIX) -> str:
     return f"{prefix}/vehicle/{vehicle}/alive"
 
 
+#: The last segment of every per-vehicle key, ``P/vehicle/I/<leaf>``.
+_VEHICLE_LEAVES = frozenset({"sensors", "actuators", "nav", "alive"})
+
+
 def vehicle_from_key(key: str) -> int:
-    """The vehicle id in ``P/vehicle/I/...``; raises :class:`WireError` if there is none."""
+    """The vehicle id in ``P/vehicle/I/<leaf>``; raises :class:`WireError` if there is none.
+
+    The id is taken after the last ``vehicle`` segment followed by an integer and a known leaf, so a
+    prefix that itself contains ``vehicle`` (e.g. ``fleet/vehicle``) is not mistaken for it.
+    """
     parts = key.split("/")
-    try:
-        return int(parts[parts.index("vehicle") + 1])
-    except (ValueError, IndexError):
-        raise WireError(f"no vehicle id in key {key!r}") from None
+    for i in range(len(parts) - 3, -1, -1):
+        if parts[i] == "vehicle" and parts[i + 2] in _VEHICLE_LEAVES:
+            try:
+                return int(parts[i + 1])
+            except ValueError:
+                continue
+    raise WireError(f"no vehicle id in key {key!r}")
 
 
 # -------------------------------------------------------------------------------------- messages

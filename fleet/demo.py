@@ -69,8 +69,8 @@ def main(argv: list[str] | None = None) -> int:
                         duration=args.duration)
     console.print(f"running {args.scenario} (lockstep) into {args.run_dir} ...")
     try:
-        result = run_fleet(opts, stop=stop, progress=lambda t, d: console.print(
-            f"\rsim t = {t:7.1f} / {d:.0f} s", end="", highlight=False) if console.is_terminal else None)
+        result = run_fleet(opts, stop=stop, progress=(lambda t, d: console.print(
+            f"\rsim t = {t:7.1f} / {d:.0f} s", end="", highlight=False)) if console.is_terminal else None)
     except ScenarioError as exc:
         print(f"fleet.demo: error: {exc}", file=sys.stderr)
         return 2

@@ -23,17 +23,15 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import IO, Any
 
-import numpy as np
 from rich.table import Table
 
 from common import wire
 from common.scenario import ClockMode, ControllerKind, Scenario, load_scenario
 from common.zenoh_config import ZenohSettings
-from lab.metrics import summarize, time_series
-from lab.plots import plot_formation, plot_paths, plot_states
-from sim.truthlog import read_contacts, read_truth
-from sim.world import Obstacles
-from vehicle.node import nav_error_rms, read_nav
+from lab.metrics import nav_error_rms, summarize
+from lab.report import write_figures
+from sim.truthlog import read_contacts, read_truth, read_world
+from vehicle.node import read_nav
 
 log = logging.getLogger("shoal.fleet")
 
@@ -262,10 +260,7 @@ def evaluate(scenario: Scenario, run_dir: Path, wall_time_s: float, *, plots: bo
     t = truth["t"].astype(float)
     eta = truth["eta"].astype(float)
     nu = truth["nu"].astype(float)
-    world = json.loads((run_dir / "world.json").read_text())
-    obstacles = Obstacles(np.asarray(world["spheres"], dtype=float).reshape(-1, 4),
-                          np.asarray(world["cylinders"], dtype=float).reshape(-1, 3))
-    hull = float(world["hull_radius"])
+    obstacles, hull = read_world(run_dir)
     contacts = len(read_contacts(run_dir))
     navs = {i: read_nav(p) for i in range(1, scenario.n_vehicles + 1)
             if (p := run_dir / f"nav_{i}.bin").exists()}
@@ -276,9 +271,7 @@ def evaluate(scenario: Scenario, run_dir: Path, wall_time_s: float, *, plots: bo
     summary = summarize(scenario, obstacles, hull, t, eta, nu, contacts, wall, nav_err)
     summary["sim"] = {k: stats.get(k) for k in ("ended_by", "dead_vehicles", "dropped_payloads", "steps")}
     if plots and t.size > 1:
-        plot_paths(run_dir / "paths.png", scenario, obstacles, t, eta)
-        plot_states(run_dir, t, eta, nu)
-        plot_formation(run_dir / "formation.png", time_series(scenario, obstacles, hull, t, eta))
+        write_figures(run_dir, scenario, obstacles, hull, t, eta, nu)
     return summary
 
 

@@ -9,6 +9,13 @@ writes ``DIR/summary.json``, ``DIR/record.npz``, ``DIR/world.json`` and the figu
 
 runs every controller for every seed in parallel, appending to ``DIR/runs.csv`` (rerun the same
 command to resume an interrupted sweep), and writes ``DIR/sweep.json`` and ``DIR/sweep_*.png``.
+
+    shoal-lab study [--scenario paper] [--seeds 0..499] [--sensitivity-seeds 0..19] [--jobs N]
+                    [--run-dir DIR] [--ideal-nav] [--set KEY=VALUE ...]
+
+runs the evaluation study -- the apf/iapf sweep, the designed traps, the energy check of section 4,
+the sensitivity to sonar range, cross current and comms loss -- into ``DIR`` (default ``runs/study``;
+finished runs there are not redone) and writes ``DIR/report.md`` with its plots.
 """
 
 from __future__ import annotations

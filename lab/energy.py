@@ -18,7 +18,7 @@ Shoal's reading
 Shoal's law (:mod:`vehicle.autopilot`) without its caps, with constant offsets ``h_i`` and the
 double integrator of eq. 32 is::
 
-    v_dot_i = -G grad U_i - omega v_i + u_in,i,        G = omega^2 V_c lambda^2 / kappa,
+    v_dot_i = -G grad U_i - omega v_i + u_in,i,        G = omega V_c lambda^2 / kappa,
     u_in,i  = -k_p (L e)_i - k_v (L v)_i,              e_i = x_i - h_i,
 
 with ``U_i = U_att + U_req`` of :mod:`vehicle.potential_field`, ``V_c`` the cruise speed and ``L`` the
@@ -77,8 +77,8 @@ from numpy.typing import NDArray
 from common.auv_model import BoolArray, FloatArray, IntArray, body_to_ned
 from common.scenario import Scenario
 from sim.world import Obstacles
-from vehicle.autopilot import leg_courses
-from vehicle.consensus import adjacency, formation_offsets
+from vehicle.autopilot import field_gain, route_slots
+from vehicle.consensus import adjacency
 from vehicle.potential_field import attractive_potential, repulsive_potential
 
 
@@ -104,13 +104,7 @@ class EnergySeries:
     W1: FloatArray  # port subsystem's share of W
     W2: FloatArray  # starboard subsystem's share of W
     groups: IntArray  # (N,) 0 = port (W1), 1 = starboard (W2)
-    field_gain: float  # G = omega^2 V_c lambda^2 / kappa, the weight of 2 eta in W
-
-
-def field_gain(scenario: Scenario) -> float:
-    """``G`` of Shoal's law: the acceleration it applies per unit field force (dimensionless)."""
-    c = scenario.controller
-    return c.omega**2 * c.cruise_speed * c.lam**2 / c.kappa
+    field_gain: float  # G = omega V_c lambda^2 / kappa, the weight of 2 eta in W
 
 
 def consensus_laplacian(scenario: Scenario) -> FloatArray:
@@ -129,7 +123,7 @@ def waypoint_index(scenario: Scenario, position: FloatArray) -> IntArray:
     within the acceptance radius of its slot there (:meth:`FormationAutopilot.step`). ``position``
     (T, N, 3) NED m. Loops over waypoints, not ticks.
     """
-    slots, wps = _route(scenario)
+    slots, wps = route_slots(scenario)
     idx = np.zeros(position.shape[0], dtype=int)
     start = 0
     for k in range(wps.shape[0] - 1):
@@ -140,16 +134,6 @@ def waypoint_index(scenario: Scenario, position: FloatArray) -> IntArray:
         start += int(hit[0])
         idx[start:] = k + 1
     return idx
-
-
-def _route(scenario: Scenario) -> tuple[FloatArray, FloatArray]:
-    """Nominal slots (W, N, 3) per leg and the waypoints (W, 3), as the autopilot builds them."""
-    starts = np.array([v.start for v in scenario.vehicles], dtype=float)
-    wps = np.array(scenario.mission.waypoints, dtype=float)
-    f = scenario.formation
-    slots = np.stack([formation_offsets(scenario.n_vehicles, f.shape, f.spacing, c)
-                      for c in leg_courses(starts, wps)])
-    return slots, wps
 
 
 def surface_points(obstacles: Obstacles, position: FloatArray) -> tuple[FloatArray, BoolArray]:
@@ -181,7 +165,7 @@ def subsystem_groups(scenario: Scenario, position: FloatArray, in_view: NDArray[
     (all ticks if there are none) of the cross-track offset from the formation centre decides.
     """
     centre = position.mean(axis=1)  # (T, 3)
-    _, wps = _route(scenario)
+    _, wps = route_slots(scenario)
     to_wp = wps[waypoint_index(scenario, position)] - centre
     course = np.arctan2(to_wp[:, 1], to_wp[:, 0])
     normal = np.stack([-np.sin(course), np.cos(course)], axis=-1)  # starboard, (T, 2)
@@ -217,7 +201,7 @@ def energy_series(scenario: Scenario, obstacles: Obstacles, record: TrajectoryRe
     e = e - e.mean(axis=1, keepdims=True)
     x_i = c.k_p * np.sum(e * np.einsum("ij,tjk->tik", consensus_laplacian(scenario), e), axis=-1)
 
-    slots, wps = _route(scenario)
+    slots, wps = route_slots(scenario)
     wp = waypoint_index(scenario, pos)
     target = (wps[wp][:, None, :] + slots[wp]).reshape(-1, 3)
     u_i = attractive_potential(flat, target, c.kappa, c.lam)
@@ -227,7 +211,7 @@ def energy_series(scenario: Scenario, obstacles: Obstacles, record: TrajectoryRe
                                         c.repulsion_k, c.influence_radius)
     eta_i = u_i.reshape(n_t, n)
 
-    g = field_gain(scenario)
+    g = field_gain(scenario.controller)
     w_i = v_i + x_i + 2.0 * g * eta_i
     groups = subsystem_groups(scenario, pos, record.obstacle_in_view)
     port = groups == 0

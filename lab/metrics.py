@@ -13,8 +13,7 @@ import numpy as np
 from common.auv_model import FloatArray
 from common.scenario import Scenario
 from sim.world import Obstacles, obstacle_clearance
-from vehicle.autopilot import leg_courses
-from vehicle.consensus import formation_offsets
+from vehicle.autopilot import route_slots
 
 #: A vehicle slower than this, away from its target, for ``STUCK_TIME_S``, is stuck in a local minimum.
 STUCK_SPEED = 0.1  # m/s
@@ -33,11 +32,8 @@ class TimeSeries:
 
 def final_slots(scenario: Scenario) -> FloatArray:
     """Each vehicle's target at the last waypoint (N, 3): the formation centre plus its slot."""
-    starts = np.array([v.start for v in scenario.vehicles])
-    wps = np.array(scenario.mission.waypoints, dtype=float)
-    course = leg_courses(starts, wps)[-1]
-    f = scenario.formation
-    return wps[-1] + formation_offsets(scenario.n_vehicles, f.shape, f.spacing, course)
+    slots, waypoints = route_slots(scenario)
+    return waypoints[-1] + slots[-1]
 
 
 def formation_errors(scenario: Scenario, positions: FloatArray) -> FloatArray:
@@ -116,3 +112,28 @@ def summarize(scenario: Scenario, obstacles: Obstacles, hull_radius: float, t: F
 
 def _finite(x: float) -> float | None:
     return float(x) if np.isfinite(x) else None
+
+
+def nav_error_rms(truth_t: FloatArray, truth_pos: FloatArray, navs: dict[int, FloatArray],
+                  control_rate: float) -> float | None:
+    """RMS 3-D distance (m) between every vehicle's estimate and truth at the same ticks.
+
+    Parameters
+    ----------
+    truth_t : (T,) truth times, s
+    truth_pos : (T, N, 3) truth positions, NED m
+    navs : vehicle id -> (K, 4) rows of :func:`read_nav`
+    control_rate : Hz, to turn times into tick indices (exact integers, unlike float times)
+    """
+    steps = np.rint(truth_t * control_rate).astype(np.int64)
+    total, count = 0.0, 0
+    for vid, rows in navs.items():
+        if not 1 <= vid <= truth_pos.shape[1] or not rows.size:
+            continue
+        i = np.searchsorted(steps, np.rint(rows[:, 0] * control_rate).astype(np.int64))
+        ok = (i < steps.shape[0]) & (steps[np.minimum(i, steps.shape[0] - 1)] ==
+                                     np.rint(rows[:, 0] * control_rate))
+        d = rows[ok, 1:4] - truth_pos[i[ok], vid - 1]
+        total += float(np.sum(d * d))
+        count += int(ok.sum())
+    return float(np.sqrt(total / count)) if count else None

@@ -20,10 +20,11 @@ from common.auv_model import BoolArray, FloatArray, VehicleParams
 from common.scenario import Scenario
 from lab.metrics import STUCK_SPEED, STUCK_TIME_S, summarize
 from sim.engine import SimEngine
+from sim.truthlog import write_world
 from vehicle.autopilot import AutopilotOutput, FleetView, FormationAutopilot
+from vehicle.comms import message_lost
 from vehicle.navigation import VehicleNav
 
-_COMMS_STREAM = 31
 STALL_END_S = 3.0 * STUCK_TIME_S  # s every unarrived vehicle must sit still before a run is ended
 
 
@@ -75,7 +76,6 @@ def run_lab(
     rows = np.arange(n)
     autopilot = FormationAutopilot(scenario, rows, params)
     navs = [VehicleNav(scenario, i, ideal=ideal_nav) for i in range(n)]
-    comms_rng = np.random.default_rng(np.random.SeedSequence([engine.seed, _COMMS_STREAM]))
     loss = scenario.comms.loss_probability
     steps = round(scenario.sim.duration * scenario.sim.control_rate) + 1
     rec = RunRecord.allocate(steps, n)
@@ -102,9 +102,9 @@ def run_lab(
             nav = navs[i].update(result.bundles[i], (tr.eta[i], tr.nu[i]) if ideal_nav else None)
             eta[i], nu[i], vel[i] = nav.eta, nav.nu, nav.velocity_ned
             points.append(nav.reference_points)
-        # Each sender's message of the last tick is lost, for every receiver, with probability loss
-        # (the autopilot overwrites a vehicle's own row with its own estimate).
-        heard = comms_rng.random(n) >= loss if loss > 0 else np.ones(n, dtype=bool)
+        # The neighbours' messages of the last tick, each lost as the vehicle processes lose it (the
+        # autopilot overwrites a vehicle's own row with its own estimate).
+        heard = np.array([not message_lost(engine.seed, j + 1, k - 1, loss) for j in range(n)])
         fleet = FleetView(msg_pos, msg_vel, msg_off, msg_wp, msg_known & heard)
         out: AutopilotOutput = autopilot.step(eta, nu, vel, fleet, points)
         rec.t[k], rec.eta[k], rec.nu[k], rec.tau[k] = tr.t, tr.eta, tr.nu, out.tau
@@ -145,7 +145,4 @@ def save_run(result: LabResult, run_dir: Path) -> None:
     r = result.record
     np.savez_compressed(run_dir / "record.npz", t=r.t, eta=r.eta, nu=r.nu, tau=r.tau, est_pos=r.est_pos,
                         offset=r.offset, obstacle_in_view=r.obstacle_in_view)
-    e = result.engine
-    world = {"spheres": e.spheres.tolist(), "cylinders": e.cylinders.tolist(),
-             "seafloor_depth": e.scenario.world.seafloor_depth, "hull_radius": e.params.hull_radius}
-    (run_dir / "world.json").write_text(json.dumps(world, indent=1))
+    write_world(run_dir, result.engine)

@@ -51,15 +51,8 @@ def rk4_step(
     tau: FloatArray,
     current_ned: FloatArray,
     dt: float,
-) -> FloatArray:
-    """Advance ``state`` in place by ``dt`` seconds with thrust ``tau`` (already saturated).
-
-    Returns
-    -------
-    nu_dot : (N, 5)
-        The acceleration at the end of the step (RK4's last stage, evaluated at the predicted end
-        state): what the IMU reads at the new time.
-    """
+) -> None:
+    """Advance ``state`` in place by ``dt`` seconds with thrust ``tau`` (already saturated)."""
     eta, nu = state.eta, state.nu
     k1e, k1n = state_derivative(p, eta, nu, tau, current_ned)
     h = 0.5 * dt
@@ -70,7 +63,6 @@ def rk4_step(
     state.eta = eta + s * (k1e + 2.0 * (k2e + k3e) + k4e)
     state.nu = nu + s * (k1n + 2.0 * (k2n + k3n) + k4n)
     state.eta[:, 4] = (state.eta[:, 4] + np.pi) % (2.0 * np.pi) - np.pi  # yaw in [-pi, pi)
-    return k4n
 
 
 def apply_water_column(state: PlantState, seafloor_depth: float, hull_radius: float) -> BoolArray:

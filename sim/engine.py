@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from common.auv_model import FloatArray, VehicleParams
+from common.auv_model import FloatArray, VehicleParams, accelerations
 from common.scenario import Scenario
 from common.wire import Sample, SensorBundle, Truth, empty_samples
 from sim.dynamics import PlantState, apply_water_column, rk4_step, saturate
@@ -98,12 +98,16 @@ class SimEngine:
         world = self.scenario.world
         floor = np.zeros(self.n, dtype=bool)
         for i in range(self.substeps):
-            nu_dot = rk4_step(self.params, self.state, self.tau, self.current, self.dt)
+            rk4_step(self.params, self.state, self.tau, self.current, self.dt)
             floor |= apply_water_column(self.state, world.seafloor_depth, self.params.hull_radius)
             # Integer step counts keep sample times exact on long runs.
             t = (self.step * self.substeps + i + 1) * self.dt
             if self.sensors is not None:
-                self.sensors.sample(t, self.state.eta, self.state.nu, nu_dot)
+                # The IMU reads the acceleration of the state it is sampled in: after the step and
+                # after any contact with the surface or the seafloor.
+                eta, nu = self.state.eta, self.state.nu
+                nu_dot = accelerations(self.params, eta, nu, self.tau, self.current)
+                self.sensors.sample(t, eta, nu, nu_dot)
         self.step += 1
         self.t = self.step * self.substeps * self.dt
         contacts = self.collisions.update(self.t, self.state.eta[:, :3], floor)

@@ -29,7 +29,7 @@ import zenoh
 from common import wire
 from common.scenario import ClockMode
 from sim.engine import SimEngine, TickResult
-from sim.truthlog import TruthLog
+from sim.truthlog import TruthLog, write_world
 
 log = logging.getLogger("shoal.sim")
 
@@ -290,15 +290,3 @@ class SimServer:
         self._subs = []
         self._token.undeclare()
 
-
-def write_world(run_dir: Path, engine: SimEngine) -> None:
-    """Ground-truth obstacles of this run, for evaluation and plots (never read by a vehicle)."""
-    world = {
-        "scenario": engine.scenario.source,
-        "seed": engine.seed,
-        "seafloor_depth": engine.scenario.world.seafloor_depth,
-        "spheres": engine.spheres.tolist(),
-        "cylinders": engine.cylinders.tolist(),
-        "hull_radius": engine.params.hull_radius,
-    }
-    (run_dir / "world.json").write_text(json.dumps(world, indent=1))

@@ -18,7 +18,8 @@ from typing import IO
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.world import Contact
+from sim.engine import SimEngine
+from sim.world import Contact, Obstacles
 
 SCHEMA_VERSION = 1
 
@@ -112,3 +113,24 @@ def read_truth(run_dir: Path) -> dict[str, NDArray[np.generic]]:
 def read_contacts(run_dir: Path) -> list[dict[str, str]]:
     with open(Path(run_dir) / "truth" / "contacts.csv", newline="") as f:
         return list(csv.DictReader(f))
+
+
+def write_world(run_dir: Path, engine: SimEngine) -> None:
+    """``RUN/world.json``: the run's ground-truth obstacles, for evaluation and plots only."""
+    world = {
+        "scenario": engine.scenario.source,
+        "seed": engine.seed,
+        "seafloor_depth": engine.scenario.world.seafloor_depth,
+        "spheres": engine.spheres.tolist(),
+        "cylinders": engine.cylinders.tolist(),
+        "hull_radius": engine.params.hull_radius,
+    }
+    (Path(run_dir) / "world.json").write_text(json.dumps(world, indent=1))
+
+
+def read_world(run_dir: Path) -> tuple[Obstacles, float]:
+    """The obstacles and the hull radius written by :func:`write_world`."""
+    world = json.loads((Path(run_dir) / "world.json").read_text())
+    obstacles = Obstacles(np.asarray(world["spheres"], dtype=float).reshape(-1, 4),
+                          np.asarray(world["cylinders"], dtype=float).reshape(-1, 3))
+    return obstacles, float(world["hull_radius"])

@@ -48,25 +48,30 @@ def generate_obstacles(
     keep_out: FloatArray,
     keep_out_radius: float,
     depth: float = 5.0,
+    existing: Obstacles | None = None,
 ) -> Obstacles:
     """Draw ``spec.count`` non-overlapping obstacles uniformly in ``spec.region`` with ``spec.seed``.
 
-    Obstacles keep ``spec.clearance`` m of free water between each other and ``keep_out_radius`` m
-    from the ``keep_out`` points (N, 2 or 3; vehicle starts and the goal), so a map is never
-    unsolvable by construction. Spheres are centred at ``depth`` m, in the vehicles' plane as the
-    paper places its obstacle reference points. Rejection sampling with a bounded number of draws:
-    a crowded region yields fewer obstacles rather than an endless loop.
+    Obstacles keep ``spec.clearance`` m of free water between each other and from the ``existing``
+    ones (the scenario's explicit obstacles), and ``keep_out_radius`` m from the ``keep_out`` points
+    (N, 2 or 3; vehicle starts and the goal), so a map is never unsolvable by construction. Spheres
+    are centred at ``depth`` m, in the vehicles' plane as the paper places its obstacle reference
+    points. Rejection sampling with a bounded number of draws: a crowded region yields fewer
+    obstacles rather than an endless loop.
     """
     rng = np.random.default_rng(spec.seed)
     keep_out = np.asarray(keep_out, dtype=float)
     (n0, e0), (n1, e1) = spec.region
     rmin, rmax = spec.radius
-    centres = np.zeros((spec.count, 2))
-    radii = np.zeros(spec.count)
-    placed = 0
+    fixed_c = existing.centres_horizontal() if existing is not None else np.zeros((0, 2))
+    fixed_r = existing.radii() if existing is not None else np.zeros(0)
+    centres = np.zeros((fixed_c.shape[0] + spec.count, 2))
+    radii = np.zeros(fixed_c.shape[0] + spec.count)
+    centres[: fixed_c.shape[0]], radii[: fixed_c.shape[0]] = fixed_c, fixed_r
+    placed = first = fixed_c.shape[0]
     keep = keep_out.reshape(-1, keep_out.shape[-1])[:, :2]
     for _ in range(200 * max(spec.count, 1)):
-        if placed == spec.count:
+        if placed == first + spec.count:
             break
         c = rng.uniform((n0, e0), (n1, e1))
         r = rng.uniform(rmin, rmax)
@@ -78,10 +83,10 @@ def generate_obstacles(
             continue
         centres[placed], radii[placed] = c, r
         placed += 1
-    centres, radii = centres[:placed], radii[:placed]
+    centres, radii = centres[first:placed], radii[first:placed]
     if spec.kind is ObstacleKind.CYLINDER:
         return Obstacles(cylinders=np.column_stack([centres, radii]))
-    d = np.full(placed, min(depth, seafloor_depth))
+    d = np.full(centres.shape[0], min(depth, seafloor_depth))
     return Obstacles(spheres=np.column_stack([centres, d, radii]))
 
 
@@ -94,19 +99,8 @@ def build_obstacles(world: World, keep_out: FloatArray, keep_out_radius: float =
                       np.array(cyl, dtype=float).reshape(-1, 3))
     if world.random_obstacles is None:
         return fixed
-    # Random obstacles also keep clear of the explicit ones.
     extra = generate_obstacles(world.random_obstacles, world.seafloor_depth, keep_out,
-                               keep_out_radius)
-    if fixed.count:
-        keep = np.concatenate([fixed.centres_horizontal(), extra.centres_horizontal()])
-        rad = np.concatenate([fixed.radii(), extra.radii()])
-        ok = np.ones(extra.count, dtype=bool)
-        for i in range(extra.count):
-            d = np.hypot(*(keep[: fixed.count] - keep[fixed.count + i]).T)
-            ok[i] = bool(np.all(d >= rad[: fixed.count] + rad[fixed.count + i]
-                                + world.random_obstacles.clearance))
-        ns = extra.spheres.shape[0]
-        extra = Obstacles(extra.spheres[ok[:ns]], extra.cylinders[ok[ns:]])
+                               keep_out_radius, existing=fixed)
     return Obstacles(np.concatenate([fixed.spheres, extra.spheres]),
                      np.concatenate([fixed.cylinders, extra.cylinders]))
 

@@ -11,8 +11,9 @@ import pytest
 
 from common.auv_model import FloatArray
 from common.scenario import Scenario, parse_scenario
-from lab.energy import EnergySeries, energy_check, energy_series, field_gain, plot_energy
+from lab.energy import EnergySeries, energy_check, energy_series, plot_energy
 from sim.world import Obstacles
+from vehicle.autopilot import field_gain
 from vehicle.consensus import adjacency, consensus_input, formation_offsets
 from vehicle.potential_field import attractive_gradient
 
@@ -68,11 +69,11 @@ def test_terms_equal_hand_computation() -> None:
         assert s.V[k] == pytest.approx(v)
         assert s.X[k] == pytest.approx(x)
         assert s.eta[k] == pytest.approx(eta)
-        assert s.W[k] == pytest.approx(v + x + 2 * field_gain(sc) * eta)
+        assert s.W[k] == pytest.approx(v + x + 2 * field_gain(sc.controller) * eta)
     assert u_req[1] > 0  # the second tick is inside the obstacle's field: U_req is exercised
     assert s.groups.tolist() == [0, 1]  # vehicle 1 is to port of the centre, vehicle 2 to starboard
     assert np.allclose(s.W1 + s.W2, s.W)
-    assert field_gain(sc) == pytest.approx(c.omega**2 * c.cruise_speed * c.lam**2 / c.kappa)
+    assert field_gain(sc.controller) == pytest.approx(c.omega * c.cruise_speed * c.lam**2 / c.kappa)
 
 
 def _free_field_run(steps: int = 6000, dt: float = 0.01) -> tuple[Scenario, Record]:
@@ -85,7 +86,7 @@ def _free_field_run(steps: int = 6000, dt: float = 0.01) -> tuple[Scenario, Reco
     target = np.array([400.0, 0.0, 5.0]) + slots
     a = adjacency(n, sc.formation.graph)
     rows, known = np.arange(n), np.ones(n, dtype=bool)
-    g = field_gain(sc)
+    g = field_gain(sc.controller)
     x, v = starts.copy(), np.zeros((n, 3))
     every = 10
     pos, vel = np.zeros((steps // every, n, 3)), np.zeros((steps // every, n, 3))

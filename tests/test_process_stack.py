@@ -40,7 +40,7 @@ class Stack:
                                 "--run-dir", str(run_dir), "--start-timeout", "20"], logs / "sim.log")
         self.vehicles = [
             self._start([sys.executable, "-m", "vehicle.cli", *common, "--id", str(i), "--connect",
-                         endpoint, "--run-dir", str(run_dir), "--start-timeout", "30"],
+                         endpoint, "--run-dir", str(run_dir), "--first-bundle-timeout", "30"],
                         logs / f"vehicle{i}.log")
             for i in range(1, n + 1)
         ]
@@ -244,6 +244,9 @@ def test_vehicle_cli_rejects_bad_id_and_flags(pair_scenario: Callable[..., Path]
                          (["--scenario", scenario, "--id", "one"], "--id"),
                          (["--scenario", scenario, "--id", "1", "--controller", "pid"], "--controller"),
                          (["--scenario", scenario, "--id", "1", "--bogus"], "--bogus"),
+                         (["--scenario", scenario, "--id", "1", "--peer-timeout", "-1"], "--peer-timeout"),
+                         (["--scenario", scenario, "--id", "1", "--first-bundle-timeout", "x"],
+                          "--first-bundle-timeout"),
                          (["--scenario", "no-such-scenario", "--id", "1"], "no such file")]:
         assert vehicle_cli.main(argv) == 2
         err = capsys.readouterr().err

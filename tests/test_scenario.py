@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from common.scenario import (
+    MAX_WAYPOINTS,
     SCENARIO_DIR,
     ClockMode,
     CommGraph,
@@ -245,3 +246,34 @@ def test_dvl_dropout_is_a_probability(tmp_path: Path) -> None:
     with pytest.raises(ScenarioError) as info:
         load_scenario(path)
     assert info.value.field == "sensors.dvl_dropout"
+
+
+def test_too_many_waypoints_are_rejected() -> None:
+    data = tomllib.loads(MINIMAL)
+    data["mission"]["waypoints"] = [[float(i), 0.0, 5.0] for i in range(MAX_WAYPOINTS)]
+    assert len(parse_scenario(data, "mem.toml").mission.waypoints) == MAX_WAYPOINTS
+    data["mission"]["waypoints"].append([0.0, 0.0, 5.0])
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(data, "mem.toml")
+    assert info.value.field == "mission.waypoints"
+    assert "8 bits" in info.value.reason
+
+
+def test_sonar_faster_than_the_control_rate_is_rejected() -> None:
+    data = tomllib.loads(MINIMAL)
+    data["sim"] = {"physics_rate": 50.0, "control_rate": 10.0}
+    data["sensors"] = {"sonar": {"rate": 10.0}}
+    assert parse_scenario(data, "mem.toml").sensors.sonar.rate == 10.0
+    data["sensors"]["sonar"]["rate"] = 12.5
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(data, "mem.toml")
+    assert info.value.field == "sensors.sonar.rate"
+    assert "control_rate" in info.value.reason
+
+
+def test_comms_has_no_rate_field() -> None:
+    data = tomllib.loads(MINIMAL)
+    data["comms"] = {"loss_probability": 0.1, "rate": 10.0}
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(data, "mem.toml")
+    assert info.value.field == "comms.rate"

@@ -29,6 +29,10 @@ from common.wire import (
     decode,
     empty_samples,
     encode,
+    key_actuators,
+    key_nav,
+    key_sensors,
+    key_vehicle_alive,
     vehicle_from_key,
 )
 
@@ -259,6 +263,16 @@ def test_vehicle_from_key() -> None:
     for key in ("shoal/sim/clock", "shoal/vehicle", "shoal/vehicle/x/nav"):
         with pytest.raises(WireError):
             vehicle_from_key(key)
+
+
+def test_vehicle_from_key_with_prefix_containing_vehicle() -> None:
+    for prefix in ("fleet/vehicle", "vehicle", "a/vehicle/7/b"):
+        assert vehicle_from_key(key_sensors(3, prefix)) == 3
+        assert vehicle_from_key(key_actuators(4, prefix)) == 4
+        assert vehicle_from_key(key_nav(5, prefix)) == 5
+        assert vehicle_from_key(key_vehicle_alive(6, prefix)) == 6
+    with pytest.raises(WireError):
+        vehicle_from_key("fleet/vehicle/2/other")
 
 
 def _decode_or_wire_error(buf: bytes) -> bool:

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.auv_model import BoolArray, FloatArray, IntArray, VehicleParams
-from common.scenario import ControllerKind, Scenario
+from common.scenario import Controller, ControllerKind, Scenario
 from vehicle.consensus import adjacency, consensus_input, formation_offsets
 from vehicle.feedback_linearisation import attitude_acceleration, linearising_thrust
 from vehicle.potential_field import (
@@ -74,6 +74,25 @@ class AutopilotOutput:
     force: FloatArray  # (R, 3) field force F_i, m/s^2 (for logs and plots)
 
 
+def field_gain(c: Controller) -> float:
+    """``G = omega V lambda^2 / kappa``: the acceleration the law applies per unit field force.
+
+    ``v_des = V F / (kappa / lambda^2)`` and ``u_tilde = omega (v_des - v)`` give
+    ``u_tilde = G F - omega v``; the free-field attraction ``kappa / lambda^2`` then yields ``V``.
+    """
+    return c.omega * c.cruise_speed * c.lam**2 / c.kappa
+
+
+def route_slots(scenario: Scenario) -> tuple[FloatArray, FloatArray]:
+    """The formation's nominal slots per route leg (W, N, 3) and the waypoints (W, 3), NED m."""
+    starts = np.array([v.start for v in scenario.vehicles], dtype=float)
+    waypoints = np.array(scenario.mission.waypoints, dtype=float)
+    f = scenario.formation
+    slots = np.stack([formation_offsets(scenario.n_vehicles, f.shape, f.spacing, crs)
+                      for crs in leg_courses(starts, waypoints)])
+    return slots, waypoints
+
+
 def leg_courses(starts: FloatArray, waypoints: FloatArray) -> FloatArray:
     """Course (rad) of each route leg (W,): from the start centroid to waypoint 0, then between waypoints."""
     pts = np.vstack([starts.mean(axis=0, keepdims=True), waypoints])
@@ -91,17 +110,14 @@ class FormationAutopilot:
         self.params = params.scaled(c.model_mismatch) if c.model_mismatch != 1.0 else params
         self.tau_max = np.asarray(self.params.tau_max)
         n = scenario.n_vehicles
-        starts = np.array([v.start for v in scenario.vehicles])
-        self.waypoints = np.array(scenario.mission.waypoints, dtype=float)
-        courses = leg_courses(starts, self.waypoints)
         f = scenario.formation
         # slots[w] (N, 3): the nominal formation at leg w
-        self.slots = np.stack([formation_offsets(n, f.shape, f.spacing, crs) for crs in courses])
+        self.slots, self.waypoints = route_slots(scenario)
         self.adjacency = adjacency(n, f.graph)
         self.acceptance = scenario.mission.acceptance_radius
         self.max_offset_shift = 2.0 * f.spacing
         self.wp = np.zeros(self.rows.shape[0], dtype=int)
-        self.gain = c.omega * c.cruise_speed * c.lam**2 / c.kappa
+        self.gain = field_gain(c)
         self._rng = [np.random.default_rng(np.random.SeedSequence([c.seed, int(r), 22]))
                      for r in self.rows]
         self._psi_hold: FloatArray | None = None
@@ -199,7 +215,7 @@ class FormationAutopilot:
         v_form_norm = np.linalg.norm(v_form, axis=1, keepdims=True)
         v_form *= np.minimum(1.0, _FORMATION_SPEED_FRACTION * c.cruise_speed / np.maximum(v_form_norm, 1e-9))
         v_des = np.zeros((rows.shape[0], 3))
-        v_des[:, :2] = c.cruise_speed * force[:, :2] / (c.kappa / c.lam**2) + v_form
+        v_des[:, :2] = self.gain / c.omega * force[:, :2] + v_form
         rho = np.hypot(*(target - pos)[:, :2].T)
         cap = np.minimum(c.max_speed, np.sqrt(2.0 * c.brake_accel * rho) + 0.05)
         norm = np.linalg.norm(v_des[:, :2], axis=1)

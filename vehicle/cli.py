@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import signal
 import sys
 import threading
@@ -31,6 +32,17 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
+def _seconds(text: str) -> float:
+    """A wall-time duration in seconds: a finite number >= 0."""
+    try:
+        val = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of seconds, got {text!r}") from None
+    if not math.isfinite(val) or val < 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
+    return val
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="shoal-vehicle", description=__doc__)
     p.add_argument("--scenario", required=True, metavar="NAME|PATH",
@@ -43,10 +55,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "give the simulator the same one")
     p.add_argument("--run-dir", type=Path, default=None,
                    help="append the estimated position per tick to RUN/nav_<id>.bin (default: none)")
-    p.add_argument("--neighbour-timeout", type=float, default=3.0,
-                   help="s to wait for a live neighbour's previous-tick state (default: %(default)s)")
-    p.add_argument("--start-timeout", type=float, default=120.0,
-                   help="s to wait for the first sensor bundle before giving up (default: %(default)s)")
+    p.add_argument("--neighbour-timeout", type=_seconds, default=10.0, metavar="S",
+                   help="s of wall time to wait for a neighbour's NavState of the previous step before "
+                        "going on without it (default: %(default)s)")
+    p.add_argument("--peer-timeout", type=_seconds, default=10.0, metavar="S",
+                   help="s of wall time to wait at step 0 until every other vehicle is visible before "
+                        "starting without the missing ones (default: %(default)s)")
+    p.add_argument("--first-bundle-timeout", type=_seconds, default=120.0, metavar="S",
+                   help="s of wall time to wait for the first sensor bundle before giving up with exit "
+                        "status 1 (default: %(default)s)")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     add_zenoh_args(p, listen=[DEFAULT_PEER_LISTEN], connect=[DEFAULT_SIM_ENDPOINT])
     return p
@@ -89,8 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     log = logging.getLogger("shoal.vehicle")
     try:
         node = VehicleNode(scenario, args.id, session, settings.prefix, run_dir=args.run_dir,
-                           neighbour_timeout=args.neighbour_timeout)
-        stats = node.run(stop, first_bundle_timeout=args.start_timeout)
+                           neighbour_timeout=args.neighbour_timeout, start_timeout=args.peer_timeout)
+        stats = node.run(stop, first_bundle_timeout=args.first_bundle_timeout)
     finally:
         session.close()
     log.info("ended (%s): %d steps, %d payloads dropped, %d comms losses, %d neighbour timeouts",

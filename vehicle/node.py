@@ -21,9 +21,7 @@ run is still reproducible and the receiver knows not to wait for a message it is
 
 from __future__ import annotations
 
-import hashlib
 import logging
-import math
 import queue
 import struct
 import threading
@@ -39,6 +37,7 @@ from common import wire
 from common.auv_model import FloatArray, VehicleParams
 from common.scenario import Scenario
 from vehicle.autopilot import FleetView, FormationAutopilot
+from vehicle.comms import message_lost
 from vehicle.navigation import VehicleNav
 
 log = logging.getLogger("shoal.vehicle")
@@ -54,20 +53,6 @@ FLAG_OBSTACLE = 1 << 1
 WAYPOINT_SHIFT = 8  # bits 8..15 of NavState.flags: index of the waypoint the vehicle heads for
 
 _NAV_ROW = struct.Struct("<4d")  # t, n, e, d of the estimate
-
-
-def comms_dropped(seed: int, sender: int, receiver: int, step: int, loss: float) -> bool:
-    """Whether ``receiver`` drops ``sender``'s message of ``step`` under loss probability ``loss``.
-
-    A hash rather than an RNG stream: the outcome must not depend on the order in which messages
-    arrive, and a receiver must be able to ask about a message it has not (yet) received.
-    """
-    if loss <= 0.0:
-        return False
-    if loss >= 1.0:
-        return True
-    digest = hashlib.blake2b(struct.pack("<qiiq", seed, sender, receiver, step), digest_size=8).digest()
-    return int.from_bytes(digest, "little") / 2.0**64 < loss
 
 
 @dataclass
@@ -245,7 +230,7 @@ class VehicleNode:
             return
         if sender == self.id:
             return  # our own broadcast, delivered back by the session
-        if comms_dropped(self._seed, sender, self.id, msg.step, self._loss):
+        if message_lost(self._seed, sender, msg.step, self._loss):
             self.stats.comms_dropped += 1
             return
         by_step = self._nav.setdefault(sender, {})
@@ -282,7 +267,7 @@ class VehicleNode:
             v for v in range(1, self.n + 1)
             if v != self.id and bundle.answered >> (v - 1) & 1
             and step - 1 not in self._nav.get(v, {})
-            and not comms_dropped(self._seed, v, self.id, step - 1, self._loss)
+            and not message_lost(self._seed, v, step - 1, self._loss)
         ]
 
     def _ready(self, now: float) -> bool:
@@ -313,12 +298,15 @@ class VehicleNode:
         wp = np.zeros(self.n, dtype=int)
         known = np.zeros(self.n, dtype=bool)
         for sender, by_step in self._nav.items():
-            # Lockstep waited for step - 1 exactly; on the realtime clock a neighbour may have skipped
-            # it, so its latest older message stands in.
-            older = [s for s in by_step if s <= step - 1]
-            if not older:
-                continue
-            msg = by_step[max(older)]
+            # Lockstep waited for step - 1 exactly. A lost message leaves the neighbour unknown, as in
+            # the lab runner; on the realtime clock a neighbour may have skipped step - 1 instead, and
+            # then its latest older message stands in.
+            msg = by_step.get(step - 1)
+            if msg is None:
+                older = [s for s in by_step if s < step - 1]
+                if not older or message_lost(self._seed, sender, step - 1, self._loss):
+                    continue
+                msg = by_step[max(older)]
             j = sender - 1
             pos[j], vel[j], off[j] = msg.position, msg.velocity, msg.offset
             wp[j] = (msg.flags >> WAYPOINT_SHIFT) & 0xFF
@@ -413,27 +401,3 @@ def read_nav(path: Path) -> FloatArray:
     data = Path(path).read_bytes()
     rows = len(data) // _NAV_ROW.size
     return np.frombuffer(data[: rows * _NAV_ROW.size], dtype="<f8").reshape(rows, 4).copy()
-
-
-def nav_error_rms(truth_t: FloatArray, truth_pos: FloatArray, navs: dict[int, FloatArray],
-                  control_rate: float) -> float | None:
-    """RMS 3-D distance (m) between every vehicle's estimate and truth at the same ticks.
-
-    Parameters
-    ----------
-    truth_t : (T,) truth times, s
-    truth_pos : (T, N, 3) truth positions, NED m
-    navs : vehicle id -> (K, 4) rows of :func:`read_nav`
-    control_rate : Hz, to turn times into tick indices (exact integers, unlike float times)
-    """
-    steps = np.rint(truth_t * control_rate).astype(np.int64)
-    index = {int(s): i for i, s in enumerate(steps)}
-    sq: list[float] = []
-    for vid, rows in navs.items():
-        for t, *p in rows:
-            i = index.get(round(t * control_rate))
-            if i is None or not 1 <= vid <= truth_pos.shape[1]:
-                continue
-            d = np.asarray(p) - truth_pos[i, vid - 1]
-            sq.append(float(d @ d))
-    return math.sqrt(sum(sq) / len(sq)) if sq else None

@@ -74,6 +74,3 @@ class ObstacleMemory:
         """Nearest fresh return per bearing sector within ``radius`` m (K, 3), NED m."""
         fresh = self.times >= t - self.memory_s
         return self._nearest_per_sector(self.points[fresh], position, radius)
-
-    def clear(self) -> None:
-        self.times[:] = -np.inf
