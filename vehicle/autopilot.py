@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common.auv_model import BoolArray, FloatArray, IntArray, VehicleParams
+from common.auv_model import BoolArray, FloatArray, IntArray, VehicleParams, accelerations, body_to_ned
 from common.scenario import Controller, ControllerKind, Scenario
 from vehicle.consensus import adjacency, consensus_input, formation_offsets
 from vehicle.feedback_linearisation import attitude_acceleration, linearising_thrust
@@ -50,6 +50,8 @@ _VEHICLE_REPULSION_GAIN = 2.0  # (m/s)^2
 _SWAY_DECAY = 0.5  # 1/s, also the heave decay at speed
 _PITCH_STEER_SPEED = 0.8  # m/s, surge speed above which depth is held by pitch alone
 _MAX_PITCH = np.radians(20.0)  # rad, largest commanded pitch
+_CURRENT_GAIN = 0.5  # s, gain of the current observer (error time constant ~ M / (D _CURRENT_GAIN))
+_CURRENT_MAX = 1.5  # m/s, bound of the current estimate
 _FORMATION_SPEED_FRACTION = 0.6  # cap of the formation term's velocity, as a fraction of cruise speed
 
 
@@ -122,7 +124,35 @@ class FormationAutopilot:
                      for r in self.rows]
         self._psi_hold: FloatArray | None = None
         self._aux_side = np.zeros(self.rows.shape[0], dtype=int)
+        self.dt = 1.0 / scenario.sim.control_rate
+        self._current = np.zeros((self.rows.shape[0], 2))  # estimated horizontal current, NED m/s
+        self._prev: tuple[FloatArray, FloatArray, FloatArray] | None = None
 
+
+    @property
+    def current_estimate(self) -> FloatArray:
+        """The estimated horizontal current (R, 2), NED m/s."""
+        return self._current.copy()
+
+    def _observe_current(self, eta: FloatArray, nu: FloatArray) -> None:
+        """Update the current estimate from how the vehicle actually moved over the last tick.
+
+        The vehicle measures its velocity over ground, never the water's. With the right current
+        the model predicts the last tick's acceleration exactly; a wrong one changes the drag
+        through the water and so the acceleration: the mismatch, rotated to NED, steers the estimate
+        (a disturbance observer). The prediction averages the model at both ends of the tick, with
+        the thrust that was applied.
+        """
+        if self._prev is None:
+            return
+        eta0, nu0, tau0 = self._prev
+        current = np.column_stack([self._current, np.zeros(eta.shape[0])])
+        predicted = 0.5 * (accelerations(self.params, eta0, nu0, tau0, current)
+                           + accelerations(self.params, eta, nu, tau0, current))
+        error = body_to_ned(eta[:, 3], eta[:, 4], ((nu - nu0) / self.dt - predicted)[:, :3])
+        self._current += _CURRENT_GAIN * self.dt * error[:, :2]
+        norm = np.hypot(self._current[:, 0], self._current[:, 1])[:, None]
+        self._current *= np.minimum(1.0, _CURRENT_MAX / np.maximum(norm, 1e-9))
 
     def targets(self) -> FloatArray:
         """Each controlled vehicle's target (R, 3): its slot at its current waypoint."""
@@ -142,6 +172,7 @@ class FormationAutopilot:
         c = self.c
         rows = self.rows
         pos = eta[:, :3]
+        self._observe_current(eta, nu)
         last = self.waypoints.shape[0] - 1
         # A vehicle follows the most advanced waypoint of its known neighbours: the formation's
         # route is shared, so one vehicle reaching a waypoint moves everyone on.
@@ -230,8 +261,10 @@ class FormationAutopilot:
         # 4. attitude: level, nose along the commanded velocity (held when nearly stopped)
         if self._psi_hold is None:
             self._psi_hold = eta[:, 4].copy()
-        moving = np.linalg.norm(v_des[:, :2], axis=1) > 0.3
-        self._psi_hold = np.where(moving, np.arctan2(v_des[:, 1], v_des[:, 0]), self._psi_hold)
+        # The bow follows the commanded velocity through the water: into the current when it must.
+        v_water = v_des[:, :2] - self._current
+        moving = np.hypot(v_water[:, 0], v_water[:, 1]) > 0.3
+        self._psi_hold = np.where(moving, np.arctan2(v_water[:, 1], v_water[:, 0]), self._psi_hold)
         # Depth by pitch at speed, by heave thrust when slow: the flight-path angle that gives the
         # commanded depth rate, blended in with the surge speed.
         surge = np.maximum(nu[:, 0], 0.0)
@@ -242,9 +275,11 @@ class FormationAutopilot:
 
         # 5. feedback linearisation and saturation
         y_ddot = np.column_stack([u, theta_dd, psi_dd])
+        current = np.column_stack([self._current, np.zeros(rows.shape[0])])
         tau = linearising_thrust(self.params, eta, nu, y_ddot, sway_decay=_SWAY_DECAY,
-                                 heave_decay=(_SWAY_DECAY, blend))
+                                 heave_decay=(_SWAY_DECAY, blend), current_ned=current)
         tau = np.clip(tau, -self.tau_max, self.tau_max)
+        self._prev = (eta.copy(), nu.copy(), tau.copy())
         speed3 = np.linalg.norm(velocity_ned, axis=1)
         arrived = (self.wp == last) & (np.linalg.norm(pos - target, axis=1) < self.acceptance) & (
             speed3 < 0.5)

@@ -26,7 +26,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.auv_model import FloatArray, VehicleParams, body_to_ned, hydrodynamic_forces, ned_to_body
+from common.auv_model import (
+    FloatArray,
+    VehicleParams,
+    body_to_ned,
+    current_in_body,
+    hydrodynamic_forces,
+    ned_to_body,
+)
 
 
 def output_rate_bias(eta: FloatArray, nu: FloatArray) -> FloatArray:
@@ -66,7 +73,8 @@ def desired_body_acceleration(eta: FloatArray, nu: FloatArray, y_ddot: FloatArra
 
 def linearising_thrust(p: VehicleParams, eta: FloatArray, nu: FloatArray, y_ddot: FloatArray,
                        sway_decay: float | None = None,
-                       heave_decay: tuple[float, FloatArray] | None = None) -> FloatArray:
+                       heave_decay: tuple[float, FloatArray] | None = None,
+                       current_ned: FloatArray | None = None) -> FloatArray:
     """Eq. (15): body forces and moments ``tau`` (N, 5) that give ``y'' = y_ddot``, before saturation.
 
     With ``sway_decay`` (1/s) the sway channel is not linearised towards ``y_ddot`` but asked to let
@@ -76,14 +84,28 @@ def linearising_thrust(p: VehicleParams, eta: FloatArray, nu: FloatArray, y_ddot
     proportion ``weight`` (N,) in [0, 1]: at speed an AUV changes depth by pitching, since the Munk
     moment of a heave velocity (``(Z_wdot - X_udot) u w``) soon exceeds what its actuators can hold.
     The remaining channels stay exactly linearised.
+
+    ``current_ned`` (N, 3) or (3,), NED m/s, is the controller's estimate of the current: the model
+    terms then use the velocity through the water ``nu_r = nu - nu_c`` (as the plant does), the
+    sideslip that decays is the one through the water, and ``nu' = nu_r' - omega x nu_c``.
     """
     nu_dot = desired_body_acceleration(eta, nu, y_ddot)
+    if current_ned is None:
+        nu_c = np.zeros_like(nu)
+    else:
+        nu_c = current_in_body(eta, current_ned)
+    nu_r = nu - nu_c
+    q, r = nu[:, 3], nu[:, 4]
+    nu_c_dot = np.zeros_like(nu)  # -omega x nu_c, omega = (0, q, r)
+    nu_c_dot[:, 0] = -(q * nu_c[:, 2] - r * nu_c[:, 1])
+    nu_c_dot[:, 1] = -r * nu_c[:, 0]
+    nu_c_dot[:, 2] = q * nu_c[:, 0]
     if sway_decay is not None:
-        nu_dot[:, 1] = -sway_decay * nu[:, 1]
+        nu_dot[:, 1] = -sway_decay * nu_r[:, 1] + nu_c_dot[:, 1]
     if heave_decay is not None:
         rate, weight = heave_decay
-        nu_dot[:, 2] = (1.0 - weight) * nu_dot[:, 2] - weight * rate * nu[:, 2]
-    return nu_dot @ p.M.T + hydrodynamic_forces(p, eta, nu)
+        nu_dot[:, 2] = (1.0 - weight) * nu_dot[:, 2] + weight * (-rate * nu_r[:, 2] + nu_c_dot[:, 2])
+    return (nu_dot - nu_c_dot) @ p.M.T + hydrodynamic_forces(p, eta, nu_r)
 
 
 def attitude_acceleration(
