@@ -90,10 +90,7 @@ def linearising_thrust(p: VehicleParams, eta: FloatArray, nu: FloatArray, y_ddot
     sideslip that decays is the one through the water, and ``nu' = nu_r' - omega x nu_c``.
     """
     nu_dot = desired_body_acceleration(eta, nu, y_ddot)
-    if current_ned is None:
-        nu_c = np.zeros_like(nu)
-    else:
-        nu_c = current_in_body(eta, current_ned)
+    nu_c = np.zeros_like(nu) if current_ned is None else current_in_body(eta, current_ned)
     nu_r = nu - nu_c
     q, r = nu[:, 3], nu[:, 4]
     nu_c_dot = np.zeros_like(nu)  # -omega x nu_c, omega = (0, q, r)
