@@ -246,11 +246,16 @@ class FormationAutopilot:
         v_form_norm = np.linalg.norm(v_form, axis=1, keepdims=True)
         v_form *= np.minimum(1.0, _FORMATION_SPEED_FRACTION * c.cruise_speed / np.maximum(v_form_norm, 1e-9))
         v_des = np.zeros((rows.shape[0], 3))
-        v_des[:, :2] = self.gain / c.omega * force[:, :2] + v_form
+        v_des[:, :2] = self.gain / c.omega * (u_t + u_obs)[:, :2] + v_form
         rho = np.hypot(*(target - pos)[:, :2].T)
         cap = np.minimum(c.max_speed, np.sqrt(2.0 * c.brake_accel * rho) + 0.05)
         norm = np.linalg.norm(v_des[:, :2], axis=1)
         v_des[:, :2] *= np.minimum(1.0, cap / np.maximum(norm, 1e-9))[:, None]
+        # The neighbours' repulsion is added after the braking cap: two vehicles closing on their
+        # slots must still be able to get out of each other's way.
+        v_des[:, :2] += self.gain / c.omega * u_in_rep[:, :2]
+        norm = np.linalg.norm(v_des[:, :2], axis=1)
+        v_des[:, :2] *= np.minimum(1.0, c.max_speed / np.maximum(norm, 1e-9))[:, None]
         v_des[:, 2] = np.clip(_DEPTH_GAIN * (target[:, 2] - pos[:, 2]), -_MAX_DEPTH_RATE, _MAX_DEPTH_RATE)
         u = c.omega * (v_des - velocity_ned)
         u[:, 2] += u_in[:, 2]
