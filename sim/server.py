@@ -27,6 +27,7 @@ import numpy as np
 import zenoh
 
 from common import wire
+from common.inbox import drain
 from common.scenario import ClockMode
 from sim.engine import SimEngine, TickResult
 from sim.truthlog import TruthLog, write_world
@@ -155,15 +156,7 @@ class SimServer:
             self.stats.dead_vehicles = sorted(set(self.stats.dead_vehicles) | {vid})
 
     def _drain(self, timeout: float) -> None:
-        try:
-            self._handle(self._inbox.get(timeout=max(timeout, 0.0)))
-        except queue.Empty:
-            return
-        while True:
-            try:
-                self._handle(self._inbox.get_nowait())
-            except queue.Empty:
-                return
+        drain(self._inbox, self._handle, timeout)
 
     # ---- main loop ---------------------------------------------------------------------------------
 

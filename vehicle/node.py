@@ -35,6 +35,7 @@ import zenoh
 
 from common import wire
 from common.auv_model import FloatArray, VehicleParams
+from common.inbox import drain
 from common.scenario import Scenario
 from vehicle.autopilot import FleetView, FormationAutopilot
 from vehicle.comms import message_lost
@@ -240,15 +241,7 @@ class VehicleNode:
             del by_step[s]
 
     def _drain(self, timeout: float) -> None:
-        try:
-            self._handle(self._inbox.get(timeout=max(timeout, 0.0)))
-        except queue.Empty:
-            return
-        while True:
-            try:
-                self._handle(self._inbox.get_nowait())
-            except queue.Empty:
-                return
+        drain(self._inbox, self._handle, timeout)
 
     # ---- control tick ------------------------------------------------------------------------------
 
