@@ -1,10 +1,13 @@
-"""Sonar ray-casting cost: one vehicle's full fan (default ``Sonar()``) against 200 obstacles.
+"""Sonar ray-casting cost: one vehicle's full fan (default ``Sonar()``) against 200 obstacles, and the
+control loop's case.
 
 * ``sonar_ms_per_scan_200_obstacles``: a realistic field, 100 spheres and 100 cylinders uniformly over
   600 m x 600 m around the vehicle, so culling leaves a handful.
 * ``sonar_ms_per_scan_200_obstacles_all_in_range``: the worst case, all 200 inside the fan within
   range, so culling keeps them all.
 * ``..._no_cull`` variants of both: the same scans with culling disabled, for reference.
+* ``sonar_ms_per_scan_paper_4_vehicles``: one :func:`sim.sonar.true_ranges` call for the paper
+  scenario's 4 vehicles at their starts among its 8 obstacles (what ``SimEngine.scan`` casts).
 
 Each figure is the median over batches of the mean time per call, ms (``time.perf_counter``).
 """
@@ -19,7 +22,8 @@ from functools import partial
 import numpy as np
 
 from common.auv_model import FloatArray
-from common.scenario import Sonar
+from common.scenario import Sonar, load_scenario
+from sim.engine import SimEngine
 from sim.sonar import true_ranges
 
 _N_OBSTACLES = 200
@@ -63,7 +67,7 @@ def _ms_per_call(fn: Callable[[], object], batches: int = 7, min_batch_s: float 
 
 
 def bench_sonar() -> dict[str, float]:
-    """Timings of :func:`sim.sonar.true_ranges`, ms per single-vehicle scan."""
+    """Timings of :func:`sim.sonar.true_ranges`, ms per call (one vehicle, or the paper's four)."""
     sonar = Sonar()
     dirs = sonar.directions()
     out: dict[str, float] = {}
@@ -74,6 +78,12 @@ def bench_sonar() -> dict[str, float]:
             scan = partial(true_ranges, _POSITION, _THETA, _PSI, dirs, spheres, cylinders, _SEAFLOOR,
                            sonar.max_range, cull=cull)
             out[f"sonar_ms_per_scan_200_obstacles{name}{suffix}"] = _ms_per_call(scan)
+    engine = SimEngine(load_scenario("paper"), navigation_sensors=False)
+    eta = engine.state.eta
+    paper = partial(true_ranges, eta[:, :3], eta[:, 3], eta[:, 4], engine.sonar_cfg.directions(),
+                    engine.spheres, engine.cylinders, engine.scenario.world.seafloor_depth,
+                    engine.sonar_cfg.max_range)
+    out["sonar_ms_per_scan_paper_4_vehicles"] = _ms_per_call(paper)
     return out
 
 

@@ -25,9 +25,12 @@ from __future__ import annotations
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
+
+from common.kernel import kernel
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int_]
@@ -65,6 +68,7 @@ class VehicleParams:
     M_inv: FloatArray = field(init=False, repr=False, compare=False)
     D_lin: FloatArray = field(init=False, repr=False, compare=False)
     D_quad: FloatArray = field(init=False, repr=False, compare=False)
+    coefficients: ModelCoefficients = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         m = self.mass
@@ -110,6 +114,7 @@ class VehicleParams:
         object.__setattr__(self, "M_inv", np.linalg.inv(M5))
         object.__setattr__(self, "D_lin", d_lin)
         object.__setattr__(self, "D_quad", -np.asarray(self.quadratic_damping, dtype=float))
+        object.__setattr__(self, "coefficients", _coefficients(self))
 
     @classmethod
     def from_toml(cls, path: Path = DEFAULT_PARAMS_FILE) -> VehicleParams:
@@ -153,63 +158,181 @@ class VehicleParams:
         )
 
 
-Trig = tuple[FloatArray, FloatArray, FloatArray, FloatArray]
+class ModelCoefficients(NamedTuple):
+    """The constants of eq. (1) the compiled model needs, from :attr:`VehicleParams.coefficients`.
+
+    Attributes
+    ----------
+    M6_cols : (6, 5) array
+        ``M6[:, DOF5]``: the 6-DOF mass matrix without its roll column (``p = 0``), kg and kg m.
+    M : (5, 5) array
+        5-DOF mass matrix ``M_RB + M_A``.
+    M_inv : (5, 5) array
+    D_lin, D_quad : (5,) arrays
+        Linear (N s/m, N m s) and quadratic (N s^2/m^2, N m s^2) damping, both positive.
+    restoring : (3,) array
+        ``[W - B, z_g W - z_b B, x_g W - x_b B]``, N and N m (Fossen 2021 eq. 4.6).
+    """
+
+    M6_cols: FloatArray
+    M: FloatArray
+    M_inv: FloatArray
+    D_lin: FloatArray
+    D_quad: FloatArray
+    restoring: FloatArray
 
 
-def attitude_trig(eta: FloatArray) -> Trig:
-    """``(cos theta, sin theta, cos psi, sin psi)``, each (N,): computed once per model evaluation."""
-    th, psi = eta[:, 3], eta[:, 4]
-    return np.cos(th), np.sin(th), np.cos(psi), np.sin(psi)
+def _coefficients(p: VehicleParams) -> ModelCoefficients:
+    W, B = p.weight, p.buoyancy
+    xg, _, zg = p.r_g
+    xb, _, zb = p.r_b
+    return ModelCoefficients(np.ascontiguousarray(p.M6[:, DOF5]), p.M, p.M_inv, p.D_lin, p.D_quad,
+                             np.array([W - B, zg * W - zb * B, xg * W - xb * B]))
 
 
-def kinematics(eta: FloatArray, nu: FloatArray, trig: Trig | None = None) -> FloatArray:
+# ------------------------------------------------------------------------------------------------------
+# The model, one vehicle at a time (scalar kernels, inlined by numba into the array kernels below).
+
+
+@kernel
+def body_to_ned_1(cth: float, sth: float, cps: float, sps: float,
+                   x: float, y: float, z: float) -> tuple[float, float, float]:
+    """``R v`` with ``R = R_z(psi) R_y(theta)`` (zero roll), Fossen 2021 eq. (2.18)."""
+    h = cth * x + sth * z
+    return cps * h - sps * y, sps * h + cps * y, -sth * x + cth * z
+
+
+@kernel
+def ned_to_body_1(cth: float, sth: float, cps: float, sps: float,
+                   n: float, e: float, d: float) -> tuple[float, float, float]:
+    """``R^T v``, the inverse of :func:`body_to_ned_1`."""
+    h = cps * n + sps * e  # along-heading horizontal component
+    return cth * h - sth * d, -sps * n + cps * e, sth * h + cth * d
+
+
+@kernel
+def hydrodynamic_1(c: ModelCoefficients, cth: float, sth: float, nu_r: FloatArray, out: FloatArray) -> None:
+    """``out = C(nu_r) nu_r + D(nu_r) nu_r + g(eta)`` (5,) of one vehicle of pitch cosine and sine
+    ``cth``, ``sth``; see :func:`coriolis_force`, :func:`damping_force` and :func:`restoring_force`."""
+    u, v, w, q, r = nu_r[0], nu_r[1], nu_r[2], nu_r[3], nu_r[4]
+    # m6 = M6 nu6, nu6 = [u, v, w, 0, q, r]: a = m6[:3] (linear), b1 = m6[3] (roll row).
+    M = c.M6_cols
+    a1 = M[0, 0] * u + M[0, 1] * v + M[0, 2] * w + M[0, 3] * q + M[0, 4] * r
+    a2 = M[1, 0] * u + M[1, 1] * v + M[1, 2] * w + M[1, 3] * q + M[1, 4] * r
+    a3 = M[2, 0] * u + M[2, 1] * v + M[2, 2] * w + M[2, 3] * q + M[2, 4] * r
+    b1 = M[3, 0] * u + M[3, 1] * v + M[3, 2] * w + M[3, 3] * q + M[3, 4] * r
+    wb, zb, xb = c.restoring[0], c.restoring[1], c.restoring[2]
+    out[0] = q * a3 - r * a2 + wb * sth
+    out[1] = r * a1
+    out[2] = -q * a1 - wb * cth
+    out[3] = (w * a1 - u * a3) + r * b1 + zb * sth + xb * cth
+    out[4] = (u * a2 - v * a1) - q * b1
+    for j in range(5):
+        out[j] += (c.D_lin[j] + c.D_quad[j] * abs(nu_r[j])) * nu_r[j]
+
+
+@kernel
+def derivative_1(c: ModelCoefficients, eta: FloatArray, nu: FloatArray, tau: FloatArray,
+                 current_ned: FloatArray, eta_dot: FloatArray, nu_dot: FloatArray) -> None:
+    """Eq. (1) for one vehicle: ``eta' = J(eta) nu`` and ``nu'`` into ``eta_dot``, ``nu_dot`` (5,).
+
+    A compiled building block for the plant's integrator; :func:`state_derivative` is the array form.
+    ``eta``, ``nu``, ``tau`` (5,), ``current_ned`` (3,).
+    """
+    cth, sth = np.cos(eta[3]), np.sin(eta[3])
+    cps, sps = np.cos(eta[4]), np.sin(eta[4])
+    eta_dot[0], eta_dot[1], eta_dot[2] = body_to_ned_1(cth, sth, cps, sps, nu[0], nu[1], nu[2])
+    eta_dot[3] = nu[3]
+    eta_dot[4] = nu[4] / cth
+    cu, cv, cw = ned_to_body_1(cth, sth, cps, sps, current_ned[0], current_ned[1], current_ned[2])
+    nu_r = np.empty(5)
+    nu_r[0], nu_r[1], nu_r[2], nu_r[3], nu_r[4] = nu[0] - cu, nu[1] - cv, nu[2] - cw, nu[3], nu[4]
+    force = np.empty(5)
+    hydrodynamic_1(c, cth, sth, nu_r, force)
+    for j in range(5):
+        force[j] = tau[j] - force[j]
+    for j in range(5):
+        acc = 0.0
+        for k in range(5):
+            acc += c.M_inv[j, k] * force[k]
+        nu_dot[j] = acc
+    q, r = nu[3], nu[4]
+    nu_dot[0] -= q * cw - r * cv  # nu' = nu_r' - omega x nu_c
+    nu_dot[1] -= r * cu
+    nu_dot[2] += q * cu
+
+
+@kernel
+def _state_derivative(c: ModelCoefficients, eta: FloatArray, nu: FloatArray, tau: FloatArray,
+                      current_ned: FloatArray, eta_dot: FloatArray, nu_dot: FloatArray) -> None:
+    for i in range(eta.shape[0]):
+        derivative_1(c, eta[i], nu[i], tau[i], current_ned[i], eta_dot[i], nu_dot[i])
+
+
+@kernel
+def _kinematics(eta: FloatArray, nu: FloatArray, out: FloatArray) -> None:
+    """:func:`kinematics` into ``out`` (N, 5)."""
+    for i in range(eta.shape[0]):
+        cth, sth = np.cos(eta[i, 3]), np.sin(eta[i, 3])
+        cps, sps = np.cos(eta[i, 4]), np.sin(eta[i, 4])
+        out[i, 0], out[i, 1], out[i, 2] = body_to_ned_1(cth, sth, cps, sps, nu[i, 0], nu[i, 1], nu[i, 2])
+        out[i, 3] = nu[i, 3]
+        out[i, 4] = nu[i, 4] / cth
+
+
+@kernel
+def _rotate(theta: FloatArray, psi: FloatArray, vec: FloatArray, inverse: bool) -> FloatArray:
+    out = np.empty_like(vec)
+    for i in range(vec.shape[0]):
+        cth, sth, cps, sps = np.cos(theta[i]), np.sin(theta[i]), np.cos(psi[i]), np.sin(psi[i])
+        x, y, z = vec[i, 0], vec[i, 1], vec[i, 2]
+        if inverse:
+            out[i, 0], out[i, 1], out[i, 2] = ned_to_body_1(cth, sth, cps, sps, x, y, z)
+        else:
+            out[i, 0], out[i, 1], out[i, 2] = body_to_ned_1(cth, sth, cps, sps, x, y, z)
+    return out
+
+
+@kernel
+def _hydrodynamic(c: ModelCoefficients, eta: FloatArray, nu_r: FloatArray) -> FloatArray:
+    out = np.empty_like(nu_r)
+    for i in range(eta.shape[0]):
+        hydrodynamic_1(c, np.cos(eta[i, 3]), np.sin(eta[i, 3]), nu_r[i], out[i])
+    return out
+
+
+# ------------------------------------------------------------------------------------------------------
+# Array API: (N, ...) arrays in, new arrays out.
+
+
+def _rows(a: FloatArray) -> FloatArray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def kinematics(eta: FloatArray, nu: FloatArray) -> FloatArray:
     """Time derivative of ``eta`` for zero roll: ``eta' = J(eta) nu`` (paper eq. 1, Fossen eq. 2.53).
 
     Parameters
     ----------
     eta, nu : (N, 5) arrays
-    trig : optional :func:`attitude_trig` of ``eta``, to share it with the other terms
 
     Returns
     -------
     (N, 5) array ``[x', y', z', theta', psi']`` in m/s and rad/s.
     """
-    u, v, w, q, r = nu.T
-    cth, sth, cps, sps = trig or attitude_trig(eta)
-    h = cth * u + sth * w  # horizontal speed along the heading
-    out = np.empty_like(nu)
-    out[:, 0] = cps * h - sps * v
-    out[:, 1] = sps * h + cps * v
-    out[:, 2] = -sth * u + cth * w
-    out[:, 3] = q
-    out[:, 4] = r / cth
+    out = np.empty((eta.shape[0], 5))
+    _kinematics(_rows(eta), _rows(nu), out)
     return out
 
 
 def ned_to_body(theta: FloatArray, psi: FloatArray, vec_ned: FloatArray) -> FloatArray:
     """Rotate NED vectors (N, 3) into the body frame of vehicles with pitch ``theta`` and yaw ``psi`` (N,)."""
-    cth, sth = np.cos(theta), np.sin(theta)
-    cps, sps = np.cos(psi), np.sin(psi)
-    n, e, d = vec_ned.T
-    h = cps * n + sps * e  # along-heading horizontal component
-    out = np.empty_like(vec_ned)
-    out[:, 0] = cth * h - sth * d
-    out[:, 1] = -sps * n + cps * e
-    out[:, 2] = sth * h + cth * d
-    return out
+    return _rotate(_rows(theta), _rows(psi), _rows(vec_ned), True)  # type: ignore[no-any-return]
 
 
 def body_to_ned(theta: FloatArray, psi: FloatArray, vec_body: FloatArray) -> FloatArray:
     """Rotate body-frame vectors (N, 3) into NED; the inverse of :func:`ned_to_body`."""
-    cth, sth = np.cos(theta), np.sin(theta)
-    cps, sps = np.cos(psi), np.sin(psi)
-    x, y, z = vec_body.T
-    h = cth * x + sth * z
-    out = np.empty_like(vec_body)
-    out[:, 0] = cps * h - sps * y
-    out[:, 1] = sps * h + cps * y
-    out[:, 2] = -sth * x + cth * z
-    return out
+    return _rotate(_rows(theta), _rows(psi), _rows(vec_body), False)  # type: ignore[no-any-return]
 
 
 def coriolis_force(p: VehicleParams, nu_r: FloatArray) -> FloatArray:
@@ -218,20 +341,10 @@ def coriolis_force(p: VehicleParams, nu_r: FloatArray) -> FloatArray:
     Fossen 2021 Theorem 3.2 / eq. (6.43): with ``a = M11 nu1 + M12 nu2`` and ``b = M21 nu1 + M22 nu2``,
     ``C(nu) nu = [nu2 x a, nu1 x a + nu2 x b]``. Built from the 6-DOF ``M`` with ``p = 0``; the roll
     component is carried by the roll stabilisation and dropped. ``nu^T C(nu) nu = 0`` (it does no work).
+    Computed as the level hydrodynamic forces less damping and restoring (one kernel holds eq. 1).
     """
-    u, v, w, q, r = nu_r.T
-    # m6 = M6 nu6 with nu6 = [u, v, w, 0, q, r]: one product with the 5 used columns.
-    m6 = nu_r @ p.M6[:, DOF5].T
-    a1, a2, a3, b1 = m6[:, 0], m6[:, 1], m6[:, 2], m6[:, 3]
-    out = np.empty_like(nu_r)
-    # nu2 = (0, q, r): nu2 x a
-    out[:, 0] = q * a3 - r * a2
-    out[:, 1] = r * a1
-    out[:, 2] = -q * a1
-    # (nu1 x a + nu2 x b), rows for q and r (the p row is dropped)
-    out[:, 3] = (w * a1 - u * a3) + (r * b1)
-    out[:, 4] = (u * a2 - v * a1) + (-q * b1)
-    return out
+    level = np.zeros((nu_r.shape[0], 5))
+    return hydrodynamic_forces(p, level, nu_r) - damping_force(p, nu_r) - restoring_force(p, level)
 
 
 def damping_force(p: VehicleParams, nu_r: FloatArray) -> FloatArray:
@@ -239,19 +352,17 @@ def damping_force(p: VehicleParams, nu_r: FloatArray) -> FloatArray:
     return (p.D_lin + p.D_quad * np.abs(nu_r)) * nu_r
 
 
-def restoring_force(p: VehicleParams, eta: FloatArray, trig: Trig | None = None) -> FloatArray:
+def restoring_force(p: VehicleParams, eta: FloatArray) -> FloatArray:
     """``g(eta)`` (N, 5) for zero roll, Fossen 2021 eq. (4.6).
 
     ``W - B < 0`` (positively buoyant) pushes the vehicle up; ``z_g W - z_b B > 0`` rights the pitch.
     """
-    W, B = p.weight, p.buoyancy
-    xg, _, zg = p.r_g
-    xb, _, zb = p.r_b
-    cth, sth, _, _ = trig or attitude_trig(eta)
-    out = np.zeros_like(eta)
-    out[:, 0] = (W - B) * sth
-    out[:, 2] = -(W - B) * cth
-    out[:, 3] = (zg * W - zb * B) * sth + (xg * W - xb * B) * cth
+    wb, zb, xb = p.coefficients.restoring
+    cth, sth = np.cos(eta[:, 3]), np.sin(eta[:, 3])
+    out = np.zeros((eta.shape[0], 5))
+    out[:, 0] = wb * sth
+    out[:, 2] = -wb * cth
+    out[:, 3] = zb * sth + xb * cth
     return out
 
 
@@ -263,42 +374,32 @@ def current_in_body(eta: FloatArray, current_ned: FloatArray) -> FloatArray:
     return out
 
 
-def hydrodynamic_forces(p: VehicleParams, eta: FloatArray, nu_r: FloatArray,
-                        trig: Trig | None = None) -> FloatArray:
+def hydrodynamic_forces(p: VehicleParams, eta: FloatArray, nu_r: FloatArray) -> FloatArray:
     """``C(nu_r) nu_r + D(nu_r) nu_r + g(eta)`` (N, 5): everything but inertia and thrust."""
-    return coriolis_force(p, nu_r) + damping_force(p, nu_r) + restoring_force(p, eta, trig)
-
-
-def accelerations(
-    p: VehicleParams, eta: FloatArray, nu: FloatArray, tau: FloatArray, current_ned: FloatArray,
-    trig: Trig | None = None,
-) -> FloatArray:
-    """``nu'`` (N, 5) from eq. (1) with the current entering through the relative velocity.
-
-    For a constant, irrotational NED current ``v_c``, ``nu_c = R^T v_c`` changes only through the
-    rotation of the body: ``nu_c' = -omega x nu_c`` with ``omega = (0, q, r)``. So
-    ``nu' = M^-1 (tau - C nu_r - D nu_r - g) - omega x nu_c``.
-    """
-    trig = trig or attitude_trig(eta)
-    if not np.any(current_ned):
-        return (tau - hydrodynamic_forces(p, eta, nu, trig)) @ p.M_inv.T
-    nu_c = current_in_body(eta, current_ned)
-    nu_r = nu - nu_c
-    nu_r_dot = (tau - hydrodynamic_forces(p, eta, nu_r, trig)) @ p.M_inv.T
-    q, r = nu[:, 3], nu[:, 4]
-    cu, cv, cw = nu_c[:, 0], nu_c[:, 1], nu_c[:, 2]
-    nu_r_dot[:, 0] -= q * cw - r * cv
-    nu_r_dot[:, 1] -= r * cu
-    nu_r_dot[:, 2] -= -q * cu
-    return nu_r_dot
+    return _hydrodynamic(p.coefficients, _rows(eta), _rows(nu_r))  # type: ignore[no-any-return]
 
 
 def state_derivative(
     p: VehicleParams, eta: FloatArray, nu: FloatArray, tau: FloatArray, current_ned: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
-    """``(eta', nu')`` of eq. (1) for all vehicles, sharing one evaluation of the attitude trig."""
-    trig = attitude_trig(eta)
-    return kinematics(eta, nu, trig), accelerations(p, eta, nu, tau, current_ned, trig)
+    """``(eta', nu')`` (N, 5) each of eq. (1) for all vehicles; see :func:`accelerations`."""
+    n = eta.shape[0]
+    eta_dot, nu_dot = np.empty((n, 5)), np.empty((n, 5))
+    cur = np.ascontiguousarray(np.broadcast_to(np.asarray(current_ned, dtype=np.float64), (n, 3)))
+    _state_derivative(p.coefficients, _rows(eta), _rows(nu), _rows(tau), cur, eta_dot, nu_dot)
+    return eta_dot, nu_dot
+
+
+def accelerations(
+    p: VehicleParams, eta: FloatArray, nu: FloatArray, tau: FloatArray, current_ned: FloatArray,
+) -> FloatArray:
+    """``nu'`` (N, 5) from eq. (1) with the current entering through the relative velocity.
+
+    For a constant, irrotational NED current ``v_c`` (3,) or (N, 3), ``nu_c = R^T v_c`` changes only
+    through the rotation of the body: ``nu_c' = -omega x nu_c`` with ``omega = (0, q, r)``. So
+    ``nu' = M^-1 (tau - C nu_r - D nu_r - g) - omega x nu_c``.
+    """
+    return state_derivative(p, eta, nu, tau, current_ned)[1]
 
 
 def mechanical_energy(p: VehicleParams, eta: FloatArray, nu: FloatArray) -> FloatArray:

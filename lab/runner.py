@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from common.auv_model import BoolArray, FloatArray, VehicleParams
+from common.auv_model import BoolArray, FloatArray, IntArray, VehicleParams, kinematics
+from common.kernel import kernel
 from common.scenario import Scenario
 from lab.metrics import STUCK_SPEED, STUCK_TIME_S, summarize
 from sim.engine import SimEngine
@@ -61,6 +62,20 @@ class LabResult:
     engine: SimEngine
 
 
+@kernel
+def _stalled(nu: FloatArray, arrived: BoolArray, still_ticks: IntArray, stall_ticks: int) -> bool:
+    """Count each vehicle's ticks (N,) slower than ``STUCK_SPEED`` away from its goal, in place; True
+    once some vehicle has not arrived and every such one has been still for ``stall_ticks``."""
+    some_left, all_still = False, True
+    for i in range(nu.shape[0]):
+        still = nu[i, 0] ** 2 + nu[i, 1] ** 2 + nu[i, 2] ** 2 < STUCK_SPEED**2 and not arrived[i]
+        still_ticks[i] = still_ticks[i] + 1 if still else 0
+        if not arrived[i]:
+            some_left = True
+            all_still = all_still and still_ticks[i] >= stall_ticks
+    return some_left and all_still
+
+
 def run_lab(
     scenario: Scenario,
     *,
@@ -87,7 +102,7 @@ def run_lab(
     msg_known = np.zeros(n, dtype=bool)
     result = engine.initial()
     settled_since: float | None = None
-    still_ticks = np.zeros(n, dtype=int)
+    still_ticks = np.zeros(n, dtype=np.int64)
     stall_ticks = round(STALL_END_S * scenario.sim.control_rate)
     eta = np.zeros((n, 5))
     nu = np.zeros((n, 5))
@@ -98,13 +113,16 @@ def run_lab(
         collisions += len(result.contacts)
         rec.contacts.extend(result.contacts)
         points = []
+        true_vel = kinematics(tr.eta, tr.nu)[:, :3] if ideal_nav else None
         for i in range(n):
-            nav = navs[i].update(result.bundles[i], (tr.eta[i], tr.nu[i]) if ideal_nav else None)
+            truth = None if true_vel is None else (tr.eta[i], tr.nu[i], true_vel[i])
+            nav = navs[i].update(result.bundles[i], truth)
             eta[i], nu[i], vel[i] = nav.eta, nav.nu, nav.velocity_ned
             points.append(nav.reference_points)
         # The neighbours' messages of the last tick, each lost as the vehicle processes lose it (the
         # autopilot overwrites a vehicle's own row with its own estimate).
-        heard = np.array([not message_lost(engine.seed, j + 1, k - 1, loss) for j in range(n)])
+        heard = (np.array([not message_lost(engine.seed, j + 1, k - 1, loss) for j in range(n)])
+                 if loss > 0.0 else msg_known)
         fleet = FleetView(msg_pos, msg_vel, msg_off, msg_wp, msg_known & heard)
         out: AutopilotOutput = autopilot.step(eta, nu, vel, fleet, points)
         rec.t[k], rec.eta[k], rec.nu[k], rec.tau[k] = tr.t, tr.eta, tr.nu, out.tau
@@ -120,9 +138,7 @@ def run_lab(
             settled_since = None
         # A run whose every vehicle has arrived or sat still for STALL_END_S is over: a local
         # minimum does not let go by itself, and sweeps should not pay the rest of the duration.
-        still = (np.linalg.norm(tr.nu[:, :3], axis=1) < STUCK_SPEED) & ~out.arrived
-        still_ticks = np.where(still, still_ticks + 1, 0)
-        if (~out.arrived).any() and np.all(out.arrived | (still_ticks >= stall_ticks)):
+        if _stalled(tr.nu, out.arrived, still_ticks, stall_ticks):
             break
         if progress is not None and k % 200 == 0:
             progress(tr.t, scenario.sim.duration)

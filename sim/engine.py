@@ -16,10 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from common.auv_model import FloatArray, VehicleParams, accelerations
+from common.auv_model import FloatArray, VehicleParams
 from common.scenario import Scenario
 from common.wire import Sample, SensorBundle, Truth, empty_samples
-from sim.dynamics import PlantState, apply_water_column, rk4_step, saturate
+from sim.dynamics import PlantState, Substeps, integrate, saturate
 from sim.sensors import NavigationSensors, SensorRows
 from sim.sonar import measured_ranges, true_ranges
 from sim.world import CollisionMonitor, Contact, Obstacles, build_obstacles
@@ -56,6 +56,7 @@ class SimEngine:
         keep_out = np.concatenate([starts, np.array(scenario.mission.waypoints)])
         self.obstacles: Obstacles = build_obstacles(scenario.world, keep_out)
         self.current = np.asarray(scenario.world.current, dtype=float)
+        self._current_rows = np.ascontiguousarray(np.broadcast_to(self.current, (self.n, 3)))
         self.tau_max = np.asarray(self.params.tau_max)
         self.substeps = round(scenario.sim.physics_rate / scenario.sim.control_rate)
         self.dt = 1.0 / scenario.sim.physics_rate
@@ -64,6 +65,8 @@ class SimEngine:
         self.tau = np.zeros((self.n, 5))
         self.sensors = (NavigationSensors(scenario.sensors, scenario.world, self.n, self.seed)
                         if navigation_sensors else None)
+        self._record = Substeps.allocate(self.substeps, self.n) if navigation_sensors else None
+        self._substep_index = np.arange(1, self.substeps + 1, dtype=np.float64)
         self.sonar_cfg = scenario.sensors.sonar
         self._sonar_dirs = self.sonar_cfg.directions()
         self._sonar_rng = np.random.default_rng(np.random.SeedSequence([self.seed, _SONAR_STREAM]))
@@ -96,18 +99,14 @@ class SimEngine:
         """Apply ``tau`` (N, 5) over one control period and return what happened during it."""
         self.tau = saturate(np.asarray(tau, dtype=float), self.tau_max)
         world = self.scenario.world
-        floor = np.zeros(self.n, dtype=bool)
-        for i in range(self.substeps):
-            rk4_step(self.params, self.state, self.tau, self.current, self.dt)
-            floor |= apply_water_column(self.state, world.seafloor_depth, self.params.hull_radius)
-            # Integer step counts keep sample times exact on long runs.
-            t = (self.step * self.substeps + i + 1) * self.dt
-            if self.sensors is not None:
-                # The IMU reads the acceleration of the state it is sampled in: after the step and
-                # after any contact with the surface or the seafloor.
-                eta, nu = self.state.eta, self.state.nu
-                nu_dot = accelerations(self.params, eta, nu, self.tau, self.current)
-                self.sensors.sample(t, eta, nu, nu_dot)
+        floor = integrate(self.params, self.state, self.tau, self._current_rows, self.dt, self.substeps,
+                          water_column=(world.seafloor_depth, self.params.hull_radius),
+                          record=self._record)
+        if self.sensors is not None and self._record is not None:
+            # Integer step counts keep sample times exact on long runs. The IMU reads the acceleration
+            # of the state it is sampled in: after the step and after any surface or seafloor contact.
+            times: FloatArray = (self.step * self.substeps + self._substep_index) * self.dt
+            self.sensors.sample_steps(times, self._record.eta, self._record.nu, self._record.nu_dot)
         self.step += 1
         self.t = self.step * self.substeps * self.dt
         contacts = self.collisions.update(self.t, self.state.eta[:, :3], floor)

@@ -35,7 +35,8 @@ import numpy as np
 import pymap3d
 from numpy.typing import NDArray
 
-from common.auv_model import FloatArray, ned_to_body
+from common.auv_model import FloatArray, ned_to_body_1
+from common.kernel import kernel
 from common.scenario import Sensors, World
 from common.wire import Sample, empty_samples
 
@@ -70,6 +71,7 @@ def wrap_angle(angle: FloatArray) -> FloatArray:
     return np.pi - np.mod(np.pi - angle, 2.0 * np.pi)
 
 
+@kernel
 def specific_force(eta: FloatArray, nu: FloatArray, nu_dot: FloatArray) -> FloatArray:
     """What an ideal body-fixed accelerometer at the origin of the body frame reads.
 
@@ -94,13 +96,16 @@ def specific_force(eta: FloatArray, nu: FloatArray, nu_dot: FloatArray) -> Float
     ``omega`` takes the plant's 5-DOF roll rate ``p = 0``. Holding roll at zero while pitched and
     turning really takes ``p = -r tan(theta)``; like the plant, this model leaves it out.
     """
-    u, v, w, q, r = nu.T
-    a_b = nu_dot[:, :3].copy()
-    a_b[:, 0] += q * w - r * v
-    a_b[:, 1] += r * u
-    a_b[:, 2] -= q * u
-    g_b = ned_to_body(eta[:, 3], eta[:, 4], np.broadcast_to(GRAVITY_NED, a_b.shape))
-    return a_b - g_b
+    out = np.empty((eta.shape[0], 3))
+    for i in range(eta.shape[0]):
+        u, v, w, q, r = nu[i, 0], nu[i, 1], nu[i, 2], nu[i, 3], nu[i, 4]
+        cth, sth = math.cos(eta[i, 3]), math.sin(eta[i, 3])
+        cps, sps = math.cos(eta[i, 4]), math.sin(eta[i, 4])
+        gx, gy, gz = ned_to_body_1(cth, sth, cps, sps, GRAVITY_NED[0], GRAVITY_NED[1], GRAVITY_NED[2])
+        out[i, 0] = nu_dot[i, 0] + q * w - r * v - gx
+        out[i, 1] = nu_dot[i, 1] + r * u - gy
+        out[i, 2] = nu_dot[i, 2] - q * u - gz
+    return out
 
 
 class _Channel:
@@ -128,45 +133,65 @@ class _Channel:
             for i in range(n_vehicles)
         ]
         # The bias is each stream's first draw, so it is fixed by the seed alone.
-        self.bias: FloatArray = self._standard_normal() * bias
+        self.bias: FloatArray = np.stack([g.standard_normal(self._noise.size) for g in self._rngs]) * bias
         self._tick = 0
-        self._rows: list[FloatArray] = []
-        self._present: list[BoolArray] = []
+        self._empty = empty_samples(kind)  # zero rows: safe to hand to every vehicle
+        self._blocks: list[FloatArray] = []  # (k, N, width) fires not yet drained
+        self._present: list[BoolArray | None] = []  # (1, N) vehicle masks, None = all present
 
-    def due(self, t: float) -> bool:
-        """True, once, when ``t`` (s) has reached the next tick of the rate grid."""
-        if self._rate <= 0.0:
-            return False
-        tick = math.floor(t * self._rate + _TICK_TOLERANCE)
-        if tick <= self._tick:
-            return False
-        self._tick = tick
-        return True
+    def fires(self, times: FloatArray) -> list[int]:
+        """Indices of the physics-step times ``times`` (k,), s, ascending, at which the sensor fires.
 
-    def _standard_normal(self) -> FloatArray:
-        return np.stack([g.standard_normal(self._noise.size) for g in self._rngs])
+        It fires, once, at the first time that reaches the next tick of its rate grid.
+        """
+        if self._rate <= 0.0 or math.floor(times[-1] * self._rate + _TICK_TOLERANCE) <= self._tick:
+            return []
+        out = []
+        for s, t in enumerate(times.tolist()):
+            tick = math.floor(t * self._rate + _TICK_TOLERANCE)
+            if tick > self._tick:
+                self._tick = tick
+                out.append(s)
+        return out
+
+    def errors(self, k: int = 1) -> FloatArray:
+        """Bias plus fresh white noise of ``k`` fires, (k, N, d): each stream draws fire after fire."""
+        white = np.empty((len(self._rngs), k, self._noise.size))
+        for g, buf in zip(self._rngs, white, strict=True):
+            g.standard_normal(out=buf)
+        return self.bias + white.transpose(1, 0, 2) * self._noise
 
     def error(self) -> FloatArray:
-        """Bias plus fresh white noise, (N, d)."""
-        return self.bias + self._standard_normal() * self._noise
+        """Bias plus fresh white noise of one fire, (N, d)."""
+        return self.errors()[0]
 
     def uniform(self) -> FloatArray:
         """One U[0, 1) draw per vehicle, (N,)."""
         return np.array([g.random() for g in self._rngs])
 
-    def push(self, t: float, values: FloatArray, present: BoolArray | None = None) -> None:
-        """Buffer one fire: ``values`` (N, width - 1), stamped ``t``; ``present`` (N,) masks vehicles out."""
-        n = values.shape[0]
-        self._rows.append(np.column_stack([np.full(n, t), values]))
-        self._present.append(np.ones(n, dtype=bool) if present is None else present)
+    def push(self, t: FloatArray | float, values: FloatArray, present: BoolArray | None = None) -> None:
+        """Buffer fires: ``values`` (k, N, width - 1) stamped ``t`` (k,), or one fire (N, width - 1) at
+        ``t``; ``present`` (N,) masks vehicles out of a single fire."""
+        if values.ndim == 2:
+            values = values[None]
+        k, n = values.shape[:2]
+        block = np.empty((k, n, values.shape[2] + 1))
+        block[:, :, 0] = np.reshape(t, (k, 1))
+        block[:, :, 1:] = values
+        self._blocks.append(block)
+        self._present.append(None if present is None else present[None])
 
     def drain(self, n_vehicles: int) -> list[FloatArray]:
         """Each vehicle's rows since the last drain, (k_i, width), oldest first; clears the buffer."""
-        if not self._rows:
-            return [empty_samples(self.kind) for _ in range(n_vehicles)]
-        rows = np.stack(self._rows)  # (k, N, width)
-        present = np.stack(self._present)  # (k, N)
-        self._rows, self._present = [], []
+        if not self._blocks:
+            return [self._empty] * n_vehicles
+        blocks, masks = self._blocks, self._present
+        self._blocks, self._present = [], []
+        rows = blocks[0] if len(blocks) == 1 else np.concatenate(blocks)  # (k, N, width)
+        if all(m is None for m in masks):
+            return [rows[:, i] for i in range(n_vehicles)]
+        present = np.concatenate([np.ones(b.shape[:2], dtype=bool) if m is None else m
+                                  for b, m in zip(blocks, masks, strict=True)])
         return [rows[present[:, i], i] for i in range(n_vehicles)]
 
 
@@ -213,31 +238,39 @@ class NavigationSensors:
         self._channels = (self._imu, self._dvl, self._depth, self._ahrs, self._gps, self._usbl)
 
     def sample(self, t: float, eta: FloatArray, nu: FloatArray, nu_dot: FloatArray) -> None:
-        """Take every reading due at ``t``; call once per physics step.
-
-        Parameters
-        ----------
-        t : float
-            Sim time of the state, s (after the physics step).
-        eta, nu, nu_dot : (N, 5) arrays
-            True state and its acceleration, as in :mod:`common.auv_model`.
-        """
+        """Take every reading due at ``t`` (s, after a physics step) of the true state ``eta``, ``nu``
+        and its acceleration ``nu_dot`` (N, 5) each, as in :mod:`common.auv_model`."""
         shape = (self.n_vehicles, 5)
         for name, arr in (("eta", eta), ("nu", nu), ("nu_dot", nu_dot)):
             if arr.shape != shape:
                 raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
-        if self._imu.due(t):
-            self._imu.push(t, self._read_imu(eta, nu, nu_dot))
-        if self._dvl.due(t):
-            self._dvl.push(t, self._read_dvl(eta, nu))
-        if self._depth.due(t):
-            self._depth.push(t, eta[:, 2:3] + self._depth.error())
-        if self._ahrs.due(t):
-            self._ahrs.push(t, self._read_ahrs(eta))
-        if self._gps.due(t):
-            self._gps.push(t, self._read_gps(eta), present=eta[:, 2] <= self._config.gps_max_depth)
-        if self._usbl.due(t):
-            self._usbl.push(t, self._read_usbl(eta))
+        self.sample_steps(np.array([t]), eta[None], nu[None], nu_dot[None])
+
+    def sample_steps(self, times: FloatArray, eta: FloatArray, nu: FloatArray, nu_dot: FloatArray) -> None:
+        """Take every reading due over consecutive physics steps: the simulator's call, once a tick.
+
+        Parameters
+        ----------
+        times : (k,) array
+            Sim time of each step's state, s, ascending.
+        eta, nu, nu_dot : (k, N, 5) arrays
+            True state after each step and its acceleration.
+        """
+        fires = self._imu.fires(times)
+        if fires:
+            # The IMU fires at (nearly) every step: read all its fires at once.
+            self._imu.push(times[fires], self._read_imu(eta[fires], nu[fires], nu_dot[fires]))
+        for s in self._dvl.fires(times):
+            self._dvl.push(times[s], self._read_dvl(eta[s], nu[s]))
+        for s in self._depth.fires(times):
+            self._depth.push(times[s], eta[s, :, 2:3] + self._depth.error())
+        for s in self._ahrs.fires(times):
+            self._ahrs.push(times[s], self._read_ahrs(eta[s]))
+        for s in self._gps.fires(times):
+            surfaced = eta[s, :, 2] <= self._config.gps_max_depth
+            self._gps.push(times[s], self._read_gps(eta[s]), present=surfaced)
+        for s in self._usbl.fires(times):
+            self._usbl.push(times[s], self._read_usbl(eta[s]))
 
     def drain(self) -> list[SensorRows]:
         """Every reading since the last drain, one dict per vehicle; call once per control tick.
@@ -257,9 +290,13 @@ class NavigationSensors:
     # ------------------------------------------------------------------------------ measurements
 
     def _read_imu(self, eta: FloatArray, nu: FloatArray, nu_dot: FloatArray) -> FloatArray:
-        """(N, 6): fx, fy, fz m/s^2, p, q, r rad/s."""
-        truth = np.column_stack([specific_force(eta, nu, nu_dot), np.zeros(self.n_vehicles), nu[:, 3:5]])
-        return truth + self._imu.error()
+        """(k, N, 6) for k fires of states (k, N, 5): fx, fy, fz m/s^2, p, q, r rad/s."""
+        k, n = eta.shape[:2]
+        out = np.zeros((k, n, 6))
+        f_b = specific_force(eta.reshape(-1, 5), nu.reshape(-1, 5), nu_dot.reshape(-1, 5))
+        out[:, :, :3] = f_b.reshape(k, n, 3)
+        out[:, :, 4:] = nu[:, :, 3:5]
+        return out + self._imu.errors(k)
 
     def _read_dvl(self, eta: FloatArray, nu: FloatArray) -> FloatArray:
         """(N, 5): valid, u, v, w m/s, altitude m; NaN but for ``valid`` when there is no bottom lock."""

@@ -12,27 +12,19 @@ With ``w = c - p`` the vector from the sonar to a sphere centre, a hit solves
 ``k`` the NED down axis and ``P = I - k k^T`` removing the vertical part, ``|t P u - P w|^2 = r^2``.
 Both read::
 
-    a t^2 - 2 b t + c = 0,    b = u . w',    c = |w'|^2 - r^2,    a = 1 - sigma (u . k)^2
+    a t^2 - 2 b t + c = 0,    b = u . w',    c = |w'|^2 - r^2,    a = |u|^2 - sigma (u . k)^2
 
 with ``w' = w, sigma = 0`` for a sphere and ``w' = P w, sigma = 1`` for a cylinder (``u . P w = u . w'``
-because ``P`` is symmetric and idempotent). The near root, multiplied through by its conjugate, is::
+because ``P`` is symmetric and idempotent); for a cylinder ``a = u_n^2 + u_e^2``, computed as such
+(no cancellation for a steep beam). The near root, multiplied through by its conjugate, is::
 
     t = (b - sqrt(b^2 - a c)) / a = c / (b + sqrt(b^2 - a c))
 
 which never divides by ``a`` (zero for a vertical beam in a cylinder problem) and does not cancel.
 For a sonar outside the obstacle (``c > 0``) the beam hits ahead iff ``b > 0`` and ``b^2 >= a c``;
-otherwise both roots are negative or complex. So the inverse range
-``1 / t = (b + sqrt(b^2 - a c)) / c`` is positive exactly for hits, non-positive for obstacles behind
-and NaN for misses, and the nearest hit is the largest inverse range over the obstacles (``np.fmax``
-skips the NaNs).
-
-Vectorisation: for a unit ``u`` the discriminant is a quadratic form and ``b`` a linear one,
-``b^2 - a c = u^T Q u`` with ``Q = w' w'^T + sigma c k k^T - c I``. Scaled by the per-pair ``1 / c``,
-the inverse range is ``u . (w' / c) + sqrt(u^T (Q / c^2) u)``. Rotated into the body frame, the pair
-terms become a (P, 3) and a (P, 6) matrix (padded per vehicle with zero rows, whose inverse range is
-0), and two matrix products with the fan's monomials (``u`` and ``u_i u_j``, fixed) give both terms
-for every beam of every (vehicle, obstacle) pair; what is left per element is one square root, one
-addition and the maximum.
+otherwise both roots are negative or complex (and a vertical beam, ``a = b = 0``, never meets a
+cylinder's wall). The beam's obstacle range is the smallest such ``t`` over the obstacles, found as
+the largest inverse range ``1 / t = (b + sqrt(b^2 - a c)) / c`` (``c > 0``; 0 stands for no hit).
 
 Water column
 ------------
@@ -49,7 +41,8 @@ horizontal footprint) is blinded: every beam of that vehicle returns 0 m, the ra
 
 Culling (lossless)
 ------------------
-Only obstacles that a beam could reach enter the per-beam computation; both tests are ``O(N S)``:
+Only obstacles that a beam could reach enter the per-beam computation; both tests are ``O(N M)`` for
+``M`` obstacles:
 
 * range: the nearest point of an obstacle is ``|w'| - r`` away (3-D for a sphere, horizontal for a
   cylinder, both lower bounds on any hit distance), so ``|w'| > max_range + r`` cannot be hit;
@@ -63,26 +56,38 @@ Only obstacles that a beam could reach enter the per-beam computation; both test
       w_h . m < cos(alpha) sqrt(rho^2 - r^2) - r sin(alpha)
 
   which needs no trigonometry per obstacle. A disk containing the sonar (``rho <= r``) is never culled,
-  and a vehicle whose fan spans ``alpha >= pi/2`` (steep pitch) gets no sector cull at all.
+  and a vehicle whose fan spans ``alpha >= pi/2`` (steep pitch) gets no sector cull at all. When every
+  beam points forward (``h > 0``) the bearing is ``atan(y / h)``, monotone in ``y / h``, so the extreme
+  beams are found from that ratio and only those two take an ``atan2``.
 
-Both tests are widened by a micro-slack so rounding can only keep an obstacle, never drop one.
+Both tests are widened by a micro-slack so rounding can only keep an obstacle, never drop one. The
+sector test costs about as much as casting the fan against a dozen obstacles, so it runs only for a
+vehicle that the range test leaves with at least ``_SECTOR_CULL_MIN_KEPT`` of them.
+
+Computation
+-----------
+:func:`_cast` is a compiled loop (:func:`common.kernel.kernel`) over vehicles, then the obstacles
+that survive the cull, then the beams, in scalar arithmetic: the control loop scans 4 vehicles among
+a few obstacles, where numpy's per-call overhead would dominate. The rotated fan is held by component
+so that the innermost loop, over beams, is branch-free and vectorises.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from common.auv_model import FloatArray, body_to_ned, ned_to_body
+from common.auv_model import FloatArray
+from common.kernel import kernel
 
 #: rad added to the fan half-width and m to the range bound: culling errs on the side of keeping.
 _CULL_SLACK_ANGLE = 1e-6
 _CULL_SLACK_RANGE = 1e-6
-
-#: The six unique entries (i, j) of a symmetric 3 x 3 matrix and their weights in u^T Q u.
-_QI = np.array([0, 1, 2, 0, 0, 1])
-_QJ = np.array([0, 1, 2, 1, 2, 2])
-_QW = np.array([1.0, 1.0, 1.0, 2.0, 2.0, 2.0])
+#: Obstacles the range cull must keep before the sector cull (a pass over the fan and a few
+#: trigonometric calls per vehicle) is worth running; measured break-even with the default fan.
+_SECTOR_CULL_MIN_KEPT = 12
 
 
 def true_ranges(
@@ -126,100 +131,216 @@ def true_ranges(
         Range to the nearest return, m; ``inf`` where nothing lies within ``max_range``; ``0`` on every
         beam of a vehicle inside or touching an obstacle.
     """
-    p = np.asarray(position, dtype=float).reshape(-1, 3)
-    th = np.asarray(theta, dtype=float).reshape(-1)
-    ps = np.asarray(psi, dtype=float).reshape(-1)
-    dirs = np.asarray(directions, dtype=float)
+    p = np.ascontiguousarray(position, dtype=np.float64).reshape(-1, 3)
+    dirs = np.asarray(directions, dtype=np.float64)
     n_layers, n_beams = dirs.shape[:2]
-    u_body = dirs.reshape(-1, 3)  # (K, 3), K = L B beams
-    n, k = p.shape[0], u_body.shape[0]
-    sph = np.asarray(spheres, dtype=float).reshape(-1, 4)
-    cyl = np.asarray(cylinders, dtype=float).reshape(-1, 3)
-    n_sph = sph.shape[0]
-
-    # Beams in the heading frame (NED turned by psi): forward-horizontal h, starboard y, down z.
-    hyz = body_to_ned(np.repeat(th, k), np.zeros(n * k), np.tile(u_body, (n, 1))).reshape(n, k, 3)
-    u_down = hyz[..., 2]
-
-    # Obstacles as one list, spheres first: w' = c - p, horizontal only for cylinders (N, M, 3).
-    radius = np.concatenate([sph[:, 3], cyl[:, 2]])
-    w = np.zeros((n, radius.size, 3))
-    w[:, :n_sph] = sph[:, :3] - p[:, None, :]
-    w[:, n_sph:, :2] = cyl[:, :2] - p[:, None, :2]
-    dist2 = np.einsum("nmi,nmi->nm", w, w)
-    c = dist2 - radius**2
-    inside = (c <= 0.0).any(axis=1)
-
-    keep = c > 0.0  # inside pairs are settled by `inside`
-    if cull:
-        keep &= dist2 <= (max_range + radius + _CULL_SLACK_RANGE) ** 2
-        keep &= _in_sector(hyz, ps, w, radius)
-
-    inv = np.zeros((n, k))  # largest inverse range per beam; 0 = no hit
-    v_idx, o_idx = np.nonzero(keep)  # row-major: pairs grouped by vehicle
-    if v_idx.size:
-        inv_c = 1.0 / c[v_idx, o_idx]  # (P,), c > 0 for kept pairs
-        th_p = th[v_idx]
-        w_body = ned_to_body(th_p, ps[v_idx], w[v_idx, o_idx]) * inv_c[:, None]  # w' / c
-        # Q / c^2 = (w'/c)(w'/c)^T + sigma (k/sqrt(c))(k/sqrt(c))^T - I/c, k_body = (-sin, 0, cos) theta.
-        g = np.zeros_like(w_body)
-        g_scale = np.where(o_idx >= n_sph, np.sqrt(inv_c), 0.0)
-        g[:, 0] = -np.sin(th_p) * g_scale
-        g[:, 2] = np.cos(th_p) * g_scale
-        # Pad to (N, P_max, .) so one reduction serves all vehicles: a zero row has inverse range 0.
-        counts = keep.sum(axis=1)
-        rank = np.arange(v_idx.size) - (np.cumsum(counts) - counts)[v_idx]
-        coef = np.zeros((n, counts.max(), 9))
-        coef[v_idx, rank, :6] = w_body[:, _QI] * w_body[:, _QJ] + g[:, _QI] * g[:, _QJ]
-        coef[v_idx, rank, :3] -= inv_c[:, None]
-        coef[v_idx, rank, 6:] = w_body
-        inv_pair = coef[..., :6] @ (_QW[:, None] * u_body[:, _QI].T * u_body[:, _QJ].T)  # disc / c^2
-        with np.errstate(invalid="ignore"):  # disc < 0 is a miss: NaN, skipped by fmax
-            np.sqrt(inv_pair, out=inv_pair)
-        inv_pair += coef[..., 6:] @ u_body.T  # + b / c: the inverse range of each (pair, beam)
-        inv = np.fmax(np.fmax.reduce(inv_pair, axis=1), 0.0)
-
-    # 1/0 = inf: no hit. Level beams divide by u_down = 0 (0/0 at the surface); np.where drops those.
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_obs = 1.0 / inv
-        t_surface = np.where(u_down < 0.0, -p[:, 2:3] / u_down, np.inf)
-        t_floor = np.where(u_down > 0.0, (seafloor_depth - p[:, 2:3]) / u_down, np.inf)
-    limit = np.minimum(t_surface, max_range)
-    ranges = np.minimum(np.where(t_obs <= limit, t_obs, np.inf),
-                        np.where(t_floor <= max_range, t_floor, np.inf))
-    ranges[inside] = 0.0
-    return ranges.reshape(n, n_layers, n_beams)
+    ranges = np.empty((p.shape[0], n_layers, n_beams))
+    _cast(
+        p,
+        np.ascontiguousarray(theta, dtype=np.float64).reshape(-1),
+        np.ascontiguousarray(psi, dtype=np.float64).reshape(-1),
+        np.ascontiguousarray(dirs).reshape(-1, 3),
+        np.ascontiguousarray(spheres, dtype=np.float64).reshape(-1, 4),
+        np.ascontiguousarray(cylinders, dtype=np.float64).reshape(-1, 3),
+        float(seafloor_depth),
+        float(max_range),
+        bool(cull),
+        ranges.reshape(p.shape[0], n_layers * n_beams),
+    )
+    return ranges
 
 
-def _in_sector(hyz: FloatArray, psi: FloatArray, w: FloatArray, radius: FloatArray) -> NDArray[np.bool_]:
-    """Which obstacles' footprint disks meet the horizontal wedge swept by each vehicle's fan.
+@kernel
+def _cast(
+    position: FloatArray,
+    theta: FloatArray,
+    psi: FloatArray,
+    u_body: FloatArray,
+    spheres: FloatArray,
+    cylinders: FloatArray,
+    seafloor_depth: float,
+    max_range: float,
+    cull: bool,
+    out: FloatArray,
+) -> None:
+    """Ray-cast every beam of every vehicle into ``out``: the body of :func:`true_ranges`.
 
     Parameters
     ----------
-    hyz : (N, K, 3) array
-        Beam directions in each vehicle's heading frame (forward-horizontal, starboard, down).
-    psi : (N,) array
+    position : (N, 3) array
+        Sonar positions, NED, m.
+    theta, psi : (N,) arrays
+        Pitch and yaw, rad.
+    u_body : (K, 3) array
+        Beam directions in the body frame, ``K = L B``.
+    spheres : (S, 4) array
+        Rows ``[north, east, down, radius]``, m.
+    cylinders : (C, 3) array
+        Rows ``[north, east, radius]``, m.
+    seafloor_depth, max_range : float
+        m.
+    cull : bool
+        Apply the range and sector culls.
+    out : (N, K) float64 array
+        Written with the ranges, m, as :func:`true_ranges` returns them (the fan flattened).
+    """
+    n, k = position.shape[0], u_body.shape[0]
+    n_sph = spheres.shape[0]
+    m = n_sph + cylinders.shape[0]
+    # Obstacles as one list, spheres first: rows [north, east, down, radius] (cylinders: down unused).
+    obstacle = np.zeros((m, 4))
+    obstacle[:n_sph] = spheres
+    obstacle[n_sph:, :2] = cylinders[:, :2]
+    obstacle[n_sph:, 3] = cylinders[:, 2]
+    # Per vehicle, the obstacles kept: index, and rows [w'_n, w'_e, w'_d, c, 1 / c] (w'_d = 0 for
+    # cylinders).
+    kept = np.empty(m, dtype=np.int64)
+    pair = np.empty((m, 5))
+    # The fan by component, in contiguous rows: body x, y, z; per vehicle the forward-horizontal
+    # heading-frame component h (starboard is the body y), NED u_n, u_e, u_d, a = |u|^2 (sphere) and
+    # a = u_n^2 + u_e^2 (cylinder), and the largest inverse range 1 / t = (b + sqrt(b^2 - a c)) / c of
+    # a hit so far, 0 for none (no division in the pair loop).
+    fan = np.empty((10, k))
+    x_b, y_b, z_b, h, u_n, u_e, u_d, a_sph, a_cyl, inv_obs = fan
+    x_b[:], y_b[:], z_b[:] = u_body[:, 0], u_body[:, 1], u_body[:, 2]
+    range_bound = max_range + _CULL_SLACK_RANGE
+
+    for i in range(n):
+        pn, pe, pd = position[i, 0], position[i, 1], position[i, 2]
+        # R = Rz(psi) Ry(theta): pitch about body y, then yaw about NED down.
+        #   h = cos(theta) x + sin(theta) z,   d = -sin(theta) x + cos(theta) z,
+        #   n = cos(psi) h - sin(psi) y,       e = sin(psi) h + cos(psi) y.
+        cth, sth = math.cos(theta[i]), math.sin(theta[i])
+        cps, sps = math.cos(psi[i]), math.sin(psi[i])
+        for q in range(k):
+            x, y, z = x_b[q], y_b[q], z_b[q]
+            hq = cth * x + sth * z
+            un, ue, ud = cps * hq - sps * y, sps * hq + cps * y, -sth * x + cth * z
+            h[q], u_n[q], u_e[q], u_d[q] = hq, un, ue, ud
+            a_cyl[q] = un * un + ue * ue
+            a_sph[q] = un * un + ue * ue + ud * ud
+
+        # Blinding and range cull; c <= 0 pairs are settled by `inside`.
+        inside = False
+        n_kept = 0
+        for j in range(m):
+            wn, we = obstacle[j, 0] - pn, obstacle[j, 1] - pe
+            wd = obstacle[j, 2] - pd if j < n_sph else 0.0
+            dist2 = wn * wn + we * we + wd * wd
+            r = obstacle[j, 3]
+            c = dist2 - r * r
+            if c <= 0.0:
+                inside = True
+                break
+            if cull and not dist2 <= (range_bound + r) ** 2:
+                continue
+            kept[n_kept] = j
+            pair[n_kept, 0], pair[n_kept, 1], pair[n_kept, 2] = wn, we, wd
+            pair[n_kept, 3], pair[n_kept, 4] = c, 1.0 / c
+            n_kept += 1
+        if inside:
+            out[i, :] = 0.0
+            continue
+        if cull and n_kept >= _SECTOR_CULL_MIN_KEPT:
+            n_kept = _sector_cull(h, y_b, psi[i], kept, pair, obstacle[:, 3], n_kept)
+
+        # Nearest obstacle hit per beam: a hit iff b > 0 and b^2 >= a c (c > 0 for every kept pair).
+        inv_obs[:] = 0.0
+        for jj in range(n_kept):
+            a = a_sph if kept[jj] < n_sph else a_cyl
+            wn, we, wd, c, inv_c = pair[jj, 0], pair[jj, 1], pair[jj, 2], pair[jj, 3], pair[jj, 4]
+            for q in range(k):
+                b = u_n[q] * wn + u_e[q] * we + u_d[q] * wd
+                disc = b * b - a[q] * c
+                inv = (b + math.sqrt(max(disc, 0.0))) * inv_c
+                inv_obs[q] = max(inv_obs[q], inv if b > 0.0 and disc >= 0.0 else 0.0)
+
+        # Water column: nothing beyond the surface crossing; the seafloor returns within range.
+        for q in range(k):
+            t_obs = 1.0 / inv_obs[q] if inv_obs[q] > 0.0 else np.inf
+            limit = max_range
+            t_floor = np.inf
+            if u_d[q] < 0.0:
+                limit = min(-pd / u_d[q], max_range)
+            elif u_d[q] > 0.0:
+                t_floor = (seafloor_depth - pd) / u_d[q]
+            best = t_obs if t_obs <= limit else np.inf
+            if t_floor <= max_range and t_floor < best:
+                best = t_floor
+            out[i, q] = best
+
+
+@kernel
+def _sector_cull(
+    h: FloatArray,
+    y: FloatArray,
+    psi: float,
+    kept: NDArray[np.int64],
+    pair: FloatArray,
+    radius: FloatArray,
+    n_kept: int,
+) -> int:
+    """Drop, in place, the kept obstacles whose footprint disk misses one vehicle's fan wedge.
+
+    Parameters
+    ----------
+    h, y : (K,) arrays
+        Beam directions in the vehicle's heading frame: forward-horizontal and starboard components.
+    psi : float
         Yaw, rad.
-    w : (N, M, 3) array
-        NED vectors from each sonar to each obstacle centre, m (only north, east are used).
+    kept : (M,) int array
+        Obstacle indices; the first ``n_kept`` are live. Compacted in place, order kept.
+    pair : (M, 5) array
+        Rows ``[w'_n, w'_e, w'_d, c, 1 / c]`` (m, m^2, 1/m^2) of the live obstacles, compacted alongside
+        ``kept``.
     radius : (M,) array
-        Obstacle radii, m.
+        Radii of all obstacles, m, indexed by ``kept``.
+    n_kept : int
+        Live obstacles on entry.
 
     Returns
     -------
-    (N, M) bool array
-        ``False`` only where no beam of the vehicle can reach the obstacle; see the module docstring.
+    int
+        Live obstacles after the cull; see the module docstring for the test.
     """
-    bearing = np.arctan2(hyz[..., 1], hyz[..., 0])  # (N, K), rad, relative to the heading
-    lo, hi = bearing.min(axis=1), bearing.max(axis=1)
+    k = h.shape[0]
+    if k == 0:  # no beams: nothing to hit
+        return 0
+    forward = True
+    for q in range(k):
+        if not h[q] > 0.0:
+            forward = False
+            break
+    if forward:  # bearing = atan(y / h), monotone in y / h (compared as y h' < y' h): two atan2
+        q_lo = q_hi = 0
+        for q in range(1, k):
+            if y[q] * h[q_lo] < y[q_lo] * h[q]:
+                q_lo = q
+            if y[q] * h[q_hi] > y[q_hi] * h[q]:
+                q_hi = q
+        lo, hi = math.atan2(y[q_lo], h[q_lo]), math.atan2(y[q_hi], h[q_hi])
+    else:
+        lo, hi = np.inf, -np.inf
+        for q in range(k):
+            bearing = math.atan2(y[q], h[q])
+            lo, hi = min(lo, bearing), max(hi, bearing)
     alpha = 0.5 * (hi - lo) + _CULL_SLACK_ANGLE
+    if alpha >= 0.5 * np.pi:  # the cos test no longer equals the angle test: keep everything
+        return n_kept
     axis = psi + 0.5 * (hi + lo)
-    along = w[..., 0] * np.cos(axis)[:, None] + w[..., 1] * np.sin(axis)[:, None]  # w_h . m
-    rho2 = w[..., 0] ** 2 + w[..., 1] ** 2
-    r = radius[None, :]
-    bound = np.cos(alpha)[:, None] * np.sqrt(np.maximum(rho2 - r**2, 0.0)) - r * np.sin(alpha)[:, None]
-    # alpha >= pi/2: the cos test no longer equals the angle test, so keep everything.
-    return (along >= bound) | (rho2 <= r**2) | (alpha >= 0.5 * np.pi)[:, None]
+    m_n, m_e = math.cos(axis), math.sin(axis)
+    cos_a, sin_a = math.cos(alpha), math.sin(alpha)
+    live = 0
+    for jj in range(n_kept):
+        wn, we = pair[jj, 0], pair[jj, 1]
+        r = radius[kept[jj]]
+        rho2 = wn * wn + we * we
+        bound = cos_a * math.sqrt(max(rho2 - r * r, 0.0)) - r * sin_a
+        if wn * m_n + we * m_e >= bound or rho2 <= r * r:
+            kept[live] = kept[jj]
+            pair[live] = pair[jj]
+            live += 1
+    return live
 
 
 def measured_ranges(
@@ -251,6 +372,26 @@ def measured_ranges(
         Measured ranges, m; NaN where the return was lost or nothing lay within range.
     """
     t = np.asarray(true, dtype=float)
-    noisy = np.clip(t + range_noise * rng.standard_normal(t.shape), 0.0, max_range)
-    lost = np.isinf(t) | (rng.random(t.shape) < miss_probability)
-    return np.where(lost, np.nan, noisy).astype(np.float32)
+    noise = rng.standard_normal(t.shape)
+    draw = rng.random(t.shape)
+    return _corrupt(t.reshape(-1), noise.reshape(-1), draw.reshape(-1), float(range_noise),
+                    float(miss_probability), float(max_range)).reshape(t.shape)
+
+
+@kernel
+def _corrupt(true: FloatArray, noise: FloatArray, draw: FloatArray, range_noise: float,
+             miss_probability: float, max_range: float) -> NDArray[np.float32]:
+    """``true + range_noise * noise`` clipped to ``[0, max_range]``; NaN where ``true`` is inf or
+    ``draw < miss_probability``. All arrays (K,); returns float32 (K,)."""
+    out = np.empty(true.shape[0], dtype=np.float32)
+    for q in range(true.shape[0]):
+        if np.isinf(true[q]) or draw[q] < miss_probability:
+            out[q] = np.nan
+        else:
+            noisy = true[q] + range_noise * noise[q]
+            if noisy < 0.0:  # written out (not min/max) so a NaN passes through as np.clip does
+                noisy = 0.0
+            elif noisy > max_range:
+                noisy = max_range
+            out[q] = noisy
+    return out

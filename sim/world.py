@@ -10,12 +10,14 @@ Obstacles are held as two arrays so that every query is vectorised:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import Enum
 
 import numpy as np
 
-from common.auv_model import FloatArray
+from common.auv_model import BoolArray, FloatArray
+from common.kernel import kernel
 from common.scenario import ObstacleKind, RandomObstacles, World
 
 
@@ -153,21 +155,49 @@ class CollisionMonitor:
         self._vehicle = np.zeros((n_vehicles, n_vehicles), dtype=bool)
         self._floor = np.zeros(n_vehicles, dtype=bool)
 
-    def update(self, t: float, positions: FloatArray, floor_contact: FloatArray) -> list[Contact]:
+    def update(self, t: float, positions: FloatArray, floor_contact: BoolArray) -> list[Contact]:
         """Check contacts at time ``t`` for positions (N, 3); return the contacts that just began."""
-        events: list[Contact] = []
-        clear = obstacle_clearance(self.obstacles, positions)
-        touching = clear < self.hull_radius
-        for i, k in zip(*np.nonzero(touching & ~self._obstacle), strict=True):
-            events.append(Contact(t, ContactKind.OBSTACLE, int(i), int(k), float(clear[i, k])))
-        self._obstacle = touching
-        sep = separations(positions)
-        close = sep < 2.0 * self.hull_radius
-        for i, j in zip(*np.nonzero(np.triu(close & ~self._vehicle)), strict=True):
-            events.append(Contact(t, ContactKind.VEHICLE, int(i), int(j), float(sep[i, j])))
-        self._vehicle = close
+        rows = _contact_edges(np.ascontiguousarray(positions, dtype=np.float64), self.obstacles.spheres,
+                              self.obstacles.cylinders, self.hull_radius, self._obstacle, self._vehicle)
+        events = [Contact(t, ContactKind.OBSTACLE if kind == 0 else ContactKind.VEHICLE, int(i), int(k), dist)
+                  for kind, i, k, dist in rows.tolist()]
         floor = np.array(floor_contact, dtype=bool)  # a copy: the caller may reuse its mask
         events.extend(Contact(t, ContactKind.SEAFLOOR, int(i), -1, 0.0)
                       for i in np.nonzero(floor & ~self._floor)[0])
         self._floor = floor
         return events
+
+
+@kernel
+def _contact_edges(positions: FloatArray, spheres: FloatArray, cylinders: FloatArray, hull_radius: float,
+                   obstacle: BoolArray, vehicle: BoolArray) -> FloatArray:
+    """Contacts that began (E, 4) ``[kind (0 obstacle, 1 vehicle), i, k or j, distance m]``; updates the
+    touching masks ``obstacle`` (N, K) and ``vehicle`` (N, N) in place. Distances as in
+    :func:`obstacle_clearance` and :func:`separations`."""
+    n, n_sph = positions.shape[0], spheres.shape[0]
+    out = np.empty((n * (spheres.shape[0] + cylinders.shape[0]) + n * n, 4))
+    e = 0
+    for i in range(n):
+        x, y, z = positions[i, 0], positions[i, 1], positions[i, 2]
+        for k in range(n_sph + cylinders.shape[0]):
+            if k < n_sph:
+                o = spheres[k]
+                clear = math.sqrt((x - o[0]) ** 2 + (y - o[1]) ** 2 + (z - o[2]) ** 2) - o[3]
+            else:
+                o = cylinders[k - n_sph]
+                clear = math.hypot(x - o[0], y - o[1]) - o[2]
+            touching = clear < hull_radius
+            if touching and not obstacle[i, k]:
+                out[e, 0], out[e, 1], out[e, 2], out[e, 3] = 0.0, i, k, clear
+                e += 1
+            obstacle[i, k] = touching
+    for i in range(n):  # vehicle pairs after all obstacle contacts, i < j
+        for j in range(i + 1, n):
+            d = positions[i] - positions[j]
+            sep = math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
+            close = sep < 2.0 * hull_radius
+            if close and not vehicle[i, j]:
+                out[e, 0], out[e, 1], out[e, 2], out[e, 3] = 1.0, i, j, sep
+                e += 1
+            vehicle[i, j] = close
+    return out[:e]

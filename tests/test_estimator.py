@@ -3,7 +3,8 @@
 The trajectory is analytic: a straight leg at 1.5 m/s and 5 m depth, a constant-rate 90 degree turn,
 a second straight leg, flown with a constant nose-up trim so every rotation sees a non-zero pitch.
 Sensor samples follow the wire layouts of :class:`common.wire.SensorBundle` and the datasheet of
-:class:`common.scenario.Sensors` (white noise plus a constant bias per axis, seeded).
+:class:`common.scenario.Sensors` (white noise plus a constant bias per axis, seeded). The estimator's
+composed predicts and stacked updates are checked against a sample-by-sample reference filter.
 """
 
 from __future__ import annotations
@@ -16,10 +17,24 @@ import pymap3d
 import pytest
 from numpy.typing import NDArray
 
-from common.auv_model import ned_to_body
+from common.auv_model import body_to_ned, ned_to_body
 from common.scenario import SensorNoise, Sensors
 from common.wire import SensorBundle
-from vehicle.estimator import FilterKind, NavEstimate, NavigationEstimator, to_eta_nu
+from vehicle.estimator import (
+    BIAS_WANDER_TIME,
+    GRAVITY,
+    INITIAL_VELOCITY_STD,
+    SIGMA_FLOOR,
+    FilterKind,
+    NavEstimate,
+    NavigationEstimator,
+    _advance,
+    _Ekf,
+    _events,
+    _rotation,
+    _Ukf,
+    to_eta_nu,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -280,3 +295,250 @@ def test_perfect_sensors_track_truth(kind: FilterKind) -> None:
     body = ned_to_body(np.array([traj.pitch]), psi[i:i + 1], vel[i:i + 1])[0]
     np.testing.assert_allclose(nu[:3], body, atol=1e-3)  # u = V cos(theta), w = V sin(theta)
     assert nu[4] == pytest.approx(psi_dot[i] * math.cos(traj.pitch), abs=1e-9)
+
+
+# --------------------------------------------------------- equivalence with the sample-by-sample filter
+
+
+class SequentialReference:
+    """The estimator's model the straightforward way: a plain numpy Kalman filter with one predict per
+    IMU sub-step and one update per measurement, sample by sample in ``(t, kind)`` order.
+
+    The estimator composes the sub-steps between measurement times into one predict and stacks the
+    measurements of one timestamp into one update; both are exact, so the two must agree to rounding.
+    """
+
+    def __init__(self, sensors: Sensors, start: FloatArray, yaw: float, position_std: float) -> None:
+        def var(s: SensorNoise) -> float:
+            return max(s.noise**2 + s.bias**2, SIGMA_FLOOR**2)
+
+        self.sensors = sensors
+        bias_var = max(sensors.imu_accel.bias**2 + (GRAVITY * sensors.ahrs.bias) ** 2, SIGMA_FLOOR**2)
+        self.x = np.concatenate([start, np.zeros(6)])
+        self.P = np.diag([position_std**2] * 3 + [INITIAL_VELOCITY_STD**2] * 3 + [bias_var] * 3)
+        self.accel_psd = (max(sensors.imu_accel.noise, SIGMA_FLOOR) ** 2 / sensors.imu_accel.rate
+                          + (GRAVITY * sensors.ahrs.noise) ** 2 / sensors.ahrs.rate)
+        self.bias_psd = bias_var / BIAS_WANDER_TIME
+        self.var = {"dvl": var(sensors.dvl), "depth": var(sensors.depth), "gps": var(sensors.gps),
+                    "usbl": var(sensors.usbl)}
+        self.t = self.t_fix = math.nan
+        self.theta, self.psi, self.q, self.r = 0.0, yaw, 0.0, 0.0
+        self.f_b = -ned_to_body(np.zeros(1), np.array([yaw]), G_NED[None, :])[0]
+
+    def rotation(self) -> FloatArray:
+        return body_to_ned(np.full(3, self.theta), np.full(3, self.psi), np.eye(3)).T
+
+    def ingest(self, b: SensorBundle) -> None:
+        records = (b.imu, b.ahrs, b.dvl, b.depth, b.gps, b.usbl)
+        events = [(row[0], kind, row) for kind, rows in enumerate(records) for row in rows
+                  if math.isfinite(row[0])]
+        for t, kind, row in sorted(events, key=lambda ev: (ev[0], ev[1])):
+            self.advance(t)
+            if kind == 0 and np.all(np.isfinite(row[1:7])):
+                self.f_b, self.q, self.r = row[1:4].copy(), row[5], row[6]
+            elif kind == 1 and np.all(np.isfinite(row[1:3])):
+                self.theta, self.psi = row[1], row[2]
+            elif kind == 2 and row[1] > 0.5:
+                H = np.zeros((3, 9))
+                H[:, 3:6] = self.rotation().T
+                self.update(row[2:5], H, self.var["dvl"])
+            elif kind == 3:
+                self.update(row[1:2], np.eye(9)[2:3], self.var["depth"])
+            elif kind == 4:
+                n, e, _ = pymap3d.geodetic2ned(row[1], row[2], 0.0, *ORIGIN, 0.0)
+                var = max(self.var["gps"], float(np.fmax(row[3], 0.0)) ** 2)
+                if self.update(np.array([n, e]), np.eye(9)[:2], var):
+                    self.t_fix = self.t
+            elif kind == 5:
+                var = max(self.var["usbl"], float(np.fmax(row[4], 0.0)) ** 2)
+                if self.update(row[1:4], np.eye(9)[:3], var):
+                    self.t_fix = self.t
+
+    def advance(self, t: float) -> None:
+        if math.isnan(self.t):
+            self.t = self.t_fix = t
+            return
+        dt = t - self.t
+        if dt <= 0.0:
+            return
+        R, I3 = self.rotation(), np.eye(3)
+        F = np.eye(9)
+        F[:3, 3:6], F[:3, 6:], F[3:6, 6:] = dt * I3, -0.5 * dt**2 * R, -dt * R
+        a = R @ self.f_b + G_NED
+        u = np.concatenate([0.5 * dt**2 * a, dt * a, np.zeros(3)])
+        q = self.accel_psd
+        Q = np.zeros((9, 9))
+        Q[:3, :3], Q[:3, 3:6], Q[3:6, :3] = q * dt**3 / 3 * I3, q * dt**2 / 2 * I3, q * dt**2 / 2 * I3
+        Q[3:6, 3:6], Q[6:, 6:] = q * dt * I3, self.bias_psd * dt * I3
+        speed2 = self.x[3] ** 2 + self.x[4] ** 2
+        rate2 = self.sensors.dvl.bias**2 + self.sensors.ahrs.bias**2 * speed2
+        tau = t - self.t_fix
+        Q[0, 0] += rate2 * (tau**2 - max(tau - dt, 0.0) ** 2)
+        Q[1, 1] += rate2 * (tau**2 - max(tau - dt, 0.0) ** 2)
+        self.x = F @ self.x + u
+        self.P = F @ self.P @ F.T + Q
+        self.psi += self.r / math.cos(self.theta) * dt
+        self.theta += self.q * dt
+        self.t = t
+
+    def update(self, z: FloatArray, H: FloatArray, var: float) -> bool:
+        if not np.all(np.isfinite(z)):
+            return False
+        R = var * np.eye(len(z))
+        K = self.P @ H.T @ np.linalg.inv(H @ self.P @ H.T + R)
+        self.x = self.x + K @ (z - H @ self.x)
+        I_KH = np.eye(9) - K @ H
+        P = I_KH @ self.P @ I_KH.T + K @ R @ K.T
+        self.P = 0.5 * (P + P.T)
+        return True
+
+
+def odd_sensors() -> Sensors:
+    """Rates off the IMU grid and off the tick ends, so samples fall between IMU samples."""
+    s = Sensors()
+    return replace(s, dvl=replace(s.dvl, rate=3.0), depth=replace(s.depth, rate=7.0),
+                   ahrs=replace(s.ahrs, rate=4.0), usbl=replace(s.usbl, rate=1.0),
+                   gps=replace(s.gps, rate=1.5))
+
+
+def with_faults(bundles: list[SensorBundle]) -> list[SensorBundle]:
+    """NaN values, invalid DVL rows, stale samples, repeated timestamps and empty bundles."""
+    out = []
+    for k, b in enumerate(bundles):
+        rec = {name: getattr(b, name).copy() for name in ("imu", "ahrs", "dvl", "depth", "gps", "usbl")}
+        if k % 7 == 1 and len(rec["imu"]) > 2:
+            rec["imu"][2, 5] = np.nan
+        if k % 11 == 2 and len(rec["ahrs"]):
+            rec["ahrs"][0, 1] = np.nan
+        if k % 5 == 3 and len(rec["dvl"]):
+            rec["dvl"][0, 1], rec["dvl"][0, 2:5] = 0.0, 0.0  # invalid flag, stale zeros
+        if k % 13 == 4 and len(rec["dvl"]):
+            rec["dvl"][0, 3] = np.nan  # valid flag but a NaN velocity
+        if k % 9 == 5 and len(rec["depth"]):
+            rec["depth"][0, 1] = np.nan
+        if k % 3 == 0 and len(rec["gps"]):
+            rec["gps"][0, 3] = np.nan if k % 2 else -5.0  # no (usable) reported sigma: the datasheet one
+        if k % 4 == 0 and len(rec["usbl"]):
+            rec["usbl"][0, 1] = np.nan
+        if k % 17 == 6 and k > 0:  # samples older than the filter time, and one timestamp twice
+            rec["depth"] = np.vstack([bundles[k - 1].depth, rec["depth"], bundles[k - 1].depth])
+            rec["ahrs"] = np.vstack([bundles[k - 1].ahrs, rec["ahrs"]])
+        if k % 10 == 1:  # a USBL fix from within the last tick, late
+            rec["usbl"] = np.vstack([bundles[k - 1].usbl - [0.05, 0.0, 0.0, 0.0, 0.0], rec["usbl"]])
+        if k % 41 == 20:
+            rec = {name: v[:0] for name, v in rec.items()}
+        out.append(replace(b, **rec))
+    return out
+
+
+def assert_same_estimate(ref: SequentialReference, est: NavEstimate, *, tol: float) -> None:
+    assert est.t == ref.t
+    np.testing.assert_allclose(est.position, ref.x[:3], rtol=0.0, atol=tol)  # m
+    np.testing.assert_allclose(est.velocity_ned, ref.x[3:6], rtol=0.0, atol=tol)  # m/s
+    np.testing.assert_allclose(est.accel_bias, ref.x[6:], rtol=0.0, atol=tol)  # m/s^2
+    assert est.pitch == pytest.approx(ref.theta, abs=1e-12)
+    assert est.yaw == pytest.approx(math.remainder(ref.psi, 2 * math.pi), abs=1e-12)
+    scale = np.sqrt(np.outer(np.diag(ref.P), np.diag(ref.P)))
+    assert np.max(np.abs(est.covariance - ref.P) / scale) < tol
+
+
+@pytest.mark.parametrize("kind", [FilterKind.EKF, FilterKind.UKF])
+def test_matches_the_sample_by_sample_filter(kind: FilterKind) -> None:
+    sensors = odd_sensors()
+    traj = Trajectory(depth=0.3, turn_start=15.0, turn_time=30.0)  # at the surface: GPS and USBL fixes
+    bundles = with_faults(make_bundles(traj, sensors, 60.0, seed=8, usbl=True, gps=True, dvl_dropout=0.1,
+                                       dvl_phase=0.05))
+    start = traj.truth(np.zeros(1))[0][0] + np.array([2.0, -1.0, 0.3])
+    nav = NavigationEstimator(sensors, *ORIGIN, start, traj.yaw0, kind=kind, initial_position_std=3.0)
+    ref = SequentialReference(sensors, start, traj.yaw0, position_std=3.0)
+    for b in bundles:
+        nav.ingest(b)
+        ref.ingest(b)
+        assert_same_estimate(ref, nav.state, tol=1e-9)
+    # The run exercised what it should: fixes pulled the 2 m start error in, the filter tracks.
+    assert np.linalg.norm(position_errors([nav.state], traj)[-1]) < 1.0
+
+
+def test_one_composed_predict_equals_the_sub_step_predicts() -> None:
+    sensors = Sensors()
+    traj = Trajectory(turn_start=5.0)
+    bundles = make_bundles(traj, sensors, 12.0, seed=9, usbl=True)
+    start = traj.truth(np.zeros(1))[0][0]
+    nav = NavigationEstimator(sensors, *ORIGIN, start, traj.yaw0)
+    ref = SequentialReference(sensors, start, traj.yaw0, position_std=1.0)
+    for b in bundles[:-1]:  # a realistic state: moving, turning, 2 s after a USBL fix
+        nav.ingest(b)
+        ref.ingest(b)
+    last = bundles[-1]
+    # Irregular IMU sub-steps, an AHRS sample between them, IMU and AHRS samples with NaN values.
+    t0 = nav.state.t
+    imu = np.repeat(last.imu[-1:], 8, axis=0)
+    imu[:, 0] = t0 + np.array([0.013, 0.031, 0.05, 0.07, 0.071, 0.09, 0.11, 0.13])
+    imu[:, 1:] += np.random.default_rng(3).normal(0.0, 0.05, (8, 6))
+    imu[4, 2] = np.nan
+    ahrs = np.array([[t0 + 0.06, 0.08, traj.yaw0 + 0.9], [t0 + 0.1, np.nan, 0.0]])
+    bundle = replace(last, imu=imu, ahrs=ahrs, dvl=last.dvl[:0], depth=last.depth[:0], usbl=last.usbl[:0])
+
+    events, kinds = _events(bundle.imu, bundle.ahrs, bundle.dvl, bundle.depth, bundle.gps, bundle.usbl)
+    est = nav.state
+    x0, P0 = np.concatenate([est.position, est.velocity_ned, est.accel_bias]), est.covariance
+    carry = nav._carry.copy()
+    stop, steps, F, u, Q, z, _, _ = _advance(events, kinds, 0, x0, carry, nav._noise)
+    assert (stop, steps, z.size) == (10, 10, 0)  # one predict for all ten sub-steps, no update
+
+    ref.x, ref.P = x0.copy(), P0.copy()
+    ref.ingest(bundle)
+    np.testing.assert_allclose(F @ x0 + u, ref.x, rtol=1e-12, atol=1e-12)
+    scale = np.sqrt(np.outer(np.diag(ref.P), np.diag(ref.P)))
+    assert np.max(np.abs(F @ P0 @ F.T + Q - ref.P) / scale) < 1e-12
+    assert (carry[0], carry[2]) == pytest.approx((ref.t, ref.theta), abs=1e-12)
+    assert carry[3] == pytest.approx(ref.psi, abs=1e-12)
+
+
+# The UKF's sigma points cost it a few digits (a Cholesky factor per update).
+@pytest.mark.parametrize(("filter_cls", "tol"), [(_Ekf, 1e-12), (_Ukf, 1e-10)])
+def test_one_stacked_update_equals_sequential_updates(filter_cls: type[_Ekf | _Ukf], tol: float) -> None:
+    rng = np.random.default_rng(10)
+    A = rng.normal(size=(9, 9))
+    sigma = np.diag([2.0, 2.0, 1.0, 0.3, 0.3, 0.3, 0.01, 0.01, 0.01])
+    P0 = sigma @ (A @ A.T / 9 + np.eye(9)) @ sigma  # correlated, with the estimator's spread of scales
+    x0 = rng.normal(size=9)
+    R = body_to_ned(np.full(3, 0.1), np.full(3, 1.2), np.eye(3)).T
+    blocks = [(np.hstack([np.zeros((3, 3)), R.T, np.zeros((3, 3))]), 1e-4),  # DVL
+              (np.eye(9)[2:3], 0.0025), (np.eye(9)[:2], 2.25), (np.eye(9)[:3], 1.0)]  # depth, GPS, USBL
+    zs = [H @ x0 + rng.normal(0.0, 0.5, H.shape[0]) for H, _ in blocks]
+
+    one, seq = filter_cls(x0, P0), filter_cls(x0, P0)
+    H_all = np.vstack([H for H, _ in blocks])
+    R_all = np.diag(np.concatenate([np.full(H.shape[0], v) for H, v in blocks]))
+    one.update(np.concatenate(zs), H_all, R_all)
+    for (H, v), z in zip(blocks, zs, strict=True):
+        seq.update(z, H, v * np.eye(H.shape[0]))
+
+    np.testing.assert_allclose(one.x, seq.x, rtol=tol, atol=tol)
+    scale = np.sqrt(np.outer(np.diag(seq.P), np.diag(seq.P)))
+    assert np.max(np.abs(one.P - seq.P) / scale) < tol
+    assert np.max(np.abs(one.P - P0) / scale) > 0.1  # the update did something
+
+
+def test_rows_without_a_finite_timestamp_are_skipped() -> None:
+    sensors, traj = Sensors(), Trajectory(turn_start=5.0)
+    # DVL pings fall between IMU samples; a NaN timestamp must not let one jump the IMU samples after it.
+    bundles = make_bundles(traj, sensors, 20.0, seed=12, dvl_phase=0.05)
+    broken = []
+    for b in bundles:
+        imu = b.imu.copy()
+        if len(imu) == 5:
+            imu[3, 0] = np.nan
+        broken.append(replace(b, imu=imu))
+    cleaned = [replace(b, imu=b.imu[np.isfinite(b.imu[:, 0])]) for b in broken]
+    for skipped, removed in zip(run(broken, sensors, traj), run(cleaned, sensors, traj), strict=True):
+        np.testing.assert_array_equal(skipped.position, removed.position)
+        np.testing.assert_array_equal(skipped.covariance, removed.covariance)
+
+
+@pytest.mark.parametrize("theta", [-1.2, -0.3, 0.0, 0.05, 0.9])
+def test_the_filter_rotation_is_the_plants(theta: float) -> None:
+    for psi in np.linspace(-math.pi, math.pi, 9):
+        R = body_to_ned(np.full(3, theta), np.full(3, psi), np.eye(3)).T
+        np.testing.assert_allclose(_rotation(theta, psi), R, rtol=0.0, atol=1e-15)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from common.scenario import Sonar
-from sim.sonar import measured_ranges, true_ranges
+from sim.sonar import _SECTOR_CULL_MIN_KEPT, measured_ranges, true_ranges
 
 NO_SPHERES = np.zeros((0, 4))
 NO_CYLINDERS = np.zeros((0, 3))
@@ -62,6 +62,67 @@ def _reference(
                 valid = [t for t in in_water if 0.0 <= t <= max_range]
                 out[i, layer, beam] = min(valid, default=np.inf)
     return out
+
+
+def _brute_force(
+    position: np.ndarray, theta: np.ndarray, psi: np.ndarray, directions: np.ndarray,
+    spheres: np.ndarray, cylinders: np.ndarray, floor: float, max_range: float,
+) -> np.ndarray:
+    """Plain numpy, no culling: every beam of every vehicle against every obstacle and the seafloor.
+
+    Textbook near roots ``(-b' - sqrt(b'^2 - a c)) / a`` of ``|p + t u - centre|^2 = r^2`` (horizontal
+    components only for a cylinder); a return counts if it lies ahead, within range and inside the
+    water column ``0 <= down <= floor``. (N, L, B) m, inf = none, 0 on every beam of a vehicle inside an
+    obstacle.
+    """
+    n_layers, n_beams = directions.shape[:2]
+    ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
+    zero, one = np.zeros_like(theta), np.ones_like(theta)
+    rz = np.array([[cp, -sp, zero], [sp, cp, zero], [zero, zero, one]]).transpose(2, 0, 1)
+    ry = np.array([[ct, zero, st], [zero, one, zero], [-st, zero, ct]]).transpose(2, 0, 1)
+    u = np.einsum("nij,kj->nki", rz @ ry, directions.reshape(-1, 3))  # (N, K, 3) NED
+    p = position[:, None, None, :]  # (N, 1, 1, 3)
+    hits = []  # (N, K, M) candidate ranges per obstacle kind, NaN = no intersection
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for centre, radius in ((spheres[:, :3], spheres[:, 3]), (cylinders[:, :2], cylinders[:, 2])):
+            dims = centre.shape[1]  # 3 for a sphere, 2 (north, east) for a cylinder
+            oc = p[..., :dims] - centre[None, None, :, :]  # (N, 1, M, dims)
+            ud = u[:, :, None, :dims]  # (N, K, 1, dims)
+            a = (ud**2).sum(-1)
+            half_b = (ud * oc).sum(-1)
+            c = (oc**2).sum(-1) - radius**2
+            t = (-half_b - np.sqrt(half_b**2 - a * c)) / a  # NaN: no real root, or a = 0
+            depth = p[..., 2] + t * u[:, :, None, 2]
+            hits.append(np.where((t >= 0.0) & (depth >= 0.0) & (depth <= floor), t, np.nan))
+        t_floor = np.where(u[..., 2] > 0.0, (floor - position[:, None, 2]) / u[..., 2], np.nan)
+    candidates = np.concatenate([*hits, t_floor[..., None]], axis=-1)
+    candidates = np.where(candidates <= max_range, candidates, np.inf)  # NaN compares False
+    out = candidates.min(axis=-1)
+    in_sphere = np.linalg.norm(position[:, None, :] - spheres[None, :, :3], axis=-1) <= spheres[:, 3]
+    in_cylinder = np.linalg.norm(position[:, None, :2] - cylinders[None, :, :2], axis=-1) <= cylinders[:, 2]
+    out[in_sphere.any(axis=1) | in_cylinder.any(axis=1)] = 0.0
+    return out.reshape(-1, n_layers, n_beams)
+
+
+def _cross_check_world(seed: int) -> tuple[np.ndarray, ...]:
+    """Vehicles anywhere in the water column (some on the surface or the floor), at any pitch, among
+    obstacles of both kinds: a dense cluster around them (so the sector cull runs), spheres crossing
+    the surface and the seafloor, far ones, and two vehicles inside an obstacle."""
+    rng = np.random.default_rng(seed)
+    n = 12
+    pos = np.column_stack([rng.uniform(-50, 50, (n, 2)), rng.uniform(0.0, FLOOR, n)])
+    pos[0, 2], pos[1, 2] = 0.0, FLOOR
+    theta = rng.uniform(-0.5, 0.5, n)
+    theta[2:5] = [1.5, -1.45, 0.0]  # steep up, steep down (fan beyond vertical: no sector cull), level
+    psi = rng.uniform(-math.pi, math.pi, n)
+    m = 40
+    spheres = np.column_stack([rng.uniform(-120, 120, (m, 2)), rng.uniform(-8.0, FLOOR + 8.0, m),
+                               rng.uniform(0.5, 10.0, m)])
+    cylinders = np.column_stack([rng.uniform(-120, 120, (m, 2)), rng.uniform(0.5, 10.0, m)])
+    # The last two vehicles sit inside a sphere and inside a cylinder's footprint.
+    spheres = np.vstack([spheres, [*(pos[-1] + [0.5, -0.5, 0.3]), 2.0]])
+    cylinders = np.vstack([cylinders, [pos[-2, 0] - 1.0, pos[-2, 1], 1.5]])
+    return pos, theta, psi, spheres, cylinders
 
 
 def _random_world(seed: int, n_vehicles: int = 6) -> tuple[np.ndarray, ...]:
@@ -272,6 +333,64 @@ def test_matches_scalar_reference(seed: int) -> None:
     assert np.isfinite(ranges).mean() > 0.1
 
 
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("fan", range(4))
+def test_matches_brute_force(seed: int, fan: int) -> None:
+    """The kernel, culled and not, against :func:`_brute_force` on random worlds."""
+    pos, theta, psi, spheres, cylinders = _cross_check_world(seed)
+    rear = Sonar().directions() * np.array([-1.0, -1.0, 1.0])  # looking aft: bearings wrap at +-pi
+    dirs = [*_fans(), rear][fan]
+    max_range = 80.0 if seed % 2 else 50.0
+    expected = _brute_force(pos, theta, psi, dirs, spheres, cylinders, FLOOR, max_range)
+    for cull in (True, False):
+        got = true_ranges(pos, theta, psi, dirs, spheres, cylinders, FLOOR, max_range, cull=cull)
+        assert got.shape == expected.shape and got.dtype == np.float64
+        np.testing.assert_array_equal(np.isinf(got), np.isinf(expected))
+        np.testing.assert_allclose(got, expected, rtol=0.0, atol=1e-9)
+    # The worlds exercise what they should: obstacle returns, not just the floor; blinded vehicles;
+    # vehicles with more obstacles in range than the sector cull's threshold.
+    no_obstacles = _brute_force(pos, theta, psi, dirs, spheres[:0], cylinders[:0], FLOOR, max_range)
+    assert (np.isfinite(expected) & (expected < no_obstacles)).mean() > 0.02
+    blinded = np.all(expected == 0.0, axis=(1, 2))
+    assert blinded[-2:].all() and blinded[:-2].sum() <= 2  # a random vehicle may start inside one too
+    d_sph = np.linalg.norm(pos[:, None, :] - spheres[None, :, :3], axis=-1) - spheres[:, 3]
+    d_cyl = np.linalg.norm(pos[:, None, :2] - cylinders[None, :, :2], axis=-1) - cylinders[:, 2]
+    in_range = (d_sph <= max_range).sum(axis=1) + (d_cyl <= max_range).sum(axis=1)
+    assert (in_range[:-2] >= _SECTOR_CULL_MIN_KEPT).sum() >= 3
+
+
+def test_brute_force_matches_scalar_reference() -> None:
+    """The two references agree (up to the scalar one's 1e-9 m water-column tolerance)."""
+    pos, theta, psi, spheres, cylinders = _cross_check_world(99)
+    dirs = Sonar(layers=3, beams=10, fov_vertical=math.radians(40.0)).directions()
+    brute = _brute_force(pos, theta, psi, dirs, spheres, cylinders, FLOOR, 80.0)
+    scalar = _reference(pos, theta, psi, dirs, spheres, cylinders, FLOOR, 80.0)
+    np.testing.assert_array_equal(np.isinf(brute), np.isinf(scalar))
+    np.testing.assert_allclose(brute, scalar, rtol=0.0, atol=1e-9)
+
+
+def test_paper_scenario_along_the_route() -> None:
+    """The control loop's case: the paper's 4 vehicles and 8 obstacles, the default fan."""
+    from common.scenario import load_scenario  # noqa: PLC0415
+    from sim.engine import SimEngine  # noqa: PLC0415
+
+    engine = SimEngine(load_scenario("paper"), navigation_sensors=False)
+    sonar = engine.sonar_cfg
+    starts = engine.state.eta[:, :3].copy()
+    rng = np.random.default_rng(5)
+    obstacle_returns = 0
+    for north in np.linspace(0.0, 250.0, 11):
+        pos = starts + np.array([north, 0.0, 0.0])
+        theta, psi = rng.uniform(-0.2, 0.2, 4), rng.uniform(-0.5, 0.5, 4)
+        args = (pos, theta, psi, sonar.directions(), engine.spheres, engine.cylinders,
+                engine.scenario.world.seafloor_depth, sonar.max_range)
+        got, expected = true_ranges(*args), _brute_force(*args)
+        np.testing.assert_array_equal(np.isinf(got), np.isinf(expected))
+        np.testing.assert_allclose(got, expected, rtol=0.0, atol=1e-9)
+        obstacle_returns += int(np.isfinite(got).sum())
+    assert obstacle_returns > 1000  # the seafloor is beyond range on every beam at 5 m depth
+
+
 def test_vehicles_are_independent() -> None:
     pos, theta, psi, spheres, cylinders = _random_world(7)
     dirs = Sonar().directions()
@@ -299,6 +418,21 @@ def test_noise_statistics_and_dropouts() -> None:
     err = (meas[finite][~lost] - true[finite][~lost]).astype(float)
     assert err.mean() == pytest.approx(0.0, abs=0.002)  # sigma / sqrt(n) ~ 0.0005
     assert err.std() == pytest.approx(sigma, rel=0.02)
+
+
+def test_noise_matches_the_numpy_formula() -> None:
+    """Same stream, same values as clip(true + sigma z, 0, max) with NaN where lost, as float32."""
+    true = np.random.default_rng(3).uniform(-1.0, 90.0, (5, 4, 64))
+    true[:, :, ::9] = np.inf
+    true[0, 0, :3] = [0.0, 80.0, np.nan]
+    for max_range in (80.0, np.inf):
+        got = measured_ranges(true, 0.5, 0.1, np.random.default_rng(11), max_range=max_range)
+        rng = np.random.default_rng(11)
+        noisy = np.clip(true + 0.5 * rng.standard_normal(true.shape), 0.0, max_range)
+        lost = np.isinf(true) | (rng.random(true.shape) < 0.1)
+        expected = np.where(lost, np.nan, noisy).astype(np.float32)
+        assert got.dtype == np.float32 and got.shape == true.shape
+        np.testing.assert_array_equal(got, expected)
 
 
 def test_noise_is_clipped_and_deterministic() -> None:

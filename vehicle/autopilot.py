@@ -23,20 +23,22 @@ Per control tick, for each controlled vehicle ``i`` (vectorised over the rows th
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-from common.auv_model import BoolArray, FloatArray, IntArray, VehicleParams, accelerations, body_to_ned
+from common.auv_model import BoolArray, FloatArray, IntArray, ModelCoefficients, VehicleParams, derivative_1
+from common.kernel import kernel
 from common.scenario import Controller, ControllerKind, Scenario
-from vehicle.consensus import adjacency, consensus_input, formation_offsets
-from vehicle.feedback_linearisation import attitude_acceleration, linearising_thrust
+from vehicle.consensus import adjacency, consensus_input_1, formation_offsets
+from vehicle.feedback_linearisation import attitude_acceleration_1, linearising_thrust_1
 from vehicle.potential_field import (
-    attractive_gradient,
-    auxiliary_field,
-    auxiliary_gain,
-    auxiliary_side,
-    repulsive_gradient,
+    attractive_gradient_1,
+    auxiliary_field_1,
+    auxiliary_side_1,
+    repulsive_gradient_1,
 )
 
 _DEPTH_GAIN = 0.2  # 1/s, k_z of the depth-hold velocity
@@ -49,9 +51,10 @@ _VEHICLE_REPULSION_GAIN = 2.0  # (m/s)^2
 # sway channel only damps the sideslip, and the heading law turns the bow into the commanded velocity.
 _SWAY_DECAY = 0.5  # 1/s, also the heave decay at speed
 _PITCH_STEER_SPEED = 0.8  # m/s, surge speed above which depth is held by pitch alone
-_MAX_PITCH = np.radians(20.0)  # rad, largest commanded pitch
+_MAX_PITCH = math.radians(20.0)  # rad, largest commanded pitch
 _CURRENT_GAIN = 0.5  # s, gain of the current observer (error time constant ~ M / (D _CURRENT_GAIN))
 _CURRENT_MAX = 1.5  # m/s, bound of the current estimate
+_R_N_BLOCK = 256  # draws of r_n per refill
 _FORMATION_SPEED_FRACTION = 0.6  # cap of the formation term's velocity, as a fraction of cruise speed
 
 
@@ -102,57 +105,246 @@ def leg_courses(starts: FloatArray, waypoints: FloatArray) -> FloatArray:
     return np.arctan2(d[:, 1], d[:, 0])
 
 
+class LawGains(NamedTuple):
+    """The scalars of the control law, from :class:`~common.scenario.Controller` (units there)."""
+
+    iapf: bool
+    kappa: float
+    lam: float
+    gamma2: float  # gamma^2 times repulsion_scale
+    repulsion_k: float
+    influence_radius: float
+    k_o: float
+    k_p: float
+    k_v: float
+    omega: float
+    gain: float  # G of field_gain()
+    cruise_speed: float
+    max_speed: float
+    accel_max: float
+    brake_accel: float
+    formation_correction: float
+    max_offset_shift: float
+    separation_radius: float
+    acceptance: float
+    dt: float
+
+
+@kernel
+def _control_law(
+    g: LawGains, model: ModelCoefficients, tau_max: FloatArray, rows: IntArray,
+    eta: FloatArray, nu: FloatArray, velocity_ned: FloatArray,
+    fleet_position: FloatArray, fleet_velocity: FloatArray, fleet_offset: FloatArray,
+    fleet_waypoint: IntArray, fleet_known: BoolArray, adjacency: FloatArray,
+    waypoints: FloatArray, slots: FloatArray, points: FloatArray, point_mask: BoolArray, r_n: FloatArray,
+    wp: IntArray, aux_side: IntArray, psi_hold: FloatArray, current: FloatArray,
+    prev_eta: FloatArray, prev_nu: FloatArray, prev_tau: FloatArray, has_prev: bool,
+) -> tuple[FloatArray, FloatArray, BoolArray, BoolArray, FloatArray]:
+    """Steps 1-5 of the module docstring for each controlled row; updates the law's state in place.
+
+    ``wp``, ``aux_side``, ``psi_hold`` (R,) and ``current`` (R, 2) are the autopilot's memory;
+    ``prev_*`` (R, 5) the state and thrust of the last tick. Returns ``tau`` (R, 5), the corrected
+    offsets (R, 3), ``arrived`` and ``obstacle_in_view`` (R,) and the field force (R, 3).
+    """
+    n_rows, n = rows.shape[0], fleet_position.shape[0]
+    last = waypoints.shape[0] - 1
+    tau = np.empty((n_rows, 5))
+    offset_out = np.empty((n_rows, 3))
+    arrived = np.zeros(n_rows, dtype=np.bool_)
+    in_view = np.zeros(n_rows, dtype=np.bool_)
+    force = np.zeros((n_rows, 3))
+    eta_dot, acc0, acc1 = np.empty(5), np.empty(5), np.empty(5)  # scratch
+    y_ddot = np.empty(5)
+    cur3 = np.zeros(3)
+    for i in range(n_rows):
+        row = rows[i]
+        pos = eta[i, :3]
+        vel = velocity_ned[i]
+
+        # Current observer: with the right current the model predicts the last tick's acceleration
+        # exactly; the mismatch, rotated to NED, steers the estimate (see _observe_current's notes).
+        if has_prev:
+            cur3[0], cur3[1], cur3[2] = current[i, 0], current[i, 1], 0.0
+            # The prediction averages the model at both ends of the tick, with the thrust applied.
+            derivative_1(model, prev_eta[i], prev_nu[i], prev_tau[i], cur3, eta_dot, acc0)
+            derivative_1(model, eta[i], nu[i], prev_tau[i], cur3, eta_dot, acc1)
+            ex = (nu[i, 0] - prev_nu[i, 0]) / g.dt - 0.5 * (acc0[0] + acc1[0])
+            ey = (nu[i, 1] - prev_nu[i, 1]) / g.dt - 0.5 * (acc0[1] + acc1[1])
+            ez = (nu[i, 2] - prev_nu[i, 2]) / g.dt - 0.5 * (acc0[2] + acc1[2])
+            cth, sth = math.cos(eta[i, 3]), math.sin(eta[i, 3])
+            cps, sps = math.cos(eta[i, 4]), math.sin(eta[i, 4])
+            h = cth * ex + sth * ez
+            current[i, 0] += _CURRENT_GAIN * g.dt * (cps * h - sps * ey)
+            current[i, 1] += _CURRENT_GAIN * g.dt * (sps * h + cps * ey)
+            norm = math.hypot(current[i, 0], current[i, 1])
+            scale = min(1.0, _CURRENT_MAX / max(norm, 1e-9))
+            current[i, 0] *= scale
+            current[i, 1] *= scale
+
+        # Waypoints: follow the most advanced one of the known neighbours (the route is shared, so
+        # one vehicle reaching a waypoint moves everyone on), then advance on reaching one's slot.
+        nb_wp = 0
+        for j in range(n):
+            if fleet_known[j]:
+                nb_wp = max(nb_wp, fleet_waypoint[j])
+        wp[i] = max(wp[i], min(nb_wp, last))
+        target = waypoints[wp[i]] + slots[wp[i], row]
+        if np.linalg.norm(pos - target) < g.acceptance and wp[i] < last:
+            wp[i] += 1
+            target = waypoints[wp[i]] + slots[wp[i], row]
+
+        # 1. field forces: attraction, obstacle repulsion, auxiliary field (iapf)
+        ax, ay, az = attractive_gradient_1(pos, target, g.kappa, g.lam)
+        rx, ry = repulsive_gradient_1(pos, points[i], point_mask[i], g.gamma2, g.repulsion_k,
+                                      g.influence_radius)
+        obs_x, obs_y = -rx, -ry
+        nearest_d, nearest = math.inf, -1
+        for m in range(points.shape[1]):
+            if point_mask[i, m]:
+                dm = math.hypot(points[i, m, 0] - pos[0], points[i, m, 1] - pos[1])
+                if dm < nearest_d:
+                    nearest_d, nearest = dm, m
+        view = nearest >= 0 and nearest_d <= g.influence_radius
+        in_view[i] = view
+        if g.iapf:
+            speed = math.hypot(vel[0], vel[1])
+            if speed > _MIN_TRAVEL_SPEED:
+                theta1 = math.atan2(vel[1], vel[0])
+            else:
+                theta1 = math.atan2(target[1] - pos[1], target[0] - pos[0])
+            k = max(nearest, 0)
+            theta2 = math.atan2(points[i, k, 1] - pos[1], points[i, k, 0] - pos[0])
+            # Correction 3: commit to the side eq. (22) picks when the field switches on, until no
+            # obstacle is within d. Re-deciding every tick flips the push between two obstacles of
+            # a pocket -- their nearest points alternate -- and the vehicle stays in it.
+            if not view:
+                aux_side[i] = 0
+            elif aux_side[i] == 0:
+                aux_side[i] = auxiliary_side_1(theta1, theta2)
+            fx, fy = auxiliary_field_1(theta1, theta2, speed, g.k_o**2 * (1.0 + r_n[i]), view, aux_side[i])
+            obs_x += fx
+            obs_y += fy
+
+        # The vehicle's view of the fleet: neighbours' last messages, its own estimate for itself.
+        position = fleet_position.copy()
+        velocity = fleet_velocity.copy()
+        known = fleet_known.copy()
+        position[row], velocity[row], known[row] = pos, vel, True
+        neighbours = known.copy()
+        neighbours[row] = False
+        nx, ny = repulsive_gradient_1(pos, position, neighbours, _VEHICLE_REPULSION_GAIN,
+                                      _VEHICLE_REPULSION_K, g.separation_radius)
+        force[i, 0], force[i, 1], force[i, 2] = -ax + obs_x - nx, -ay + obs_y - ny, -az
+
+        # 2. corrected desired offset H = D + F
+        sx, sy = g.formation_correction * obs_x, g.formation_correction * obs_y
+        scale = min(1.0, g.max_offset_shift / max(math.hypot(sx, sy), 1e-9))
+        offset_out[i] = slots[wp[i], row]
+        offset_out[i, 0] += scale * sx
+        offset_out[i, 1] += scale * sy
+        offsets = fleet_offset.copy()
+        offsets[row] = offset_out[i]
+
+        # 3. double-integrator input. The formation term enters the velocity command (u_in / omega),
+        # so that the caps, and the heading, apply to the vehicle's whole intended motion: a sideways
+        # correction is flown by turning and surging, not by the weak, heavily damped sway. It is
+        # capped below the cruise speed: keeping the shape may slow a vehicle or bend its path, never
+        # cancel its goal -- else a vehicle held behind an obstacle pins the ones that got past (and
+        # itself, pulled into the obstacle by them): a formation deadlock.
+        ux, uy, uz = consensus_input_1(row, position, velocity, offsets, known, adjacency, g.k_p, g.k_v)
+        fvx, fvy = ux / g.omega, uy / g.omega
+        scale = min(1.0, _FORMATION_SPEED_FRACTION * g.cruise_speed / max(math.hypot(fvx, fvy), 1e-9))
+        vx = g.gain / g.omega * (-ax + obs_x) + scale * fvx
+        vy = g.gain / g.omega * (-ay + obs_y) + scale * fvy
+        rho = math.hypot(target[0] - pos[0], target[1] - pos[1])
+        cap = min(g.max_speed, math.sqrt(2.0 * g.brake_accel * rho) + 0.05)
+        scale = min(1.0, cap / max(math.hypot(vx, vy), 1e-9))
+        # The neighbours' repulsion is added after the braking cap: two vehicles closing on their
+        # slots must still be able to get out of each other's way.
+        vx = scale * vx - g.gain / g.omega * nx
+        vy = scale * vy - g.gain / g.omega * ny
+        scale = min(1.0, g.max_speed / max(math.hypot(vx, vy), 1e-9))
+        vx, vy = scale * vx, scale * vy
+        vz = min(max(_DEPTH_GAIN * (target[2] - pos[2]), -_MAX_DEPTH_RATE), _MAX_DEPTH_RATE)
+        hx, hy = g.omega * (vx - vel[0]), g.omega * (vy - vel[1])
+        scale = min(1.0, g.accel_max / max(math.hypot(hx, hy), 1e-9))
+        y_ddot[0], y_ddot[1] = scale * hx, scale * hy
+        y_ddot[2] = min(max(g.omega * (vz - vel[2]) + uz, -g.accel_max), g.accel_max)
+
+        # 4. attitude: level, the bow along the commanded velocity through the water (into the
+        # current when it must), held when nearly stopped. Depth by pitch at speed, by heave thrust
+        # when slow: the flight-path angle that gives the commanded depth rate, blended in with surge.
+        wx, wy = vx - current[i, 0], vy - current[i, 1]
+        if math.hypot(wx, wy) > 0.3:
+            psi_hold[i] = math.atan2(wy, wx)
+        surge = max(nu[i, 0], 0.0)
+        blend = min(max(surge / _PITCH_STEER_SPEED, 0.0), 1.0)
+        climb = -math.asin(min(max(vz / max(surge, _PITCH_STEER_SPEED), -1.0), 1.0))
+        theta_des = blend * min(max(climb, -_MAX_PITCH), _MAX_PITCH)
+        y_ddot[3], y_ddot[4] = attitude_acceleration_1(eta[i, 3], eta[i, 4], nu[i, 3], nu[i, 4],
+                                                       theta_des, psi_hold[i], 0.8, 1.0)
+
+        # 5. feedback linearisation with the controller's model, and saturation
+        cur3[0], cur3[1], cur3[2] = current[i, 0], current[i, 1], 0.0
+        linearising_thrust_1(model, eta[i], nu[i], y_ddot, _SWAY_DECAY, _SWAY_DECAY, blend, cur3, tau[i])
+        for j in range(5):
+            tau[i, j] = min(max(tau[i, j], -tau_max[j]), tau_max[j])
+        arrived[i] = (wp[i] == last and np.linalg.norm(pos - target) < g.acceptance
+                      and np.linalg.norm(vel) < 0.5)
+    return tau, offset_out, arrived, in_view, force
+
+
 class FormationAutopilot:
-    """The control law for the fleet rows ``rows``: one row in a vehicle process, all in the lab."""
+    """The control law for the fleet rows ``rows``: one row in a vehicle process, all in the lab.
+
+    Each row is controlled as its own vehicle would be: with its own estimate for itself and the
+    neighbours' last messages (:class:`FleetView`) for the others.
+    """
 
     def __init__(self, scenario: Scenario, rows: IntArray, params: VehicleParams) -> None:
         c = scenario.controller
         self.c = c
-        self.rows = np.asarray(rows, dtype=int)
+        self.rows = np.asarray(rows, dtype=np.int64)
         self.params = params.scaled(c.model_mismatch) if c.model_mismatch != 1.0 else params
-        self.tau_max = np.asarray(self.params.tau_max)
+        self.tau_max = np.asarray(self.params.tau_max, dtype=np.float64)
         n = scenario.n_vehicles
         f = scenario.formation
+        r = self.rows.shape[0]
         # slots[w] (N, 3): the nominal formation at leg w
         self.slots, self.waypoints = route_slots(scenario)
         self.adjacency = adjacency(n, f.graph)
-        self.acceptance = scenario.mission.acceptance_radius
-        self.max_offset_shift = 2.0 * f.spacing
-        self.wp = np.zeros(self.rows.shape[0], dtype=int)
+        self.wp = np.zeros(r, dtype=np.int64)
         self.gain = field_gain(c)
-        self._rng = [np.random.default_rng(np.random.SeedSequence([c.seed, int(r), 22]))
-                     for r in self.rows]
+        self.gains = LawGains(
+            iapf=c.kind is ControllerKind.IAPF, kappa=c.kappa, lam=c.lam,
+            gamma2=c.gamma**2 * c.repulsion_scale, repulsion_k=c.repulsion_k,
+            influence_radius=c.influence_radius, k_o=c.k_o, k_p=c.k_p, k_v=c.k_v, omega=c.omega,
+            gain=self.gain, cruise_speed=c.cruise_speed, max_speed=c.max_speed, accel_max=c.accel_max,
+            brake_accel=c.brake_accel, formation_correction=c.formation_correction,
+            max_offset_shift=2.0 * f.spacing, separation_radius=c.separation_radius,
+            acceptance=scenario.mission.acceptance_radius, dt=1.0 / scenario.sim.control_rate)
+        self._rng = [np.random.default_rng(np.random.SeedSequence([c.seed, int(row), 22]))
+                     for row in self.rows]
+        # r_n of eq. (21), one per row and tick, drawn in blocks (a block is the same stream as the
+        # draws one by one).
+        self._r_n = np.empty((r, 0))
+        self._r_n_next = 0
         self._psi_hold: FloatArray | None = None
-        self._aux_side = np.zeros(self.rows.shape[0], dtype=int)
-        self.dt = 1.0 / scenario.sim.control_rate
-        self._current = np.zeros((self.rows.shape[0], 2))  # estimated horizontal current, NED m/s
-        self._prev: tuple[FloatArray, FloatArray, FloatArray] | None = None
-
+        self._aux_side = np.zeros(r, dtype=np.int64)
+        self._current = np.zeros((r, 2))  # estimated horizontal current, NED m/s
+        self._prev = (np.zeros((r, 5)), np.zeros((r, 5)), np.zeros((r, 5)))
+        self._has_prev = False
 
     @property
     def current_estimate(self) -> FloatArray:
-        """The estimated horizontal current (R, 2), NED m/s."""
-        return self._current.copy()
-
-    def _observe_current(self, eta: FloatArray, nu: FloatArray) -> None:
-        """Update the current estimate from how the vehicle actually moved over the last tick.
+        """The estimated horizontal current (R, 2), NED m/s.
 
         The vehicle measures its velocity over ground, never the water's. With the right current
         the model predicts the last tick's acceleration exactly; a wrong one changes the drag
         through the water and so the acceleration: the mismatch, rotated to NED, steers the estimate
-        (a disturbance observer). The prediction averages the model at both ends of the tick, with
-        the thrust that was applied.
+        (a disturbance observer) with gain ``_CURRENT_GAIN``, bounded by ``_CURRENT_MAX``.
         """
-        if self._prev is None:
-            return
-        eta0, nu0, tau0 = self._prev
-        current = np.column_stack([self._current, np.zeros(eta.shape[0])])
-        predicted = 0.5 * (accelerations(self.params, eta0, nu0, tau0, current)
-                           + accelerations(self.params, eta, nu, tau0, current))
-        error = body_to_ned(eta[:, 3], eta[:, 4], ((nu - nu0) / self.dt - predicted)[:, :3])
-        self._current += _CURRENT_GAIN * self.dt * error[:, :2]
-        norm = np.hypot(self._current[:, 0], self._current[:, 1])[:, None]
-        self._current *= np.minimum(1.0, _CURRENT_MAX / np.maximum(norm, 1e-9))
+        return self._current.copy()
 
     def targets(self) -> FloatArray:
         """Each controlled vehicle's target (R, 3): its slot at its current waypoint."""
@@ -166,126 +358,34 @@ class FormationAutopilot:
         ----------
         eta, nu : (R, 5) estimated state of the controlled vehicles (see :mod:`common.auv_model`)
         velocity_ned : (R, 3) their estimated NED velocity, m/s
-        fleet : neighbours' last known states (own rows are overwritten with the estimates)
+        fleet : neighbours' last known states (N rows; a controlled row's own entry is not used)
         obstacle_points : R arrays (K_i, 3) of obstacle reference points, NED m
         """
-        c = self.c
-        rows = self.rows
-        pos = eta[:, :3]
-        self._observe_current(eta, nu)
-        last = self.waypoints.shape[0] - 1
-        # A vehicle follows the most advanced waypoint of its known neighbours: the formation's
-        # route is shared, so one vehicle reaching a waypoint moves everyone on.
-        nb_wp = np.where(fleet.known, fleet.waypoint, 0).max(initial=0)
-        self.wp = np.maximum(self.wp, min(int(nb_wp), last))
-        reached = np.linalg.norm(pos - self.targets(), axis=1) < self.acceptance
-        self.wp = np.where(reached & (self.wp < last), self.wp + 1, self.wp)
-        target = self.targets()
-
-        # 1. field forces
-        u_t = -attractive_gradient(pos, target, c.kappa, c.lam)
-        kmax = max((p.shape[0] for p in obstacle_points), default=0)
-        pts = np.zeros((rows.shape[0], max(kmax, 1), 3))
-        mask = np.zeros((rows.shape[0], max(kmax, 1)), dtype=bool)
+        r = self.rows.shape[0]
+        kmax = max(max((p.shape[0] for p in obstacle_points), default=0), 1)
+        pts = np.zeros((r, kmax, 3))
+        mask = np.zeros((r, kmax), dtype=bool)
         for i, p in enumerate(obstacle_points):
             pts[i, : p.shape[0]] = p
             mask[i, : p.shape[0]] = True
-        gamma2 = c.gamma**2 * c.repulsion_scale
-        u_rep = -repulsive_gradient(pos, pts, mask, gamma2, c.repulsion_k, c.influence_radius)
-        rel = pts[..., :2] - pos[:, None, :2]
-        dist = np.where(mask, np.hypot(rel[..., 0], rel[..., 1]), np.inf)
-        in_view = np.isfinite(dist).any(axis=1) & (dist.min(axis=1, initial=np.inf) <= c.influence_radius)
-        u_obs = u_rep
-        if c.kind is ControllerKind.IAPF:
-            speed = np.hypot(velocity_ned[:, 0], velocity_ned[:, 1])
-            to_target = target - pos
-            theta1 = np.where(speed > _MIN_TRAVEL_SPEED,
-                              np.arctan2(velocity_ned[:, 1], velocity_ned[:, 0]),
-                              np.arctan2(to_target[:, 1], to_target[:, 0]))
-            nearest = np.argmin(dist, axis=1)
-            near_rel = rel[np.arange(rows.shape[0]), nearest]
-            theta2 = np.arctan2(near_rel[:, 1], near_rel[:, 0])
-            r_n = np.array([g.random() for g in self._rng])
-            # Correction 3: commit to the side eq. (22) picks when the field switches on, until no
-            # obstacle is within d. Re-deciding every tick flips the push between two obstacles of
-            # a pocket -- their nearest points alternate -- and the vehicle stays in it.
-            fresh = auxiliary_side(theta1, theta2)
-            self._aux_side = np.where(in_view, np.where(self._aux_side != 0, self._aux_side, fresh), 0)
-            u_obs = u_obs + auxiliary_field(theta1, theta2, speed, auxiliary_gain(c.k_o, r_n), in_view,
-                                            side=self._aux_side)
-
-        position = fleet.position.copy()
-        velocity = fleet.velocity.copy()
-        known = fleet.known.copy()
-        position[rows], velocity[rows], known[rows] = pos, velocity_ned, True
-        others = known.copy()
-        nb = np.broadcast_to(position, (rows.shape[0], *position.shape)).copy()
-        nb_mask = np.broadcast_to(others, (rows.shape[0], others.shape[0])).copy()
-        nb_mask[np.arange(rows.shape[0]), rows] = False
-        u_in_rep = -repulsive_gradient(pos, nb, nb_mask, _VEHICLE_REPULSION_GAIN, _VEHICLE_REPULSION_K,
-                                       c.separation_radius)
-        force = u_t + u_obs + u_in_rep
-
-        # 2. corrected desired offsets H = D + F
-        shift = c.formation_correction * u_obs
-        shift_norm = np.linalg.norm(shift, axis=1, keepdims=True)
-        shift *= np.minimum(1.0, self.max_offset_shift / np.maximum(shift_norm, 1e-9))
-        offset = self.slots[self.wp, rows] + shift
-        offsets = fleet.offset.copy()
-        offsets[rows] = offset
-
-        # 3. double-integrator input
-        u_in = consensus_input(rows, position, velocity, offsets, known, self.adjacency, c.k_p, c.k_v)
-        # The formation term enters the velocity command (u_in / omega), so that the caps, and the
-        # heading, apply to the vehicle's whole intended motion: a sideways correction is then flown
-        # by turning and surging, not by the weak, heavily damped sway.
-        # The formation term is capped below the cruise speed: keeping the shape may slow a vehicle
-        # or bend its path, never cancel its goal -- else a vehicle held behind an obstacle pins the
-        # ones that got past (and itself, pulled into the obstacle by them): a formation deadlock.
-        v_form = u_in[:, :2] / c.omega
-        v_form_norm = np.linalg.norm(v_form, axis=1, keepdims=True)
-        v_form *= np.minimum(1.0, _FORMATION_SPEED_FRACTION * c.cruise_speed / np.maximum(v_form_norm, 1e-9))
-        v_des = np.zeros((rows.shape[0], 3))
-        v_des[:, :2] = self.gain / c.omega * (u_t + u_obs)[:, :2] + v_form
-        rho = np.hypot(*(target - pos)[:, :2].T)
-        cap = np.minimum(c.max_speed, np.sqrt(2.0 * c.brake_accel * rho) + 0.05)
-        norm = np.linalg.norm(v_des[:, :2], axis=1)
-        v_des[:, :2] *= np.minimum(1.0, cap / np.maximum(norm, 1e-9))[:, None]
-        # The neighbours' repulsion is added after the braking cap: two vehicles closing on their
-        # slots must still be able to get out of each other's way.
-        v_des[:, :2] += self.gain / c.omega * u_in_rep[:, :2]
-        norm = np.linalg.norm(v_des[:, :2], axis=1)
-        v_des[:, :2] *= np.minimum(1.0, c.max_speed / np.maximum(norm, 1e-9))[:, None]
-        v_des[:, 2] = np.clip(_DEPTH_GAIN * (target[:, 2] - pos[:, 2]), -_MAX_DEPTH_RATE, _MAX_DEPTH_RATE)
-        u = c.omega * (v_des - velocity_ned)
-        u[:, 2] += u_in[:, 2]
-        u_h = np.linalg.norm(u[:, :2], axis=1)
-        u[:, :2] *= np.minimum(1.0, c.accel_max / np.maximum(u_h, 1e-9))[:, None]
-        u[:, 2] = np.clip(u[:, 2], -c.accel_max, c.accel_max)
-
-        # 4. attitude: level, nose along the commanded velocity (held when nearly stopped)
+        eta = np.ascontiguousarray(eta, dtype=np.float64)
+        nu = np.ascontiguousarray(nu, dtype=np.float64)
         if self._psi_hold is None:
             self._psi_hold = eta[:, 4].copy()
-        # The bow follows the commanded velocity through the water: into the current when it must.
-        v_water = v_des[:, :2] - self._current
-        moving = np.hypot(v_water[:, 0], v_water[:, 1]) > 0.3
-        self._psi_hold = np.where(moving, np.arctan2(v_water[:, 1], v_water[:, 0]), self._psi_hold)
-        # Depth by pitch at speed, by heave thrust when slow: the flight-path angle that gives the
-        # commanded depth rate, blended in with the surge speed.
-        surge = np.maximum(nu[:, 0], 0.0)
-        blend = np.clip(surge / _PITCH_STEER_SPEED, 0.0, 1.0)
-        gamma = -np.arcsin(np.clip(v_des[:, 2] / np.maximum(surge, _PITCH_STEER_SPEED), -1.0, 1.0))
-        theta_des = blend * np.clip(gamma, -_MAX_PITCH, _MAX_PITCH)
-        theta_dd, psi_dd = attitude_acceleration(eta, nu, self._psi_hold, theta_des)
-
-        # 5. feedback linearisation and saturation
-        y_ddot = np.column_stack([u, theta_dd, psi_dd])
-        current = np.column_stack([self._current, np.zeros(rows.shape[0])])
-        tau = linearising_thrust(self.params, eta, nu, y_ddot, sway_decay=_SWAY_DECAY,
-                                 heave_decay=(_SWAY_DECAY, blend), current_ned=current)
-        tau = np.clip(tau, -self.tau_max, self.tau_max)
+        if self._r_n_next == self._r_n.shape[1]:
+            self._r_n = np.stack([g.random(_R_N_BLOCK) for g in self._rng])
+            self._r_n_next = 0
+        r_n = self._r_n[:, self._r_n_next]
+        self._r_n_next += 1
+        tau, offset, arrived, in_view, force = _control_law(
+            self.gains, self.params.coefficients, self.tau_max, self.rows, eta, nu,
+            np.ascontiguousarray(velocity_ned, dtype=np.float64),
+            np.ascontiguousarray(fleet.position, dtype=np.float64),
+            np.ascontiguousarray(fleet.velocity, dtype=np.float64),
+            np.ascontiguousarray(fleet.offset, dtype=np.float64),
+            np.asarray(fleet.waypoint, dtype=np.int64), np.asarray(fleet.known, dtype=np.bool_),
+            self.adjacency, self.waypoints, self.slots, pts, mask, r_n,
+            self.wp, self._aux_side, self._psi_hold, self._current, *self._prev, self._has_prev)
         self._prev = (eta.copy(), nu.copy(), tau.copy())
-        speed3 = np.linalg.norm(velocity_ned, axis=1)
-        arrived = (self.wp == last) & (np.linalg.norm(pos - target, axis=1) < self.acceptance) & (
-            speed3 < 0.5)
+        self._has_prev = True
         return AutopilotOutput(tau, offset, self.wp.copy(), arrived, in_view, force)

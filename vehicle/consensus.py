@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from common.auv_model import BoolArray, FloatArray, IntArray
+from common.kernel import kernel
 from common.scenario import CommGraph, FormationShape
 
 
@@ -63,6 +64,30 @@ def formation_offsets(n: int, shape: FormationShape, spacing: float, course: flo
     return slots - slots.mean(axis=0)
 
 
+@kernel
+def consensus_input_1(row: int, position: FloatArray, velocity: FloatArray, offset: FloatArray,
+                      known: BoolArray, a: FloatArray, k_p: float, k_v: float) -> tuple[float, float, float]:
+    """Formation term ``u_in`` of eq. (33) of fleet vehicle ``row``, NED m/s^2; see
+    :func:`consensus_input`."""
+    deg = 0.0
+    for j in range(position.shape[0]):
+        if known[j] and j != row:
+            deg += a[row, j]
+    if deg <= 0.0:
+        return 0.0, 0.0, 0.0
+    out = np.zeros(3)
+    for j in range(position.shape[0]):
+        if not known[j] or j == row:
+            continue
+        w = a[row, j] / deg
+        for c in range(3):
+            # (x_j - h_j) - (x_i - h_i): the neighbours' and the vehicle's estimates of the centre C(t)
+            out[c] += w * (k_p * ((position[j, c] - offset[j, c]) - (position[row, c] - offset[row, c]))
+                           + k_v * (velocity[j, c] - velocity[row, c]))
+    return out[0], out[1], out[2]
+
+
+@kernel
 def consensus_input(
     rows: IntArray,
     position: FloatArray,
@@ -83,14 +108,11 @@ def consensus_input(
     known : (N,) bool, whose state is known now (lost or silent neighbours are left out)
     a : (N, N) adjacency
     """
-    w = a[rows] * known[None, :]
-    w[np.arange(rows.shape[0]), rows] = 0.0
-    deg = w.sum(axis=1, keepdims=True)
-    w = np.divide(w, deg, out=np.zeros_like(w), where=deg > 0)
-    e = position - offset  # x_j - h_j: each vehicle's estimate of the centre C(t)
-    pos = w @ e - w.sum(axis=1, keepdims=True) * e[rows]
-    vel = w @ velocity - w.sum(axis=1, keepdims=True) * velocity[rows]
-    return k_p * pos + k_v * vel
+    out = np.empty((rows.shape[0], 3))
+    for i in range(rows.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = consensus_input_1(rows[i], position, velocity, offset, known, a,
+                                                            k_p, k_v)
+    return out
 
 
 def formation_error(position: FloatArray, slots: FloatArray) -> float:

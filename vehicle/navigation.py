@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common.auv_model import FloatArray, body_to_ned
+from common.auv_model import FloatArray
 from common.scenario import Scenario
 from common.wire import SensorBundle
 from vehicle.estimator import NavigationEstimator, to_eta_nu
@@ -37,13 +37,14 @@ class VehicleNav:
         self.memory = ObstacleMemory(scenario.sensors.sonar)
         self.radius = scenario.controller.influence_radius
 
-    def update(self, bundle: SensorBundle, truth: tuple[FloatArray, FloatArray] | None = None) -> NavOutput:
-        """Ingest one bundle. ``truth = (eta, nu)`` is used instead of the estimate in ideal mode only."""
+    def update(self, bundle: SensorBundle,
+               truth: tuple[FloatArray, FloatArray, FloatArray] | None = None) -> NavOutput:
+        """Ingest one bundle. ``truth = (eta, nu, velocity_ned)`` (5,), (5,), (3,) is used instead of
+        the estimate in ideal mode only."""
         if self.estimator is None:
             if truth is None:
                 raise ValueError("ideal navigation needs the true state")
-            eta, nu = truth
-            vel = body_to_ned(eta[None, 3], eta[None, 4], nu[None, :3])[0]
+            eta, nu, vel = truth
         else:
             self.estimator.ingest(bundle)
             est = self.estimator.state

@@ -44,15 +44,29 @@ Attraction (eqs. 25-29)::
     dU_att/drho = kappa / lambda^2 - kappa / (rho + lambda)^2
 
 The gradient is zero at the target and tends to ``kappa / lambda^2`` far from it.
+
+Every law has a compiled one-vehicle form (``*_1``, :mod:`common.kernel`) that the autopilot's
+control kernel calls, and an array form over N vehicles built on it; the potentials, used offline
+by the energy check, are plain numpy.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from common.auv_model import BoolArray, FloatArray, IntArray
+from common.kernel import kernel
 
 _EPS = 1e-9
+_HALF_PI = 0.5 * math.pi
+
+
+@kernel
+def wrap_angle(angle: float) -> float:
+    """``angle`` (rad) wrapped to (-pi, pi]."""
+    return math.pi - (math.pi - angle) % (2.0 * math.pi)
 
 
 def attractive_potential(position: FloatArray, target: FloatArray, kappa: float, lam: float) -> FloatArray:
@@ -61,12 +75,23 @@ def attractive_potential(position: FloatArray, target: FloatArray, kappa: float,
     return kappa / lam**2 * rho + kappa / (rho + lam)
 
 
+@kernel
+def attractive_gradient_1(position: FloatArray, target: FloatArray, kappa: float,
+                          lam: float) -> tuple[float, float, float]:
+    """``grad U_att`` of eqs. (26)-(28) of one vehicle: position, target (3,) NED m."""
+    dx, dy, dz = position[0] - target[0], position[1] - target[1], position[2] - target[2]
+    rho = math.sqrt(dx * dx + dy * dy + dz * dz)
+    g = (kappa / lam**2 - kappa / (rho + lam) ** 2) / max(rho, _EPS)
+    return g * dx, g * dy, g * dz
+
+
+@kernel
 def attractive_gradient(position: FloatArray, target: FloatArray, kappa: float, lam: float) -> FloatArray:
     """``grad U_att`` of eqs. (26)-(28) (N, 3); ``u_t = -grad U_att`` points at the target."""
-    diff = position - target
-    rho = np.linalg.norm(diff, axis=-1, keepdims=True)
-    n_att = diff / np.maximum(rho, _EPS)
-    return (kappa / lam**2 - kappa / (rho + lam) ** 2) * n_att
+    out = np.empty((position.shape[0], 3))
+    for i in range(position.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = attractive_gradient_1(position[i], target[i], kappa, lam)
+    return out
 
 
 def repulsive_potential(
@@ -94,6 +119,24 @@ def repulsive_potential(
     return np.sum(np.where(inside, u, 0.0), axis=-1)
 
 
+@kernel
+def repulsive_gradient_1(position: FloatArray, points: FloatArray, mask: BoolArray, gamma2: float,
+                         k: float, d: float) -> tuple[float, float]:
+    """Horizontal ``grad U_req1`` of eq. (20) of one vehicle: position (3,), points (M, 3), mask (M,)."""
+    gx = gy = 0.0
+    for m in range(points.shape[0]):
+        if not mask[m]:
+            continue
+        dx, dy = position[0] - points[m, 0], position[1] - points[m, 1]
+        r2 = dx * dx + dy * dy
+        if r2 <= d * d:
+            w = -gamma2 * k * math.exp(-0.5 * k * r2)
+            gx += w * dx
+            gy += w * dy
+    return gx, gy
+
+
+@kernel
 def repulsive_gradient(
     position: FloatArray, points: FloatArray, mask: BoolArray, gamma2: float, k: float, d: float
 ) -> FloatArray:
@@ -101,55 +144,85 @@ def repulsive_gradient(
 
     Same parameters as :func:`repulsive_potential`. The vertical component is zero.
     """
-    delta = position[:, None, :2] - points[..., :2]
-    r2 = np.sum(delta * delta, axis=-1)
-    inside = mask & (r2 <= d * d)
-    w = np.where(inside, -gamma2 * k * np.exp(-0.5 * k * r2), 0.0)
-    out = np.zeros(position.shape)
-    out[:, :2] = np.sum(w[..., None] * delta, axis=1)
+    out = np.zeros((position.shape[0], 3))
+    for i in range(position.shape[0]):
+        out[i, 0], out[i, 1] = repulsive_gradient_1(position[i], points[i], mask[i], gamma2, k, d)
     return out
 
 
-def auxiliary_direction(theta1: FloatArray, theta2: FloatArray) -> tuple[FloatArray, BoolArray]:
-    """Rotation angle ``beta`` of eq. (22) and whether the field is active, both (N,).
+@kernel
+def auxiliary_side_1(theta1: float, theta2: float) -> int:
+    """The turn of eq. (22) as a sign: +1 for ``beta = theta1 + pi/2`` (obstacle on the port side,
+    NED), -1 for ``theta1 - pi/2``, 0 where the field is off (obstacle astern).
 
     ``theta1`` is the direction of travel, ``theta2`` the bearing of the obstacle reference point,
-    rad, ``atan2(east, north)``. The difference is wrapped to (-pi, pi] first.
+    rad, ``atan2(east, north)``; their difference is wrapped to (-pi, pi] first.
     """
-    diff = np.angle(np.exp(1j * (theta1 - theta2)))
-    left = (diff > 0) & (diff <= np.pi / 2)  # obstacle on the port side (NED)
-    right = (diff > -np.pi / 2) & (diff <= 0)
-    beta = np.where(left, theta1 + np.pi / 2, np.where(right, theta1 - np.pi / 2, 0.0))
-    return beta, left | right
+    diff = wrap_angle(theta1 - theta2)
+    if 0.0 < diff <= _HALF_PI:
+        return 1
+    if -_HALF_PI < diff <= 0.0:
+        return -1
+    return 0
 
 
+@kernel
+def auxiliary_side(theta1: FloatArray, theta2: FloatArray) -> IntArray:
+    """:func:`auxiliary_side_1` of N vehicles (N,)."""
+    out = np.empty(theta1.shape[0], dtype=np.int64)
+    for i in range(theta1.shape[0]):
+        out[i] = auxiliary_side_1(theta1[i], theta2[i])
+    return out
+
+
+@kernel
+def auxiliary_direction(theta1: FloatArray, theta2: FloatArray) -> tuple[FloatArray, BoolArray]:
+    """Rotation angle ``beta`` of eq. (22) and whether the field is active, both (N,); ``beta`` is 0
+    where it is not."""
+    beta = np.zeros(theta1.shape[0])
+    active = np.zeros(theta1.shape[0], dtype=np.bool_)
+    for i in range(theta1.shape[0]):
+        side = auxiliary_side_1(theta1[i], theta2[i])
+        if side != 0:
+            beta[i] = theta1[i] + side * _HALF_PI
+            active[i] = True
+    return beta, active
+
+
+@kernel
 def auxiliary_gain(k_o: float, r_n: FloatArray) -> FloatArray:
     """Random adjustment gain ``g_v = k_o^2 (1 + r_n)`` of eq. (21), ``r_n`` in [0, 1]."""
     return k_o**2 * (1.0 + r_n)
 
 
-def auxiliary_side(theta1: FloatArray, theta2: FloatArray) -> IntArray:
-    """The turn of eq. (22) as a sign (N,): +1 for ``beta = theta1 + pi/2``, -1 for ``theta1 - pi/2``,
-    0 where the field is off (obstacle astern)."""
-    beta, valid = auxiliary_direction(theta1, theta2)
-    return np.where(valid, np.sign(np.angle(np.exp(1j * (beta - theta1)))), 0).astype(int)
+@kernel
+def auxiliary_field_1(theta1: float, theta2: float, speed: float, g_v: float, active: bool,
+                      side: int) -> tuple[float, float]:
+    """``-grad U_req2`` of eqs. (21)-(23) of one vehicle (north, east): magnitude ``g_v (1 + v)^2``
+    at angle ``beta``, while ``active`` (an obstacle reference point within ``d``).
+
+    ``side``, where non-zero, replaces the turn eq. (22) would choose now by a turn committed earlier
+    (see :class:`vehicle.autopilot.FormationAutopilot`: *correction 3*).
+    """
+    turn = side if side != 0 else auxiliary_side_1(theta1, theta2)
+    if not active or turn == 0:
+        return 0.0, 0.0
+    beta = theta1 + turn * _HALF_PI
+    mag = g_v * (1.0 + speed) ** 2
+    return mag * math.cos(beta), mag * math.sin(beta)
+
+
+@kernel
+def _auxiliary_field(theta1: FloatArray, theta2: FloatArray, speed: FloatArray, g_v: FloatArray,
+                     active: BoolArray, side: IntArray) -> FloatArray:
+    out = np.zeros((theta1.shape[0], 3))
+    for i in range(theta1.shape[0]):
+        out[i, 0], out[i, 1] = auxiliary_field_1(theta1[i], theta2[i], speed[i], g_v[i], active[i], side[i])
+    return out
 
 
 def auxiliary_field(theta1: FloatArray, theta2: FloatArray, speed: FloatArray, g_v: FloatArray,
                     active: BoolArray, side: IntArray | None = None) -> FloatArray:
-    """``-grad U_req2`` of eqs. (21)-(23) (N, 3): magnitude ``g_v (1 + v)^2`` at angle ``beta``.
-
-    ``active`` (N,) bool switches the field on (an obstacle reference point within ``d``). ``side``
-    (N,), where non-zero, replaces the turn eq. (22) would choose now by a turn committed earlier
-    (see :class:`vehicle.autopilot.FormationAutopilot`: *correction 3*).
-    """
-    beta, valid = auxiliary_direction(theta1, theta2)
-    if side is not None:
-        committed = side != 0
-        beta = np.where(committed, theta1 + side * (np.pi / 2), beta)
-        valid = valid | committed
-    mag = np.where(active & valid, g_v * (1.0 + speed) ** 2, 0.0)
-    out = np.zeros((theta1.shape[0], 3))
-    out[:, 0] = mag * np.cos(beta)
-    out[:, 1] = mag * np.sin(beta)
-    return out
+    """:func:`auxiliary_field_1` of N vehicles (N, 3), all arguments (N,); vertical component zero."""
+    turn = np.zeros(theta1.shape[0], dtype=np.int64) if side is None else np.asarray(side, dtype=np.int64)
+    return _auxiliary_field(theta1, theta2, speed, g_v, active, turn)  # type: ignore[no-any-return]
