@@ -6,6 +6,7 @@
   runner with the estimators on / with perfect navigation (goals >= 200 / >= 1000)
 * ``sweep_runs_per_minute``: paper-scenario sweep throughput with ``os.cpu_count()`` worker processes
   (goal: 500 runs < 10 min)
+* ``sonar_ms_per_scan_paper_4_vehicles``: the sonar of the paper scenario's four vehicles, one scan each
 """
 
 from __future__ import annotations
@@ -45,17 +46,21 @@ def bench_plant(n: int, steps: int = 2000) -> float:
     return float(np.median(batches))
 
 
-def bench_lab(ideal_nav: bool) -> float:
+def bench_lab(ideal_nav: bool, repeats: int = 3) -> float:
+    """Real-time factor of the paper scenario in the lab runner: median of ``repeats`` runs after one
+    warm-up run (which loads, or on a fresh checkout compiles, the kernels)."""
     scenario = load_scenario("paper")
-    return float(run_lab(scenario, ideal_nav=ideal_nav).summary["real_time_factor"])  # type: ignore[arg-type]
+    rtf = [float(run_lab(scenario, ideal_nav=ideal_nav).summary["real_time_factor"])  # type: ignore[arg-type]
+           for _ in range(repeats + 1)]
+    return float(np.median(rtf[1:]))
 
 
-def bench_sweep(runs: int = 12, jobs: int | None = None) -> float:
+def bench_sweep(runs: int = 60, jobs: int | None = None) -> float:
     """Paper-scenario sweep throughput, runs per minute, in the study's configuration (improved field,
-    ideal navigation, 10 Hz physics), ``jobs`` worker processes (default: ``os.cpu_count()``)."""
+    ideal navigation, the scenario's 50 Hz physics), ``jobs`` worker processes (default:
+    ``os.cpu_count()``), worker start-up included."""
     jobs = jobs or os.cpu_count() or 1
-    tasks = make_tasks("paper", [ControllerKind.IAPF.value], list(range(1000, 1000 + runs)),
-                       ["sim.physics_rate=10"], True)
+    tasks = make_tasks("paper", [ControllerKind.IAPF.value], list(range(1000, 1000 + runs)), [], True)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         run_sweep(tasks, jobs, Path(tmp) / "runs.csv", progress=False)

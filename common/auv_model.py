@@ -213,7 +213,8 @@ def ned_to_body_1(cth: float, sth: float, cps: float, sps: float,
 @kernel
 def hydrodynamic_1(c: ModelCoefficients, cth: float, sth: float, nu_r: FloatArray, out: FloatArray) -> None:
     """``out = C(nu_r) nu_r + D(nu_r) nu_r + g(eta)`` (5,) of one vehicle of pitch cosine and sine
-    ``cth``, ``sth``; see :func:`coriolis_force`, :func:`damping_force` and :func:`restoring_force`."""
+    ``cth``, ``sth``; see :func:`coriolis_force`, :func:`damping_force` and :func:`restoring_force`.
+    ``out`` may be the same array as ``nu_r``."""
     u, v, w, q, r = nu_r[0], nu_r[1], nu_r[2], nu_r[3], nu_r[4]
     # m6 = M6 nu6, nu6 = [u, v, w, 0, q, r]: a = m6[:3] (linear), b1 = m6[3] (roll row).
     M = c.M6_cols
@@ -222,13 +223,13 @@ def hydrodynamic_1(c: ModelCoefficients, cth: float, sth: float, nu_r: FloatArra
     a3 = M[2, 0] * u + M[2, 1] * v + M[2, 2] * w + M[2, 3] * q + M[2, 4] * r
     b1 = M[3, 0] * u + M[3, 1] * v + M[3, 2] * w + M[3, 3] * q + M[3, 4] * r
     wb, zb, xb = c.restoring[0], c.restoring[1], c.restoring[2]
-    out[0] = q * a3 - r * a2 + wb * sth
-    out[1] = r * a1
-    out[2] = -q * a1 - wb * cth
-    out[3] = (w * a1 - u * a3) + r * b1 + zb * sth + xb * cth
-    out[4] = (u * a2 - v * a1) - q * b1
-    for j in range(5):
-        out[j] += (c.D_lin[j] + c.D_quad[j] * abs(nu_r[j])) * nu_r[j]
+    dl, dq = c.D_lin, c.D_quad
+    # Locals only from here on: ``out`` may be ``nu_r`` itself.
+    out[0] = q * a3 - r * a2 + wb * sth + (dl[0] + dq[0] * abs(u)) * u
+    out[1] = r * a1 + (dl[1] + dq[1] * abs(v)) * v
+    out[2] = -q * a1 - wb * cth + (dl[2] + dq[2] * abs(w)) * w
+    out[3] = (w * a1 - u * a3) + r * b1 + zb * sth + xb * cth + (dl[3] + dq[3] * abs(q)) * q
+    out[4] = (u * a2 - v * a1) - q * b1 + (dl[4] + dq[4] * abs(r)) * r
 
 
 @kernel
@@ -245,18 +246,15 @@ def derivative_1(c: ModelCoefficients, eta: FloatArray, nu: FloatArray, tau: Flo
     eta_dot[3] = nu[3]
     eta_dot[4] = nu[4] / cth
     cu, cv, cw = ned_to_body_1(cth, sth, cps, sps, current_ned[0], current_ned[1], current_ned[2])
-    nu_r = np.empty(5)
-    nu_r[0], nu_r[1], nu_r[2], nu_r[3], nu_r[4] = nu[0] - cu, nu[1] - cv, nu[2] - cw, nu[3], nu[4]
-    force = np.empty(5)
-    hydrodynamic_1(c, cth, sth, nu_r, force)
-    for j in range(5):
-        force[j] = tau[j] - force[j]
-    for j in range(5):
-        acc = 0.0
-        for k in range(5):
-            acc += c.M_inv[j, k] * force[k]
-        nu_dot[j] = acc
     q, r = nu[3], nu[4]
+    # nu_dot holds nu_r, then the hydrodynamic forces (no scratch arrays in the plant's inner loop).
+    nu_dot[0], nu_dot[1], nu_dot[2], nu_dot[3], nu_dot[4] = nu[0] - cu, nu[1] - cv, nu[2] - cw, q, r
+    hydrodynamic_1(c, cth, sth, nu_dot, nu_dot)
+    f0, f1, f2 = tau[0] - nu_dot[0], tau[1] - nu_dot[1], tau[2] - nu_dot[2]
+    f3, f4 = tau[3] - nu_dot[3], tau[4] - nu_dot[4]
+    m = c.M_inv
+    for j in range(5):
+        nu_dot[j] = m[j, 0] * f0 + m[j, 1] * f1 + m[j, 2] * f2 + m[j, 3] * f3 + m[j, 4] * f4
     nu_dot[0] -= q * cw - r * cv  # nu' = nu_r' - omega x nu_c
     nu_dot[1] -= r * cu
     nu_dot[2] += q * cu

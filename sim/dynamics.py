@@ -61,7 +61,7 @@ class Substeps:
 
 def saturate(tau: FloatArray, tau_max: FloatArray) -> FloatArray:
     """Clip each DOF of ``tau`` (N, 5) to ``[-tau_max, tau_max]`` (5,)."""
-    return np.clip(tau, -tau_max, tau_max)
+    return np.minimum(np.maximum(tau, -tau_max), tau_max)  # np.clip costs twice as much on 4 rows
 
 
 @kernel

@@ -368,8 +368,8 @@ class FormationAutopilot:
         for i, p in enumerate(obstacle_points):
             pts[i, : p.shape[0]] = p
             mask[i, : p.shape[0]] = True
-        eta = np.ascontiguousarray(eta, dtype=np.float64)
-        nu = np.ascontiguousarray(nu, dtype=np.float64)
+        eta = np.array(eta, dtype=np.float64)  # copies: kept as the last tick's state
+        nu = np.array(nu, dtype=np.float64)
         if self._psi_hold is None:
             self._psi_hold = eta[:, 4].copy()
         if self._r_n_next == self._r_n.shape[1]:
@@ -379,13 +379,11 @@ class FormationAutopilot:
         self._r_n_next += 1
         tau, offset, arrived, in_view, force = _control_law(
             self.gains, self.params.coefficients, self.tau_max, self.rows, eta, nu,
-            np.ascontiguousarray(velocity_ned, dtype=np.float64),
-            np.ascontiguousarray(fleet.position, dtype=np.float64),
-            np.ascontiguousarray(fleet.velocity, dtype=np.float64),
-            np.ascontiguousarray(fleet.offset, dtype=np.float64),
+            np.asarray(velocity_ned, dtype=np.float64), np.asarray(fleet.position, dtype=np.float64),
+            np.asarray(fleet.velocity, dtype=np.float64), np.asarray(fleet.offset, dtype=np.float64),
             np.asarray(fleet.waypoint, dtype=np.int64), np.asarray(fleet.known, dtype=np.bool_),
             self.adjacency, self.waypoints, self.slots, pts, mask, r_n,
             self.wp, self._aux_side, self._psi_hold, self._current, *self._prev, self._has_prev)
-        self._prev = (eta.copy(), nu.copy(), tau.copy())
+        self._prev = (eta, nu, tau)
         self._has_prev = True
         return AutopilotOutput(tau, offset, self.wp.copy(), arrived, in_view, force)
