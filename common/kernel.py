@@ -3,7 +3,8 @@
 The control loop runs on arrays of a few rows (4 vehicles, 5 DOFs), where a numpy call costs more in
 dispatch than in arithmetic. The issues' real-time-factor goals (1000 in the lab) leave about 100 us
 per control tick for the whole fleet, so the per-tick maths is compiled. Kernels are plain functions of
-arrays and floats, still readable as numpy; ``NUMBA_DISABLE_JIT=1`` runs them as Python.
+arrays and floats, still readable as numpy; ``NUMBA_DISABLE_JIT=1`` runs them as Python (where a
+division by zero raises instead of giving inf or NaN).
 
 ``error_model="numpy"`` makes a division by zero give inf/NaN as numpy does, instead of raising;
 ``cache=True`` keeps the machine code beside the source, so only the first process compiles.

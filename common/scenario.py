@@ -131,8 +131,14 @@ class Controller:
     k_p: float = 0.05  # consensus position gain (K_1 of eq. 33), 1/s^2
     k_v: float = 0.3  # consensus velocity gain (K_2 of eq. 33), 1/s
     formation_correction: float = 20.0  # c_F, s^2: H = D + c_F F_obstacle
-    separation_radius: float = 6.0  # m, range of the inter-vehicle repulsion F_in
+    separation_radius: float = 8.0  # m, range of the inter-vehicle repulsion F_in (6 m let 2 of 500
+    # random-map runs end in a hull contact while re-forming with estimated, delayed neighbour states)
     model_mismatch: float = 1.0  # controller's hydrodynamic coefficients / plant's
+    # s an iapf vehicle may stay within 3 m of one spot with an obstacle in view, away from its
+    # target and its neighbours, before it marks the spot with a virtual obstacle (Shoal's escape
+    # from concave traps, correction 4 of vehicle/autopilot.py); 0 = off, the default: it lets a
+    # lone vehicle out of a cup but disturbs a formation squeezing through a gap
+    stall_escape_time: float = 0.0
     seed: int = 0
 
 

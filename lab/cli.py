@@ -1,6 +1,7 @@
 """``shoal-lab``: run scenarios in one process (no Zenoh, no MAVLink) for research.
 
     shoal-lab run --scenario paper [--controller apf|iapf] [--seed N] [--run-dir DIR] [--ideal-nav]
+                  [--set KEY=VALUE ...]
 
 writes ``DIR/summary.json``, ``DIR/record.npz``, ``DIR/world.json`` and the figures, and prints a table.
 
@@ -32,7 +33,7 @@ from rich.markup import escape
 from rich.progress import Progress
 from rich.table import Table
 
-from common.scenario import ControllerKind, Scenario, ScenarioError, load_scenario
+from common.scenario import ControllerKind, Scenario, ScenarioError
 from lab.overrides import load_with_overrides
 from lab.report import write_figures
 from lab.runner import run_lab, save_run
@@ -64,6 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="output directory (default: runs/lab-<scenario>-<controller>-<seed>)")
     run.add_argument("--ideal-nav", action="store_true",
                      help="feed the autopilot the true state instead of the estimator's")
+    run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a scenario field, repeatable (e.g. controller.stall_escape_time=10)")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
 
     kinds = ",".join(k.value for k in ControllerKind)
@@ -124,8 +127,8 @@ def _print_table(summary: dict[str, object], run_dir: Path) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     try:
-        scenario = configure(load_scenario(args.scenario), args.controller, args.seed)
-    except ScenarioError as exc:
+        scenario = configure(load_with_overrides(args.scenario, args.overrides), args.controller, args.seed)
+    except (ScenarioError, ValueError) as exc:
         print(f"shoal-lab: error: {exc}", file=sys.stderr)
         return 2
     run_dir = args.run_dir or Path("runs") / (

@@ -1,11 +1,15 @@
 """Designed traps: every shipped trap loads and is small; the verdict logic; the U-shaped cup as
-observed (both fields stuck in it). ``traps/line`` is covered by ``tests/test_lab_scenarios.py``."""
+observed (both fields stuck in it; the stall escape gets the improved field out). ``traps/line`` is
+covered by ``tests/test_lab_scenarios.py``."""
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import pytest
 
 from common.scenario import SCENARIO_DIR, load_scenario
+from lab.runner import run_lab
 from lab.traps import run_traps, trap_names, traps_markdown, verdict
 
 
@@ -22,7 +26,7 @@ def test_every_shipped_trap_loads_and_is_small() -> None:
     assert {"traps/line", "traps/u_shape", "traps/narrow_gap", "traps/neighbour_path"} <= set(names)
     for name in names:
         sc = load_scenario(name)
-        assert 1 <= sc.n_vehicles <= 4 and sc.sim.duration <= 400.0
+        assert 1 <= sc.n_vehicles <= 4 and sc.sim.duration <= 600.0  # the paper scenario's limit
         assert sc.world.obstacles and sc.world.random_obstacles is None  # designed, not drawn
         header = (SCENARIO_DIR / f"{name}.toml").read_text().splitlines()[0]
         assert header.startswith("# Designed trap:")
@@ -50,12 +54,19 @@ def test_markdown_has_one_line_per_trap() -> None:
 
 
 @pytest.mark.slow
-def test_u_shape_cup_holds_both_fields() -> None:
+def test_u_shape_cup_holds_both_fields_and_the_stall_escape_lets_the_improved_one_out() -> None:
     # Observed: the lone vehicle flies into the 35 m cup and the classic field stops it ~12 m short
-    # of the bottom; the improved field keeps it moving (stuck or not depends on the auxiliary
-    # field's side rule) but it does not leave the cup within the 400 s either.
+    # of the bottom; the improved field keeps it moving but does not leave the cup: there the field
+    # has a true minimum, which no auxiliary push perpendicular to the travel can leave.
     apf, iapf = run_traps(["traps/u_shape"])
     assert apf["stuck"] is True and apf["arrived"] is False
     assert iapf["arrived"] is False
     assert apf["collisions"] == 0 and iapf["collisions"] == 0
     assert "| both fail: apf 1/1 stuck, 0/1 arrived in " in traps_markdown([apf, iapf])
+    # Correction 4 (virtual obstacles where the vehicle stalls) fills the cup until its mouth is the
+    # way on: the vehicle backs out, goes round and arrives.
+    sc = load_scenario("traps/u_shape")
+    escape = replace(sc, controller=replace(sc.controller, stall_escape_time=10.0))
+    out = run_lab(escape, ideal_nav=True).summary
+    assert out["success"] is True and out["collisions"] == 0
+    assert out["min_obstacle_clearance_m"] > 5.0  # type: ignore[operator]

@@ -1,6 +1,7 @@
 """The APF-consensus formation autopilot: eqs. (31)-(33) closed through feedback linearisation.
 
-Per control tick, for each controlled vehicle ``i`` (vectorised over the rows this instance flies):
+Per control tick, for each controlled vehicle ``i`` (one compiled loop over the rows this instance
+flies, each seeing the others only through the fleet view):
 
 1. field force ``F_i = u_t + u_o + u_in`` (eq. 31): attraction to the vehicle's own slot at the
    current waypoint (eq. 29), repulsion from its sonar reference points (eq. 24, corrected as in
@@ -55,6 +56,9 @@ _MAX_PITCH = math.radians(20.0)  # rad, largest commanded pitch
 _CURRENT_GAIN = 0.5  # s, gain of the current observer (error time constant ~ M / (D _CURRENT_GAIN))
 _CURRENT_MAX = 1.5  # m/s, bound of the current estimate
 _R_N_BLOCK = 256  # draws of r_n per refill
+_STALL_RADIUS = 3.0  # m: a vehicle that stays this close to one spot is making no way
+_VIRTUAL_AHEAD = 3.0  # m: a virtual obstacle goes this far from the vehicle towards its target
+_VIRTUAL_CAPACITY = 32  # virtual obstacles a vehicle remembers (the oldest is replaced)
 _FORMATION_SPEED_FRACTION = 0.6  # cap of the formation term's velocity, as a fraction of cruise speed
 
 
@@ -128,6 +132,7 @@ class LawGains(NamedTuple):
     separation_radius: float
     acceptance: float
     dt: float
+    stall_escape_time: float
 
 
 @kernel
@@ -139,12 +144,16 @@ def _control_law(
     waypoints: FloatArray, slots: FloatArray, points: FloatArray, point_mask: BoolArray, r_n: FloatArray,
     wp: IntArray, aux_side: IntArray, psi_hold: FloatArray, current: FloatArray,
     prev_eta: FloatArray, prev_nu: FloatArray, prev_tau: FloatArray, has_prev: bool,
+    virtual: FloatArray, virtual_count: IntArray, stalled_for: FloatArray, stall_anchor: FloatArray,
 ) -> tuple[FloatArray, FloatArray, BoolArray, BoolArray, FloatArray]:
     """Steps 1-5 of the module docstring for each controlled row; updates the law's state in place.
 
     ``wp``, ``aux_side``, ``psi_hold`` (R,) and ``current`` (R, 2) are the autopilot's memory;
-    ``prev_*`` (R, 5) the state and thrust of the last tick. Returns ``tau`` (R, 5), the corrected
-    offsets (R, 3), ``arrived`` and ``obstacle_in_view`` (R,) and the field force (R, 3).
+    ``prev_*`` (R, 5) the state and thrust of the last tick; ``virtual`` (R, V, 3) the virtual
+    obstacles (NED m) of which ``virtual_count`` (R,) are set, ``stalled_for`` (R,) s the time each
+    vehicle has stayed within ``_STALL_RADIUS`` of ``stall_anchor`` (R, 2) NED m. Returns ``tau``
+    (R, 5), the corrected offsets (R, 3), ``arrived`` and ``obstacle_in_view`` (R,) and the field
+    force (R, 3).
     """
     n_rows, n = rows.shape[0], fleet_position.shape[0]
     last = waypoints.shape[0] - 1
@@ -162,7 +171,7 @@ def _control_law(
         vel = velocity_ned[i]
 
         # Current observer: with the right current the model predicts the last tick's acceleration
-        # exactly; the mismatch, rotated to NED, steers the estimate (see _observe_current's notes).
+        # exactly; the mismatch, rotated to NED, steers the estimate (see current_estimate).
         if has_prev:
             cur3[0], cur3[1], cur3[2] = current[i, 0], current[i, 1], 0.0
             # The prediction averages the model at both ends of the tick, with the thrust applied.
@@ -193,19 +202,57 @@ def _control_law(
             wp[i] += 1
             target = waypoints[wp[i]] + slots[wp[i], row]
 
-        # 1. field forces: attraction, obstacle repulsion, auxiliary field (iapf)
+        # 1. field forces: attraction, obstacle repulsion, auxiliary field (iapf). The obstacle
+        # reference points are the sonar's and the vehicle's virtual obstacles (correction 4 below).
         ax, ay, az = attractive_gradient_1(pos, target, g.kappa, g.lam)
-        rx, ry = repulsive_gradient_1(pos, points[i], point_mask[i], g.gamma2, g.repulsion_k,
-                                      g.influence_radius)
+        n_virtual = min(virtual_count[i], virtual.shape[1])
+        n_sonar = points.shape[1]
+        refs = np.empty((n_sonar + n_virtual, 3))
+        refs[:n_sonar] = points[i]
+        refs[n_sonar:] = virtual[i, :n_virtual]
+        ref_mask = np.ones(n_sonar + n_virtual, dtype=np.bool_)
+        ref_mask[:n_sonar] = point_mask[i]
+        rx, ry = repulsive_gradient_1(pos, refs, ref_mask, g.gamma2, g.repulsion_k, g.influence_radius)
         obs_x, obs_y = -rx, -ry
         nearest_d, nearest = math.inf, -1
-        for m in range(points.shape[1]):
-            if point_mask[i, m]:
-                dm = math.hypot(points[i, m, 0] - pos[0], points[i, m, 1] - pos[1])
+        for m in range(refs.shape[0]):
+            if ref_mask[m]:
+                dm = math.hypot(refs[m, 0] - pos[0], refs[m, 1] - pos[1])
                 if dm < nearest_d:
                     nearest_d, nearest = dm, m
         view = nearest >= 0 and nearest_d <= g.influence_radius
         in_view[i] = view
+        # Correction 4 (Shoal's, not the paper's): a vehicle that has sat still with an obstacle in
+        # view, away from its target, for stall_escape_time marks the spot with a virtual obstacle
+        # just ahead of it. The auxiliary field breaks the saddle points of a convex obstacle, but in
+        # a concave one (a cup facing the vehicle) the field has a true minimum: the attraction holds
+        # the vehicle at its bottom and the auxiliary push only slides it into a corner. A virtual
+        # obstacle is an obstacle reference point like the sonar's, kept for the rest of the run; it
+        # pushes the vehicle ~12 m back, and they fill the cup until its mouth is the way on.
+        if g.iapf and g.stall_escape_time > 0.0:
+            to_x, to_y = target[0] - pos[0], target[1] - pos[1]
+            dist = math.hypot(to_x, to_y)
+            # Stalled: within _STALL_RADIUS of one spot (moving or not), with an obstacle in view.
+            moved = not math.hypot(pos[0] - stall_anchor[i, 0], pos[1] - stall_anchor[i, 1]) <= _STALL_RADIUS
+            # A vehicle held up by its neighbours (a squeeze through a gap, the formation bunching)
+            # is not in a trap of the field: marking the spot would only block the way for the others.
+            crowded = False
+            for j in range(n):
+                if j != row and fleet_known[j]:
+                    crowded |= math.hypot(fleet_position[j, 0] - pos[0],
+                                          fleet_position[j, 1] - pos[1]) < 2.0 * g.separation_radius
+            if not moved and view and dist > g.acceptance and not crowded:
+                stalled_for[i] += g.dt
+            else:
+                stalled_for[i] = 0.0
+                stall_anchor[i, 0], stall_anchor[i, 1] = pos[0], pos[1]
+            if stalled_for[i] >= g.stall_escape_time:
+                slot = virtual_count[i] % virtual.shape[1]
+                virtual[i, slot, 0] = pos[0] + _VIRTUAL_AHEAD * to_x / dist
+                virtual[i, slot, 1] = pos[1] + _VIRTUAL_AHEAD * to_y / dist
+                virtual[i, slot, 2] = pos[2]
+                virtual_count[i] += 1
+                stalled_for[i] = 0.0
         if g.iapf:
             speed = math.hypot(vel[0], vel[1])
             if speed > _MIN_TRAVEL_SPEED:
@@ -213,7 +260,7 @@ def _control_law(
             else:
                 theta1 = math.atan2(target[1] - pos[1], target[0] - pos[0])
             k = max(nearest, 0)
-            theta2 = math.atan2(points[i, k, 1] - pos[1], points[i, k, 0] - pos[0])
+            theta2 = math.atan2(refs[k, 1] - pos[1], refs[k, 0] - pos[0])
             # Correction 3: commit to the side eq. (22) picks when the field switches on, until no
             # obstacle is within d. Re-deciding every tick flips the push between two obstacles of
             # a pocket -- their nearest points alternate -- and the vehicle stays in it.
@@ -294,6 +341,11 @@ def _control_law(
     return tau, offset_out, arrived, in_view, force
 
 
+def _c(a: FloatArray) -> FloatArray:
+    """``a`` as a C-contiguous float64 array: one compiled specialisation of the law for all callers."""
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
 class FormationAutopilot:
     """The control law for the fleet rows ``rows``: one row in a vehicle process, all in the lab.
 
@@ -316,24 +368,31 @@ class FormationAutopilot:
         self.wp = np.zeros(r, dtype=np.int64)
         self.gain = field_gain(c)
         self.gains = LawGains(
-            iapf=c.kind is ControllerKind.IAPF, kappa=c.kappa, lam=c.lam,
-            gamma2=c.gamma**2 * c.repulsion_scale, repulsion_k=c.repulsion_k,
-            influence_radius=c.influence_radius, k_o=c.k_o, k_p=c.k_p, k_v=c.k_v, omega=c.omega,
-            gain=self.gain, cruise_speed=c.cruise_speed, max_speed=c.max_speed, accel_max=c.accel_max,
-            brake_accel=c.brake_accel, formation_correction=c.formation_correction,
-            max_offset_shift=2.0 * f.spacing, separation_radius=c.separation_radius,
-            acceptance=scenario.mission.acceptance_radius, dt=1.0 / scenario.sim.control_rate)
+            iapf=c.kind is ControllerKind.IAPF, kappa=float(c.kappa), lam=float(c.lam),
+            gamma2=float(c.gamma**2 * c.repulsion_scale), repulsion_k=float(c.repulsion_k),
+            influence_radius=float(c.influence_radius), k_o=float(c.k_o), k_p=float(c.k_p),
+            k_v=float(c.k_v), omega=float(c.omega), gain=float(self.gain),
+            cruise_speed=float(c.cruise_speed), max_speed=float(c.max_speed),
+            accel_max=float(c.accel_max), brake_accel=float(c.brake_accel),
+            formation_correction=float(c.formation_correction), max_offset_shift=2.0 * f.spacing,
+            separation_radius=float(c.separation_radius),
+            acceptance=float(scenario.mission.acceptance_radius), dt=1.0 / scenario.sim.control_rate,
+            stall_escape_time=float(c.stall_escape_time))
         self._rng = [np.random.default_rng(np.random.SeedSequence([c.seed, int(row), 22]))
                      for row in self.rows]
         # r_n of eq. (21), one per row and tick, drawn in blocks (a block is the same stream as the
         # draws one by one).
-        self._r_n = np.empty((r, 0))
+        self._r_n = np.empty((0, r))  # (block, R)
         self._r_n_next = 0
         self._psi_hold: FloatArray | None = None
         self._aux_side = np.zeros(r, dtype=np.int64)
         self._current = np.zeros((r, 2))  # estimated horizontal current, NED m/s
         self._prev = (np.zeros((r, 5)), np.zeros((r, 5)), np.zeros((r, 5)))
         self._has_prev = False
+        self._virtual = np.zeros((r, _VIRTUAL_CAPACITY, 3))
+        self._virtual_count = np.zeros(r, dtype=np.int64)
+        self._stalled_for = np.zeros(r)
+        self._stall_anchor = np.full((r, 2), np.nan)  # NaN: the first tick sets it
 
     @property
     def current_estimate(self) -> FloatArray:
@@ -358,7 +417,8 @@ class FormationAutopilot:
         ----------
         eta, nu : (R, 5) estimated state of the controlled vehicles (see :mod:`common.auv_model`)
         velocity_ned : (R, 3) their estimated NED velocity, m/s
-        fleet : neighbours' last known states (N rows; a controlled row's own entry is not used)
+        fleet : neighbours' last known states (N rows; of a controlled row's own entry only the
+            waypoint and ``known`` are used)
         obstacle_points : R arrays (K_i, 3) of obstacle reference points, NED m
         """
         r = self.rows.shape[0]
@@ -368,22 +428,22 @@ class FormationAutopilot:
         for i, p in enumerate(obstacle_points):
             pts[i, : p.shape[0]] = p
             mask[i, : p.shape[0]] = True
-        eta = np.array(eta, dtype=np.float64)  # copies: kept as the last tick's state
-        nu = np.array(nu, dtype=np.float64)
+        eta = np.array(eta, dtype=np.float64, order="C")  # copies: kept as the last tick's state
+        nu = np.array(nu, dtype=np.float64, order="C")
         if self._psi_hold is None:
             self._psi_hold = eta[:, 4].copy()
-        if self._r_n_next == self._r_n.shape[1]:
-            self._r_n = np.stack([g.random(_R_N_BLOCK) for g in self._rng])
+        if self._r_n_next == self._r_n.shape[0]:
+            self._r_n = np.ascontiguousarray(np.reshape([g.random(_R_N_BLOCK) for g in self._rng], (r, -1)).T)
             self._r_n_next = 0
-        r_n = self._r_n[:, self._r_n_next]
+        r_n = self._r_n[self._r_n_next]
         self._r_n_next += 1
         tau, offset, arrived, in_view, force = _control_law(
             self.gains, self.params.coefficients, self.tau_max, self.rows, eta, nu,
-            np.asarray(velocity_ned, dtype=np.float64), np.asarray(fleet.position, dtype=np.float64),
-            np.asarray(fleet.velocity, dtype=np.float64), np.asarray(fleet.offset, dtype=np.float64),
+            _c(velocity_ned), _c(fleet.position), _c(fleet.velocity), _c(fleet.offset),
             np.asarray(fleet.waypoint, dtype=np.int64), np.asarray(fleet.known, dtype=np.bool_),
             self.adjacency, self.waypoints, self.slots, pts, mask, r_n,
-            self.wp, self._aux_side, self._psi_hold, self._current, *self._prev, self._has_prev)
-        self._prev = (eta, nu, tau)
+            self.wp, self._aux_side, self._psi_hold, self._current, *self._prev, self._has_prev,
+            self._virtual, self._virtual_count, self._stalled_for, self._stall_anchor)
+        self._prev = (eta, nu, tau.copy())  # the caller may modify what it is given
         self._has_prev = True
         return AutopilotOutput(tau, offset, self.wp.copy(), arrived, in_view, force)

@@ -101,7 +101,8 @@ def attitude_acceleration_1(theta: float, psi: float, q: float, r: float, theta_
                             omega_n: float, zeta: float) -> tuple[float, float]:
     """``(theta'', psi'')`` rad/s^2 of one vehicle; see :func:`attitude_acceleration`."""
     kp, kd = omega_n**2, 2.0 * zeta * omega_n
-    e_psi = math.pi - (math.pi - (psi_des - psi)) % (2.0 * math.pi)  # wrapped to (-pi, pi]
+    d = psi_des - psi
+    e_psi = math.atan2(math.sin(d), math.cos(d))  # wrapped to [-pi, pi], the angle of exp(i d)
     return kp * (theta_des - theta) - kd * q, kp * e_psi - kd * r / math.cos(theta)
 
 

@@ -65,8 +65,9 @@ _HALF_PI = 0.5 * math.pi
 
 @kernel
 def wrap_angle(angle: float) -> float:
-    """``angle`` (rad) wrapped to (-pi, pi]."""
-    return math.pi - (math.pi - angle) % (2.0 * math.pi)
+    """``angle`` (rad) wrapped to [-pi, pi], as the argument of ``exp(i angle)``: exact for tiny angles,
+    where a modulo would round them away."""
+    return math.atan2(math.sin(angle), math.cos(angle))
 
 
 def attractive_potential(position: FloatArray, target: FloatArray, kappa: float, lam: float) -> FloatArray:
