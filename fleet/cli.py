@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         result = run_fleet(opts, stop=stop, progress=progress if console.is_terminal else None,
-                           plots=args.plots)
+                           status=console.print, plots=args.plots)
     except (ScenarioError, ValueError) as exc:
         print(f"shoal-fleet: error: {exc}", file=sys.stderr)
         return 2

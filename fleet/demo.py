@@ -70,7 +70,8 @@ def main(argv: list[str] | None = None) -> int:
     console.print(f"running {args.scenario} (lockstep) into {args.run_dir} ...")
     try:
         result = run_fleet(opts, stop=stop, progress=(lambda t, d: console.print(
-            f"\rsim t = {t:7.1f} / {d:.0f} s", end="", highlight=False)) if console.is_terminal else None)
+            f"\rsim t = {t:7.1f} / {d:.0f} s", end="", highlight=False)) if console.is_terminal else None,
+            status=console.print)
     except ScenarioError as exc:
         print(f"fleet.demo: error: {exc}", file=sys.stderr)
         return 2

@@ -30,8 +30,10 @@ from common.scenario import ClockMode, ControllerKind, Scenario, load_scenario
 from common.zenoh_config import ZenohSettings
 from lab.metrics import nav_error_rms, summarize
 from lab.report import write_figures
+from sim.engine import warm_up as warm_sim
 from sim.truthlog import read_contacts, read_truth, read_world
 from vehicle.node import read_nav
+from vehicle.node import warm_up as warm_vehicle
 
 log = logging.getLogger("shoal.fleet")
 
@@ -185,6 +187,7 @@ class _ClockWatch:
 
 def run_fleet(opts: FleetOptions, *, stop: threading.Event | None = None,
               progress: Callable[[float, float], None] | None = None,
+              status: Callable[[str], None] | None = None,
               plots: bool = True) -> FleetResult:
     """Run the simulator and every vehicle as processes, then evaluate the run.
 
@@ -195,6 +198,8 @@ def run_fleet(opts: FleetOptions, *, stop: threading.Event | None = None,
         Set it (a signal handler does) to stop every child early; the run is still evaluated.
     progress : callable, optional
         Called about twice a second with ``(sim time, duration)``.
+    status : callable, optional
+        Called with a line of text before each slow step of the start-up.
     plots : bool
         Write the PNG figures.
 
@@ -208,6 +213,15 @@ def run_fleet(opts: FleetOptions, *, stop: threading.Event | None = None,
     run_dir = Path(opts.run_dir)
     logs = run_dir / "logs"
     logs.mkdir(parents=True, exist_ok=True)
+    # Compile (first run after an install) or load the numba kernels once here, so that the children
+    # find them in the cache instead of all compiling at once on two cores.
+    message = "preparing the compiled kernels (the first run after an install compiles them, ~15 s)"
+    log.info(message)
+    if status is not None:
+        status(message)
+    warm_sim(scenario)
+    for vid in range(1, scenario.n_vehicles + 1):
+        warm_vehicle(scenario, vid)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     wall0 = time.monotonic()
     sim = _Child("sim", sim_command(opts, endpoint), logs / "sim.log")

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from common.scenario import ClockMode, ScenarioError, load_scenario
 from common.zenoh_config import DEFAULT_SIM_ENDPOINT, add_zenoh_args, zenoh_settings_from_args
-from sim.engine import SimEngine
+from sim.engine import SimEngine, warm_up
 from sim.server import SimServer
 
 
@@ -64,6 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"shoal-sim: error: cannot open Zenoh session: {exc}", file=sys.stderr)
         return 2
     try:
+        warm_up(scenario)  # before the token: see warm_up
         server = SimServer(
             SimEngine(scenario), session, prefix=settings.prefix, run_dir=args.run_dir,
             clock=ClockMode(args.clock) if args.clock else None, speed=args.speed,

@@ -130,3 +130,12 @@ class SimEngine:
         ]
         truth = Truth(self.step, self.t, self.state.eta.copy(), self.state.nu.copy(), self.tau.copy())
         return TickResult(bundles, truth, contacts)
+
+
+def warm_up(scenario: Scenario, params: VehicleParams | None = None) -> None:
+    """Tick a throwaway engine of ``scenario`` twice, so that numba compiles the simulator's kernels
+    (or loads them from its cache) before a process joins a run: a first compile takes seconds,
+    longer than the lockstep waits for anyone."""
+    engine = SimEngine(scenario, params)
+    for _ in range(2):
+        engine.tick(np.zeros((engine.n, 5)))

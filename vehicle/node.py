@@ -157,6 +157,7 @@ class VehicleNode:
             session.liveliness().declare_subscriber(wire.key_sim_alive(prefix), self._on_sim_alive,
                                                     history=True),
         ]
+        warm_up(scenario, vehicle_id, params)  # before the token: the sim times out a slow answer
         self._token = session.liveliness().declare_token(wire.key_vehicle_alive(vehicle_id, prefix))
 
     # ---- Zenoh callbacks: enqueue only ------------------------------------------------------------
@@ -394,3 +395,32 @@ def read_nav(path: Path) -> FloatArray:
     data = Path(path).read_bytes()
     rows = len(data) // _NAV_ROW.size
     return np.frombuffer(data[: rows * _NAV_ROW.size], dtype="<f8").reshape(rows, 4).copy()
+
+
+def warm_up(scenario: Scenario, vehicle_id: int, params: VehicleParams | None = None) -> None:
+    """Run vehicle ``vehicle_id``'s per-tick maths twice on made-up samples (a level vehicle at rest
+    at its start), so that numba compiles its kernels -- estimator, perception, control law -- or
+    loads them from its cache now. A first compile takes seconds, longer than the simulator waits
+    for an answer (``[sim] vehicle_timeout``)."""
+    row = vehicle_id - 1
+    start = np.asarray(scenario.vehicles[row].start, dtype=float)
+    nav = VehicleNav(scenario, row)
+    pilot = FormationAutopilot(scenario, np.array([row]), params or VehicleParams.from_toml())
+    n = scenario.n_vehicles
+    fleet = FleetView(np.array([v.start for v in scenario.vehicles], dtype=float), np.zeros((n, 3)),
+                      pilot.slots[0].copy(), np.zeros(n, dtype=int), np.ones(n, dtype=bool))
+    sonar = scenario.sensors.sonar
+    ranges = np.full(sonar.directions().shape[:2], 0.5 * sonar.max_range, dtype=np.float32)
+    w = scenario.world
+    for step in (1, 2):
+        t = 0.1 * step
+        imu = np.array([[t - 0.02 * k, 0.0, 0.0, -9.81, 0.0, 0.0, 0.0] for k in (1, 0)])
+        bundle = wire.SensorBundle(
+            vehicle=vehicle_id, step=step, t=t, imu=imu,
+            dvl=np.array([[t, 1.0, 0.0, 0.0, 0.0, w.seafloor_depth - start[2]]]),
+            depth=np.array([[t, start[2]]]), ahrs=np.array([[t, 0.0, 0.0]]),
+            gps=np.array([[t, w.origin_lat, w.origin_lon, 1.0]]), usbl=np.array([[t, *start, 1.0]]),
+            sonar_t=t, sonar=ranges)
+        out = nav.update(bundle)
+        pilot.step(out.eta[None, :], out.nu[None, :], out.velocity_ned[None, :], fleet,
+                   [out.reference_points])
