@@ -224,6 +224,7 @@ class Scenario:
     sensors: Sensors = Sensors()
     comms: Comms = Comms()
     source: str = "<memory>"
+    description: str = ""
 
     @property
     def n_vehicles(self) -> int:
@@ -531,8 +532,8 @@ def parse_scenario(data: dict[str, Any], file: str = "<memory>", name: str = "sc
         sensors=sensors,
         comms=comms,
         source=file,
+        description=str(top.get("description", "")),
     )
-    top.get("description")
     top.finish()
     return scenario
 

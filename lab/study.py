@@ -25,7 +25,7 @@ from lab.energy import energy_check, energy_series, plot_energy
 from lab.overrides import load_with_overrides
 from lab.runner import run_lab
 from lab.sweep import aggregate, make_tasks, plot_sweep, run_sweep, wilson_interval, write_json
-from lab.traps import run_traps, traps_markdown
+from lab.traps import escapes_markdown, run_escapes, run_traps, traps_markdown
 
 #: Sensitivity axes: label, the ``--set`` key, the values tried (the first is the scenario's own).
 SENSITIVITY: tuple[tuple[str, str, tuple[str, ...]], ...] = (
@@ -139,18 +139,21 @@ def run_study(cfg: StudyConfig) -> Path:
                 "controllers": agg})
     plot_sweep(rows, cfg.run_dir / "sweep")
     traps = run_traps(list(cfg.traps) if cfg.traps is not None else None, ideal_nav=True)
+    escapes = run_escapes(traps, ideal_nav=True)
     energy = run_energy(cfg)
     sens = run_sensitivity(cfg)
     plot_sensitivity(sens, cfg.run_dir / "sensitivity.png")
     (cfg.run_dir / "study.json").write_text(json.dumps(
-        {"sweep": agg, "traps": traps, "energy": {k: v for k, v in energy.items() if k != "increases"},
-         "sensitivity": sens}, indent=2, default=str))
-    report = write_report(cfg, agg, traps, energy, sens, rows)
+        {"sweep": agg, "traps": traps, "trap_escapes": escapes,
+         "energy": {k: v for k, v in energy.items() if k != "increases"}, "sensitivity": sens},
+        indent=2, default=str))
+    report = write_report(cfg, agg, traps, energy, sens, rows, escapes)
     return report
 
 
 def write_report(cfg: StudyConfig, agg: dict[str, dict[str, Any]], traps: list[dict[str, object]],
-                 energy: dict[str, Any], sens: list[dict[str, Any]], rows: list[dict[str, Any]]) -> Path:
+                 energy: dict[str, Any], sens: list[dict[str, Any]], rows: list[dict[str, Any]],
+                 escapes: list[dict[str, object]] | None = None) -> Path:
     iapf = agg.get(ControllerKind.IAPF.value, {})
     rate = iapf.get("success_rate")
     met = rate is not None and rate >= SUCCESS_GOAL
@@ -182,6 +185,7 @@ def write_report(cfg: StudyConfig, agg: dict[str, dict[str, Any]], traps: list[d
         f"improved field escapes: {', '.join(sorted(escaped_ok)) or 'none'}"
         + ("." if set(escaped) == set(escaped_ok) else
            f"; it does not escape {', '.join(sorted(set(escaped) - set(escaped_ok)))} (see the verdicts)."),
+        "", "### Why the improved field fails where it does", "", escapes_markdown(escapes or []),
         "", "## Energy function (section 4, eqs. 34-36)", "", energy["verdict"], "",
         "![energy](energy.png)", "",
         "## Sensitivity (improved field)", "",

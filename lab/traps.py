@@ -12,16 +12,41 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from common.scenario import ControllerKind, load_scenario, shipped_scenarios
+import numpy as np
+
+from common.scenario import Controller, ControllerKind, Scenario, load_scenario, shipped_scenarios
 from lab.runner import run_lab
 
 #: Controllers compared, classic first: the verdict reads "classic ..., improved ...".
 CONTROLLERS = (ControllerKind.APF, ControllerKind.IAPF)
 
+#: ``controller.stall_escape_time`` (s) of the second look at a trap the improved field fails.
+ESCAPE_TIME = 10.0
+
 
 def trap_names() -> list[str]:
     """Shipped trap scenarios, e.g. ``["traps/line", "traps/narrow_gap", ...]``."""
     return [n for n in shipped_scenarios() if n.startswith("traps/")]
+
+
+def _fly(name: str, scenario: Scenario, label: str, ideal_nav: bool) -> dict[str, object]:
+    s = run_lab(scenario, ideal_nav=ideal_nav).summary
+    stuck = list(s["stuck"])  # type: ignore[call-overload]
+    arrived = list(s["arrived"])  # type: ignore[call-overload]
+    return {
+        "trap": name,
+        "controller": label,
+        "success": bool(s["success"]),
+        "collisions": int(s["collisions"]),  # type: ignore[call-overload]
+        "stuck": any(stuck),
+        "arrived": all(arrived),
+        "min_obstacle_clearance_m": s["min_obstacle_clearance_m"],
+        "time_to_target_s": s["time_to_target_s"],
+        "vehicles": len(arrived),
+        "n_stuck": sum(stuck),
+        "n_arrived": sum(arrived),
+        "sim_time_s": s["sim_time_s"],
+    }
 
 
 def run_traps(names: list[str] | None = None, ideal_nav: bool = True) -> list[dict[str, object]]:
@@ -44,25 +69,59 @@ def run_traps(names: list[str] | None = None, ideal_nav: bool = True) -> list[di
     for name in trap_names() if names is None else names:
         base = load_scenario(name)
         for kind in CONTROLLERS:
-            scenario = replace(base, controller=replace(base.controller, kind=kind))
-            s = run_lab(scenario, ideal_nav=ideal_nav).summary
-            stuck = list(s["stuck"])  # type: ignore[call-overload]
-            arrived = list(s["arrived"])  # type: ignore[call-overload]
-            rows.append({
-                "trap": name,
-                "controller": kind.value,
-                "success": bool(s["success"]),
-                "collisions": int(s["collisions"]),  # type: ignore[call-overload]
-                "stuck": any(stuck),
-                "arrived": all(arrived),
-                "min_obstacle_clearance_m": s["min_obstacle_clearance_m"],
-                "time_to_target_s": s["time_to_target_s"],
-                "vehicles": len(arrived),
-                "n_stuck": sum(stuck),
-                "n_arrived": sum(arrived),
-                "sim_time_s": s["sim_time_s"],
-            })
+            rows.append(_fly(name, replace(base, controller=replace(base.controller, kind=kind)), kind.value,
+                             ideal_nav))
     return rows
+
+
+def run_escapes(rows: list[dict[str, object]], ideal_nav: bool = True) -> list[dict[str, object]]:
+    """Fly again, with the stall escape on (correction 4 of :mod:`vehicle.autopilot`,
+    ``stall_escape_time = ESCAPE_TIME``), every trap of ``rows`` the improved field failed.
+
+    Whether memory gets the vehicles out tells the two kinds of failure apart: a true minimum of the
+    field (a vehicle must first move away from the goal, which no force law of the present position
+    makes it do) or a passage the field closes whatever the vehicle remembers. Rows as
+    :func:`run_traps`, ``controller`` ``"iapf+escape"``.
+    """
+    out = []
+    for row in rows:
+        if row["controller"] == ControllerKind.IAPF.value and not row["success"]:
+            base = load_scenario(str(row["trap"]))
+            c = replace(base.controller, kind=ControllerKind.IAPF, stall_escape_time=ESCAPE_TIME)
+            out.append(_fly(str(row["trap"]), replace(base, controller=c), "iapf+escape", ideal_nav))
+    return out
+
+
+def escapes_markdown(escapes: list[dict[str, object]]) -> str:
+    """Why the improved field fails each trap it fails, from the second look of :func:`run_escapes`."""
+    if not escapes:
+        return "The improved field passes every designed trap.\n"
+    lines = [f"Each trap the improved field fails, flown again with the stall escape "
+             f"(`controller.stall_escape_time = {ESCAPE_TIME:g}`: a vehicle that stays within 3 m of one "
+             "spot marks it with a virtual obstacle):", ""]
+    for row in escapes:
+        scenario = load_scenario(str(row["trap"]))
+        if row["success"]:
+            why = (f"passes with it (arrives at {row['time_to_target_s']:.0f} s): the trap is a true "
+                   "minimum of the field; leaving it takes a move away from the goal, that is memory, "
+                   "which the paper's field lacks")
+        else:
+            c = scenario.controller
+            why = (f"fails with it too ({_why(row)}): not a minimum that memory opens but a passage the "
+                   f"field closes: the repulsion outweighs the attraction up to {stand_off(c):.0f} m from "
+                   f"each surface, and the vehicles keep {c.separation_radius:g} m from each other")
+        lines.append(f"* `{row['trap']}` ({scenario.description}): {why}.")
+    return "\n".join(lines) + "\n"
+
+
+def stand_off(c: Controller) -> float:
+    """Distance (m) from an obstacle's surface within which one reference point's repulsion (eq. 20,
+    corrected) outweighs the far-field attraction ``kappa / lambda^2``: the largest root of
+    ``gamma^2 s K d exp(-K d^2 / 2) = kappa / lambda^2``, or 0 if the repulsion never does."""
+    d = np.linspace(0.0, c.influence_radius, 4001)
+    push = c.gamma**2 * c.repulsion_scale * c.repulsion_k * d * np.exp(-0.5 * c.repulsion_k * d * d)
+    above = np.nonzero(push >= c.kappa / c.lam**2)[0]
+    return float(d[above[-1]]) if above.size else 0.0
 
 
 def _why(row: dict[str, object]) -> str:

@@ -4,13 +4,14 @@ covered by ``tests/test_lab_scenarios.py``."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import pytest
 
-from common.scenario import SCENARIO_DIR, load_scenario
+from common.scenario import SCENARIO_DIR, Controller, load_scenario
 from lab.runner import run_lab
-from lab.traps import run_traps, trap_names, traps_markdown, verdict
+from lab.traps import escapes_markdown, run_traps, stand_off, trap_names, traps_markdown, verdict
 
 
 def _row(trap: str, controller: str, *, success: bool, stuck: int = 0, arrived: int = 1,
@@ -70,3 +71,28 @@ def test_u_shape_cup_holds_both_fields_and_the_stall_escape_lets_the_improved_on
     out = run_lab(escape, ideal_nav=True).summary
     assert out["success"] is True and out["collisions"] == 0
     assert out["min_obstacle_clearance_m"] > 5.0  # type: ignore[operator]
+
+
+def test_stand_off_is_where_the_repulsion_stops_outweighing_the_attraction() -> None:
+    c = Controller()
+    d = stand_off(c)
+    assert 11.0 < d < 13.0  # the ~12 m of the corrected repulsion (vehicle/potential_field.py)
+
+    def push(x: float) -> float:
+        return c.gamma**2 * c.repulsion_scale * c.repulsion_k * x * math.exp(-0.5 * c.repulsion_k * x * x)
+
+    assert push(d - 0.1) > c.kappa / c.lam**2 > push(d + 0.1)
+    assert stand_off(replace(c, repulsion_scale=0.01)) == 0.0  # too weak to stop anything
+
+
+def test_escape_explanations_tell_a_minimum_from_a_closed_passage() -> None:
+    cup = {**_row("traps/u_shape", "iapf+escape", success=True), "time_to_target_s": 461.4}
+    gap = _row("traps/narrow_gap", "iapf+escape", success=False, arrived=0, n=3)
+    text = escapes_markdown([cup, gap])
+    lines = [ln for ln in text.splitlines() if ln.startswith("* ")]
+    assert len(lines) == 2
+    assert "`traps/u_shape` (a concave U" in lines[0] and "arrives at 461 s" in lines[0]
+    assert "true minimum" in lines[0]
+    assert "0/3 arrived in 400 s" in lines[1] and "passage the field closes" in lines[1]
+    assert "8 m from each other" in lines[1]
+    assert escapes_markdown([]) == "The improved field passes every designed trap.\n"
