@@ -17,12 +17,16 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO
 
+import numpy as np
 import pytest
 
 from common import wire
+from common.scenario import load_scenario
 from common.zenoh_config import ZenohSettings
 from fleet.launcher import FleetOptions, free_port, run_fleet
+from lab.runner import run_lab
 from sim import cli as sim_cli
+from sim.truthlog import read_truth
 from vehicle import cli as vehicle_cli
 
 RUN_TIMEOUT_S = 40.0  # wall s for one short run, generous for a loaded 2-core machine
@@ -272,3 +276,21 @@ def test_fleet_runs_with_a_cold_kernel_cache(tmp_path: Path, pair_scenario: Call
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["sim_time_s"] == pytest.approx(5.0)
     assert any((tmp_path / "numba-cache").rglob("*.nbi"))  # the cache really was the empty one
+
+
+@pytest.mark.slow
+def test_lab_runner_flies_the_process_stack_bit_for_bit(tmp_path: Path,
+                                                        pair_scenario: Callable[..., Path]) -> None:
+    # The lab runner claims to be the process stack minus Zenoh: same engine, estimators, autopilot,
+    # one-tick-old neighbour messages and message loss. Then the truth must be identical, not close.
+    path = pair_scenario(duration=20.0)
+    result = run_fleet(FleetOptions(scenario=str(path), run_dir=tmp_path / "run"), plots=False)
+    assert result.ok, result.exit_codes
+    truth = read_truth(tmp_path / "run")
+    lab = run_lab(load_scenario(path)).record
+    rows = min(truth["t"].shape[0], lab.t.shape[0])
+    assert rows >= 200  # the whole 20 s at 10 Hz
+    np.testing.assert_array_equal(truth["t"][:rows], lab.t[:rows])
+    np.testing.assert_array_equal(truth["eta"][:rows], lab.eta[:rows])
+    # the truth logs the thrust applied over the tick that ended at t, the lab the command given at t
+    np.testing.assert_array_equal(truth["tau"][1:rows], lab.tau[:rows - 1])
