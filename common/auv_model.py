@@ -351,25 +351,11 @@ def damping_force(p: VehicleParams, nu_r: FloatArray) -> FloatArray:
 
 
 def restoring_force(p: VehicleParams, eta: FloatArray) -> FloatArray:
-    """``g(eta)`` (N, 5) for zero roll, Fossen 2021 eq. (4.6).
+    """``g(eta)`` (N, 5) for zero roll, Fossen 2021 eq. (4.6): the hydrodynamic forces at rest.
 
     ``W - B < 0`` (positively buoyant) pushes the vehicle up; ``z_g W - z_b B > 0`` rights the pitch.
     """
-    wb, zb, xb = p.coefficients.restoring
-    cth, sth = np.cos(eta[:, 3]), np.sin(eta[:, 3])
-    out = np.zeros((eta.shape[0], 5))
-    out[:, 0] = wb * sth
-    out[:, 2] = -wb * cth
-    out[:, 3] = zb * sth + xb * cth
-    return out
-
-
-def current_in_body(eta: FloatArray, current_ned: FloatArray) -> FloatArray:
-    """Body-frame velocity ``nu_c`` (N, 5) of a NED current (3,) or (N, 3); angular part zero."""
-    cur = np.broadcast_to(current_ned, (eta.shape[0], 3))
-    out = np.zeros((eta.shape[0], 5))
-    out[:, :3] = ned_to_body(eta[:, 3], eta[:, 4], cur)
-    return out
+    return hydrodynamic_forces(p, eta, np.zeros((eta.shape[0], 5)))
 
 
 def hydrodynamic_forces(p: VehicleParams, eta: FloatArray, nu_r: FloatArray) -> FloatArray:

@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import NoReturn
@@ -13,6 +11,7 @@ from typing import NoReturn
 from rich.console import Console
 
 from common.scenario import ClockMode, ControllerKind, ScenarioError, resolve_scenario_path
+from common.shutdown import stop_on_signals
 from fleet.launcher import FleetOptions, run_fleet, summary_table
 
 
@@ -64,9 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         duration=args.duration,
     )
     console = Console(stderr=True)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_on_signals()
 
     def progress(t: float, duration: float) -> None:
         console.print(f"\rsim t = {t:7.1f} / {duration:.0f} s", end="", highlight=False)

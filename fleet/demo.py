@@ -8,14 +8,13 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
-import threading
 from pathlib import Path
 
 from rich.console import Console
 
 from common.scenario import ClockMode, ScenarioError
+from common.shutdown import stop_on_signals
 from fleet.launcher import FleetOptions, FleetResult, run_fleet, summary_table
 
 _FIGURES = [
@@ -62,9 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=None, help="sim-time limit, s (default: the scenario's)")
     args = p.parse_args(argv)
     console = Console()
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_on_signals()
     opts = FleetOptions(scenario=args.scenario, run_dir=args.run_dir, clock=ClockMode.LOCKSTEP,
                         duration=args.duration)
     console.print(f"running {args.scenario} (lockstep) into {args.run_dir} ...")

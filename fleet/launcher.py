@@ -220,8 +220,7 @@ def run_fleet(opts: FleetOptions, *, stop: threading.Event | None = None,
     if status is not None:
         status(message)
     warm_sim(scenario)
-    for vid in range(1, scenario.n_vehicles + 1):
-        warm_vehicle(scenario, vid)
+    warm_vehicle(scenario, 1)  # every vehicle runs the same kernels on the same array types
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     wall0 = time.monotonic()
     sim = _Child("sim", sim_command(opts, endpoint), logs / "sim.log")

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
-import threading
 from dataclasses import replace
 from pathlib import Path
 
 from common.scenario import ClockMode, ScenarioError, load_scenario
+from common.shutdown import stop_on_signals
 from common.zenoh_config import DEFAULT_SIM_ENDPOINT, add_zenoh_args, zenoh_settings_from_args
 from sim.engine import SimEngine, warm_up
 from sim.server import SimServer
@@ -53,9 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ScenarioError, ValueError) as exc:
         print(f"shoal-sim: error: {exc}", file=sys.stderr)
         return 2
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_on_signals()
     if args.run_dir is not None:
         args.run_dir.mkdir(parents=True, exist_ok=True)
     try:

@@ -65,7 +65,7 @@ class SimEngine:
         self.tau = np.zeros((self.n, 5))
         self.sensors = (NavigationSensors(scenario.sensors, scenario.world, self.n, self.seed)
                         if navigation_sensors else None)
-        self._record = Substeps.allocate(self.substeps, self.n) if navigation_sensors else None
+        self._record = Substeps.allocate(self.substeps, self.n)  # the substeps, for the sensors
         self._substep_index = np.arange(1, self.substeps + 1, dtype=np.float64)
         self.sonar_cfg = scenario.sensors.sonar
         self._sonar_dirs = self.sonar_cfg.directions()
@@ -101,8 +101,8 @@ class SimEngine:
         world = self.scenario.world
         floor = integrate(self.params, self.state, self.tau, self._current_rows, self.dt, self.substeps,
                           water_column=(world.seafloor_depth, self.params.hull_radius),
-                          record=self._record)
-        if self.sensors is not None and self._record is not None:
+                          record=None if self.sensors is None else self._record)
+        if self.sensors is not None:
             # Integer step counts keep sample times exact on long runs. The IMU reads the acceleration
             # of the state it is sampled in: after the step and after any surface or seafloor contact.
             times: FloatArray = (self.step * self.substeps + self._substep_index) * self.dt

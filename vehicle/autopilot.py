@@ -355,7 +355,6 @@ class FormationAutopilot:
 
     def __init__(self, scenario: Scenario, rows: IntArray, params: VehicleParams) -> None:
         c = scenario.controller
-        self.c = c
         self.rows = np.asarray(rows, dtype=np.int64)
         self.params = params.scaled(c.model_mismatch) if c.model_mismatch != 1.0 else params
         self.tau_max = np.asarray(self.params.tau_max, dtype=np.float64)
@@ -366,12 +365,11 @@ class FormationAutopilot:
         self.slots, self.waypoints = route_slots(scenario)
         self.adjacency = adjacency(n, f.graph)
         self.wp = np.zeros(r, dtype=np.int64)
-        self.gain = field_gain(c)
         self.gains = LawGains(
             iapf=c.kind is ControllerKind.IAPF, kappa=float(c.kappa), lam=float(c.lam),
             gamma2=float(c.gamma**2 * c.repulsion_scale), repulsion_k=float(c.repulsion_k),
             influence_radius=float(c.influence_radius), k_o=float(c.k_o), k_p=float(c.k_p),
-            k_v=float(c.k_v), omega=float(c.omega), gain=float(self.gain),
+            k_v=float(c.k_v), omega=float(c.omega), gain=float(field_gain(c)),
             cruise_speed=float(c.cruise_speed), max_speed=float(c.max_speed),
             accel_max=float(c.accel_max), brake_accel=float(c.brake_accel),
             formation_correction=float(c.formation_correction), max_offset_shift=2.0 * f.spacing,
@@ -404,10 +402,6 @@ class FormationAutopilot:
         (a disturbance observer) with gain ``_CURRENT_GAIN``, bounded by ``_CURRENT_MAX``.
         """
         return self._current.copy()
-
-    def targets(self) -> FloatArray:
-        """Each controlled vehicle's target (R, 3): its slot at its current waypoint."""
-        return self.waypoints[self.wp] + self.slots[self.wp, self.rows]
 
     def step(self, eta: FloatArray, nu: FloatArray, velocity_ned: FloatArray, fleet: FleetView,
              obstacle_points: list[FloatArray]) -> AutopilotOutput:

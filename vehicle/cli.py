@@ -5,14 +5,13 @@ from __future__ import annotations
 import argparse
 import logging
 import math
-import signal
 import sys
-import threading
 from dataclasses import replace
 from pathlib import Path
 from typing import NoReturn
 
 from common.scenario import ControllerKind, ScenarioError, load_scenario
+from common.shutdown import stop_on_signals
 from common.zenoh_config import (
     DEFAULT_PEER_LISTEN,
     DEFAULT_SIM_ENDPOINT,
@@ -95,9 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     # Imported late so that --help and argument errors stay fast.
     from vehicle.node import VehicleNode  # noqa: PLC0415
 
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_on_signals()
     try:
         session = settings.open()
     except Exception as exc:  # zenoh raises its own ZError for bad endpoints / busy ports

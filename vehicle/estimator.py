@@ -47,7 +47,7 @@ import pymap3d
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 from numpy.typing import NDArray
 
-from common.auv_model import ned_to_body
+from common.auv_model import body_to_ned_1, ned_to_body
 from common.kernel import kernel
 from common.scenario import SensorNoise, Sensors
 from common.wire import SensorBundle
@@ -168,15 +168,13 @@ def _variance(s: SensorNoise) -> float:
 
 @kernel
 def _rotation(theta: float, psi: float) -> FloatArray:
-    """Body-to-NED rotation ``R = Rz(psi) Ry(theta)`` (3, 3) of a zero-roll vehicle, rad in.
-
-    The convention of :func:`common.auv_model.body_to_ned` (the tests hold the two together).
-    """
+    """Body-to-NED rotation ``R = Rz(psi) Ry(theta)`` (3, 3) of a zero-roll vehicle, rad in: the body
+    axes rotated by :func:`common.auv_model.body_to_ned_1`, the plant's own convention."""
     cth, sth, cps, sps = np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
     R = np.empty((3, 3))
-    R[0, 0], R[0, 1], R[0, 2] = cps * cth, -sps, cps * sth
-    R[1, 0], R[1, 1], R[1, 2] = sps * cth, cps, sps * sth
-    R[2, 0], R[2, 1], R[2, 2] = -sth, 0.0, cth
+    R[0, 0], R[1, 0], R[2, 0] = body_to_ned_1(cth, sth, cps, sps, 1.0, 0.0, 0.0)
+    R[0, 1], R[1, 1], R[2, 1] = body_to_ned_1(cth, sth, cps, sps, 0.0, 1.0, 0.0)
+    R[0, 2], R[1, 2], R[2, 2] = body_to_ned_1(cth, sth, cps, sps, 0.0, 0.0, 1.0)
     return R
 
 
