@@ -20,7 +20,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+#: The shipped scenarios: package data of ``common``, so they travel with an installed copy.
+SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
 #: A vehicle's NavState carries the index of the waypoint it heads for in 8 bits (0..255).
 MAX_WAYPOINTS = 256

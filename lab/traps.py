@@ -1,4 +1,4 @@
-"""Designed traps: every shipped ``scenarios/traps/*.toml`` flown by the classic and the improved field.
+"""Designed traps: every shipped ``common/scenarios/traps/*.toml`` flown by the classic and improved field.
 
 Each trap is a small scenario built round one known failure of potential-field navigation (an
 obstacle on the line to the goal, a concave cup, a gap narrower than the formation, an obstacle on
