@@ -5,10 +5,12 @@ Key expressions (``P`` is the fleet prefix, default ``shoal``; ``I`` the vehicle
 
     P/sim/clock               sim -> all      Clock         every tick
     P/sim/truth               sim -> logger   Truth         every tick (evaluation only, never a vehicle)
+    P/sim/status              sim -> all      SimStatus     on every change of the live set, and at 1 Hz
     P/sim/alive               liveliness token of the simulator
     P/vehicle/I/sensors       sim -> I        SensorBundle  every tick: every sample taken in the tick
     P/vehicle/I/actuators     I -> sim        ActuatorCommand, answers the bundle of the same step
     P/vehicle/I/nav           I -> fleet      NavState      neighbour-state exchange (eq. 33)
+    P/vehicle/I/status        I -> all        VehicleStatus on every change of its state, and at 1 Hz
     P/vehicle/I/alive         liveliness token of vehicle I
 
 Every payload starts with the 8-byte header ``magic(2s) version(B) kind(B) vehicle(H) reserved(H)``.
@@ -42,6 +44,17 @@ class Kind(IntEnum):
     ACTUATORS = 3
     NAV = 4
     TRUTH = 5
+    STATUS = 6
+    VEHICLE_STATUS = 7
+
+
+class VehicleState(IntEnum):
+    """What a vehicle process is doing (its ``VehicleStatus``)."""
+
+    WAITING = 0  # for the simulator's first sensor bundle
+    INITIALISING = 1  # joined a run under way: waiting for a position fix (USBL or GPS)
+    ACTIVE = 2  # estimating and flying
+    SIM_LOST = 3  # no word from the simulator: zero thrust, waiting for it to come back
 
 
 class Sample(IntEnum):
@@ -67,6 +80,10 @@ def key_truth(prefix: str = DEFAULT_PREFIX) -> str:
     return f"{prefix}/sim/truth"
 
 
+def key_sim_status(prefix: str = DEFAULT_PREFIX) -> str:
+    return f"{prefix}/sim/status"
+
+
 def key_sim_alive(prefix: str = DEFAULT_PREFIX) -> str:
     return f"{prefix}/sim/alive"
 
@@ -83,12 +100,16 @@ def key_nav(vehicle: int | str, prefix: str = DEFAULT_PREFIX) -> str:
     return f"{prefix}/vehicle/{vehicle}/nav"
 
 
+def key_vehicle_status(vehicle: int | str, prefix: str = DEFAULT_PREFIX) -> str:
+    return f"{prefix}/vehicle/{vehicle}/status"
+
+
 def key_vehicle_alive(vehicle: int | str, prefix: str = DEFAULT_PREFIX) -> str:
     return f"{prefix}/vehicle/{vehicle}/alive"
 
 
 #: The last segment of every per-vehicle key, ``P/vehicle/I/<leaf>``.
-_VEHICLE_LEAVES = frozenset({"sensors", "actuators", "nav", "alive"})
+_VEHICLE_LEAVES = frozenset({"sensors", "actuators", "nav", "status", "alive"})
 
 
 def vehicle_from_key(key: str) -> int:
@@ -115,6 +136,26 @@ class Clock:
     step: int
     t: float  # s sim time
     running: bool = True
+
+
+@dataclass(frozen=True)
+class SimStatus:
+    """Which vehicles the simulator flies: bit ``j - 1`` of ``live`` set for a vehicle it applies
+    commands of, of ``dead`` for one it declared dead (zero thrust until it answers again)."""
+
+    step: int
+    t: float  # s sim time
+    live: int
+    dead: int
+
+
+@dataclass(frozen=True)
+class VehicleStatus:
+    """A vehicle process's state; ``step`` is the last sensor step it answered (-1: none yet)."""
+
+    vehicle: int
+    state: VehicleState
+    step: int
 
 
 @dataclass(frozen=True)
@@ -155,7 +196,7 @@ class NavState:
     position: tuple[float, float, float]  # NED m (estimate)
     velocity: tuple[float, float, float]  # NED m/s (estimate)
     offset: tuple[float, float, float]  # corrected desired formation offset h_j, NED m
-    flags: int = 0  # bit 0 arrived, bit 1 obstacle in view
+    flags: int = 0  # bit 0 arrived, bit 1 obstacle in view, bit 2 no position fix yet, 8..15 waypoint
 
 
 @dataclass(frozen=True)
@@ -167,7 +208,7 @@ class Truth:
     tau: NDArray[np.float64]  # (N, 5), after saturation
 
 
-Message = Clock | SensorBundle | ActuatorCommand | NavState | Truth
+Message = Clock | SensorBundle | ActuatorCommand | NavState | Truth | SimStatus | VehicleStatus
 
 # ---------------------------------------------------------------------------------------- codec
 
@@ -178,6 +219,8 @@ _SONAR = struct.Struct("<dHH")
 _ACT = struct.Struct("<I5d")
 _NAV = struct.Struct("<Id9dI")
 _TRUTH = struct.Struct("<IdH")
+_STATUS = struct.Struct("<IdQQ")
+_VEHICLE_STATUS = struct.Struct("<Bq")
 
 _SAMPLE_WIDTH = {Sample.IMU: 7, Sample.DVL: 6, Sample.DEPTH: 2, Sample.AHRS: 3, Sample.GPS: 4,
                  Sample.USBL: 5}
@@ -197,6 +240,10 @@ def encode(msg: Message) -> bytes:
     """Serialise a message to bytes."""
     if isinstance(msg, Clock):
         return _header(Kind.CLOCK, 0) + _CLOCK.pack(msg.step, msg.t, msg.running)
+    if isinstance(msg, SimStatus):
+        return _header(Kind.STATUS, 0) + _STATUS.pack(msg.step, msg.t, msg.live, msg.dead)
+    if isinstance(msg, VehicleStatus):
+        return _header(Kind.VEHICLE_STATUS, msg.vehicle) + _VEHICLE_STATUS.pack(msg.state, msg.step)
     if isinstance(msg, ActuatorCommand):
         return _header(Kind.ACTUATORS, msg.vehicle) + _ACT.pack(msg.step, *msg.tau)
     if isinstance(msg, NavState):
@@ -243,6 +290,17 @@ def decode(buf: bytes) -> Message:
         step, t, running = _unpack(_CLOCK, buf, off)
         _expect_end(buf, off + _CLOCK.size)
         return Clock(step, t, bool(running))
+    if kind is Kind.STATUS:
+        step, t, live, dead = _unpack(_STATUS, buf, off)
+        _expect_end(buf, off + _STATUS.size)
+        return SimStatus(step, t, live, dead)
+    if kind is Kind.VEHICLE_STATUS:
+        state, step = _unpack(_VEHICLE_STATUS, buf, off)
+        _expect_end(buf, off + _VEHICLE_STATUS.size)
+        try:
+            return VehicleStatus(vehicle, VehicleState(state), step)
+        except ValueError:
+            raise WireError(f"unknown vehicle state {state}") from None
     if kind is Kind.ACTUATORS:
         step, *tau = _unpack(_ACT, buf, off)
         _expect_end(buf, off + _ACT.size)

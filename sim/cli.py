@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -34,6 +35,12 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default: %(default)s)")
     p.add_argument("--no-stop-when-arrived", dest="stop_when_arrived", action="store_false",
                    help="keep running after every vehicle reports arrival")
+    p.add_argument("--serve", action="store_true",
+                   help="run as the fleet's service: until stopped (or --duration; the scenario's "
+                        "duration does not apply), not ended by arrival or by the loss of every vehicle")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run whose truth log is in --run-dir from its last row, if there "
+                        "is one (a restarted simulator); otherwise start afresh")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     add_zenoh_args(p, listen=[DEFAULT_SIM_ENDPOINT], connect=[])
     return p
@@ -46,8 +53,9 @@ def main(argv: list[str] | None = None) -> int:
         scenario = load_scenario(args.scenario)
         if args.seed is not None:
             scenario = scenario.with_seed(args.seed)
-        if args.duration is not None:
-            scenario = replace(scenario, sim=replace(scenario.sim, duration=args.duration))
+        if args.duration is not None or args.serve:
+            duration = args.duration if args.duration is not None else math.inf
+            scenario = replace(scenario, sim=replace(scenario.sim, duration=duration))
         settings = zenoh_settings_from_args(args)
     except (ScenarioError, ValueError) as exc:
         print(f"shoal-sim: error: {exc}", file=sys.stderr)
@@ -66,6 +74,7 @@ def main(argv: list[str] | None = None) -> int:
             SimEngine(scenario), session, prefix=settings.prefix, run_dir=args.run_dir,
             clock=ClockMode(args.clock) if args.clock else None, speed=args.speed,
             start_timeout=args.start_timeout, stop_when_arrived=args.stop_when_arrived,
+            serve=args.serve, resume=args.resume,
         )
         stats = server.run(stop)
     finally:

@@ -87,6 +87,22 @@ class SimEngine:
         """What the vehicles sensed at ``t = 0``, before the first command."""
         return self._pending
 
+    def resume(self, step: int, eta: FloatArray, nu: FloatArray) -> TickResult:
+        """Carry on from a logged state: the plant at ``eta``, ``nu`` (N, 5) at tick ``step``.
+
+        A restarted simulator continues the run its truth log holds instead of starting it again.
+        The sensors keep their seeded biases; their noise streams start afresh, and each fires once
+        at its next grid time (no burst of the samples missed while no simulator ran). Returns what
+        the vehicles sense at the resumed tick.
+        """
+        self.state = PlantState(np.array(eta, dtype=float), np.array(nu, dtype=float))
+        self.step = int(step)
+        self.t = self.step * self.substeps * self.dt
+        self._sonar_due = int(np.floor(self.t * self.sonar_cfg.rate + 1e-9))
+        self.collisions = CollisionMonitor(self.obstacles, self.n, self.params.hull_radius)
+        self._pending = self._collect(self.collisions.update(self.t, self.state.eta[:, :3], self._floor))
+        return self._pending
+
     def scan(self) -> NDArray[np.float32]:
         """One sonar fan for every vehicle (N, layers, beams), m, NaN = no return."""
         eta = self.state.eta

@@ -3,10 +3,21 @@
 Two clocks (:class:`common.scenario.ClockMode`):
 
 * ``lockstep`` -- tick ``k`` is integrated only once every live vehicle has answered the bundle of
-  tick ``k``. A vehicle silent for ``vehicle_timeout`` s of wall time (or whose liveliness token
-  vanished) is declared dead and gets zero thrust, so it cannot stall the fleet; if it answers again
-  it is revived. Given a seed the run is deterministic: the truth log is bit-identical.
-* ``realtime`` -- ticks follow the wall clock times ``speed``; each vehicle's latest command is held.
+  tick ``k``. A vehicle silent for ``vehicle_timeout`` s of wall time while others answer (or whose
+  liveliness token vanished) is declared dead and gets zero thrust, so it cannot stall the fleet;
+  when it answers a current bundle again it is revived. When *no* vehicle answers, the fleet has lost
+  its link to the simulator (or is restarting): nobody is declared dead and the clock waits. Given a
+  seed the run is deterministic: the truth log is bit-identical.
+* ``realtime`` -- ticks follow the wall clock times ``speed``; each vehicle's latest command is held
+  for at most ``vehicle_timeout`` s of wall time, after which the vehicle is declared dead.
+
+While the clock waits (for the vehicles at start, or for answers) the Clock is repeated every
+``HEARTBEAT_S`` of wall time: a vehicle tells a waiting simulator from a lost one by it. The live set
+is published as :class:`~common.wire.SimStatus` on every change and at 1 Hz.
+
+``serve=True`` is the fleet service (``shoal-fleet up``): no end on arrival or with no live
+vehicle, only on ``stop`` or the duration. ``resume=True`` continues the run of ``run_dir``'s truth
+log from its last row (a restarted simulator), appending to it.
 
 Zenoh callbacks only enqueue (no Zenoh calls, no blocking inside them); the loop below owns all state.
 Malformed or wrong-version payloads are dropped and counted, never raised.
@@ -30,12 +41,17 @@ from common import wire
 from common.inbox import drain
 from common.scenario import ClockMode
 from sim.engine import SimEngine, TickResult
-from sim.truthlog import TruthLog, write_world
+from sim.truthlog import TruthLog, last_state, write_world
 
 log = logging.getLogger("shoal.sim")
 
 _ALIVE = "alive"
 _DATA = "data"
+
+HEARTBEAT_S = 0.25  # s wall between Clock repeats while the clock waits
+_RESEND_S = 1.0  # s wall between repeats of a bundle nobody has answered
+_STATUS_PERIOD_S = 1.0  # s wall between SimStatus repeats
+_LATENESS_SAMPLES = 1 << 16  # realtime tick lateness kept for the percentiles (a ring)
 
 
 @dataclass
@@ -47,6 +63,10 @@ class SimStats:
     contacts: int = 0
     dead_vehicles: list[int] = field(default_factory=list)
     ended_by: str = ""
+    resumed_from_step: int | None = None
+    # realtime clock: how late the ticks were against the wall-clock schedule, s
+    tick_lateness_p50_s: float | None = None
+    tick_lateness_p99_s: float | None = None
 
 
 class SimServer:
@@ -63,6 +83,8 @@ class SimServer:
         speed: float | None = None,
         start_timeout: float = 30.0,
         stop_when_arrived: bool = True,
+        serve: bool = False,
+        resume: bool = False,
     ) -> None:
         sc = engine.scenario
         self.engine = engine
@@ -72,23 +94,33 @@ class SimServer:
         self.speed = speed or sc.sim.speed
         self.vehicle_timeout = sc.sim.vehicle_timeout
         self.start_timeout = start_timeout
-        self.stop_when_arrived = stop_when_arrived
+        self.serve = serve
+        self.stop_when_arrived = stop_when_arrived and not serve
         self.duration = sc.sim.duration
         self.run_dir = run_dir
         self.stats = SimStats()
+        self._resume_from = last_state(Path(run_dir), engine.n) if resume and run_dir is not None else None
         self._inbox: queue.Queue[tuple[str, str, Any]] = queue.Queue()
         self._ids = set(range(1, engine.n + 1))
         self._alive: set[int] = set()
         self._dead: set[int] = set()
         self._commands: dict[int, wire.ActuatorCommand] = {}
+        self._heard: dict[int, float] = {}  # wall time of each vehicle's latest command
         self._arrived: dict[int, bool] = {}
         self._closed = False
         self._log = None
+        self._last_heartbeat = 0.0
+        self._last_status = 0.0
+        self._status_sent: tuple[int, int] | None = None
+        self._silent_since: float | None = None  # wall time since which no vehicle has been live
+        self._lateness = np.zeros(_LATENESS_SAMPLES)
+        self._late_count = 0
         if run_dir is not None:
-            self._log = TruthLog(run_dir, engine.n)
+            self._log = TruthLog(run_dir, engine.n, append=self._resume_from is not None)
             write_world(Path(run_dir), engine)
         self._pubs = {i: session.declare_publisher(wire.key_sensors(i, prefix)) for i in self._ids}
         self._clock_pub = session.declare_publisher(wire.key_clock(prefix))
+        self._status_pub = session.declare_publisher(wire.key_sim_status(prefix))
         self._truth_pub = session.declare_publisher(wire.key_truth(prefix))
         self._token = session.liveliness().declare_token(wire.key_sim_alive(prefix))
         self._subs = [
@@ -122,8 +154,9 @@ class SimServer:
             if value:
                 self._alive.add(vid)
                 if vid in self._dead:
-                    log.info("vehicle %d is back", vid)
-                    self._dead.discard(vid)
+                    # Revived by its first answer to a current bundle, not by the token: a restarted
+                    # vehicle missed the bundle now pending, and waiting for it would stall the clock.
+                    log.info("vehicle %d is back on the network", vid)
             else:
                 self._alive.discard(vid)
                 self._declare_dead(vid, "liveliness token lost")
@@ -141,6 +174,7 @@ class SimServer:
             prev = self._commands.get(vid)
             if prev is None or msg.step >= prev.step:
                 self._commands[vid] = msg
+                self._heard[vid] = time.monotonic()
             if vid in self._dead and msg.step >= self.engine.step:
                 log.info("vehicle %d answered again: revived", vid)
                 self._dead.discard(vid)
@@ -158,14 +192,34 @@ class SimServer:
     def _drain(self, timeout: float) -> None:
         drain(self._inbox, self._handle, timeout)
 
+    def _wait(self, timeout: float) -> None:
+        """Drain for up to ``timeout`` s while the clock waits, repeating the Clock as a heartbeat."""
+        now = time.monotonic()
+        if now - self._last_heartbeat >= HEARTBEAT_S:
+            self._last_heartbeat = now
+            self._clock_pub.put(wire.encode(wire.Clock(self.engine.step, self.engine.t)))
+        self._publish_status()
+        self._drain(min(timeout, HEARTBEAT_S))
+
+    def _publish_status(self) -> None:
+        """SimStatus on a change of the live set, and at ``_STATUS_PERIOD_S``."""
+        live = sum(1 << (v - 1) for v in self._live())
+        dead = sum(1 << (v - 1) for v in self._dead)
+        now = time.monotonic()
+        if (live, dead) != self._status_sent or now - self._last_status >= _STATUS_PERIOD_S:
+            self._status_sent, self._last_status = (live, dead), now
+            self._status_pub.put(wire.encode(wire.SimStatus(self.engine.step, self.engine.t, live, dead)))
+
     # ---- main loop ---------------------------------------------------------------------------------
 
-    def _publish(self, result: TickResult, answered: int) -> None:
+    def _publish(self, result: TickResult, answered: int, *, log_truth: bool = True) -> None:
         for b in result.bundles:
             self._pubs[b.vehicle].put(wire.encode(replace(b, answered=answered)))
         self._clock_pub.put(wire.encode(wire.Clock(result.truth.step, result.truth.t)))
+        self._last_heartbeat = time.monotonic()
         self._truth_pub.put(wire.encode(result.truth))
-        if self._log is not None:
+        self._publish_status()
+        if self._log is not None and log_truth:
             tr = result.truth
             self._log.append(tr.step, tr.t, tr.eta, tr.nu, tr.tau)
             self._log.contacts(result.contacts)
@@ -174,7 +228,7 @@ class SimServer:
     def _wait_for_vehicles(self, stop: threading.Event) -> None:
         deadline = time.monotonic() + self.start_timeout
         while self._alive != self._ids and time.monotonic() < deadline and not stop.is_set():
-            self._drain(min(0.1, deadline - time.monotonic()))
+            self._wait(deadline - time.monotonic())
         for vid in sorted(self._ids - self._alive):
             self._declare_dead(vid, f"not up after {self.start_timeout:.0f} s")
         log.info("vehicles up: %s", sorted(self._alive))
@@ -196,19 +250,79 @@ class SimServer:
             mask |= 1 << (vid - 1)
         return tau, mask
 
-    def _await_answers(self, step: int, stop: threading.Event) -> None:
-        started = time.monotonic()
+    def _await_answers(self, result: TickResult, answered: int, stop: threading.Event) -> None:
+        """Lockstep: wait until every live vehicle has answered the bundle of ``result``."""
+        step = result.truth.step
+        started = last_resend = time.monotonic()
+        waiting_logged = False
         while not stop.is_set():
-            pending = [v for v in self._live()
-                       if (c := self._commands.get(v)) is None or c.step < step]
+            live = self._live()
+            pending = [v for v in live if (c := self._commands.get(v)) is None or c.step < step]
             if not pending:
                 return
-            waited = time.monotonic() - started
+            now = time.monotonic()
+            waited = now - started
             if waited >= self.vehicle_timeout:
-                for v in pending:
-                    self._declare_dead(v, f"no answer to step {step} within {self.vehicle_timeout} s")
-                return
-            self._drain(min(0.05, self.vehicle_timeout - waited))
+                if len(pending) < len(live):
+                    for v in pending:
+                        self._declare_dead(v, f"no answer to step {step} within {self.vehicle_timeout} s")
+                    return
+                # Nobody answers: a lost link or a fleet restarting, not one broken vehicle.
+                if not waiting_logged:
+                    waiting_logged = True
+                    log.warning("no vehicle answered step %d for %.1f s: the clock waits", step, waited)
+            if now - last_resend >= _RESEND_S:
+                # A bundle published while a link was down is gone: send it again (receivers drop
+                # the copies of a step they have), else both sides would wait for each other.
+                last_resend = now
+                self._resend(result, answered, pending)
+            self._wait(max(min(self.vehicle_timeout - waited, _RESEND_S), 0.01))
+
+    def _resend(self, result: TickResult, answered: int, vehicles: list[int] | set[int]) -> None:
+        for b in result.bundles:
+            if b.vehicle in vehicles:
+                self._pubs[b.vehicle].put(wire.encode(replace(b, answered=answered)))
+
+    def _await_any(self, result: TickResult, answered: int, stop: threading.Event) -> bool:
+        """No vehicle is live: wait for one to answer ``result``'s bundles (sent again every
+        ``_RESEND_S``, so a vehicle that (re)joins gets them). False if the run is over instead."""
+        last_resend = 0.0
+        while not stop.is_set():
+            if self._live():
+                return True
+            if self._no_vehicles_left():
+                return False
+            now = time.monotonic()
+            if now - last_resend >= _RESEND_S:
+                last_resend = now
+                self._resend(result, answered, self._ids)
+            self._wait(HEARTBEAT_S)
+        return True
+
+    def _expire_silent(self) -> None:
+        """Realtime: a vehicle whose latest command is older than ``vehicle_timeout`` is dead."""
+        now = time.monotonic()
+        for v in self._live():
+            heard = self._heard.get(v)
+            if heard is not None and now - heard > self.vehicle_timeout:
+                self._declare_dead(v, f"no command for {self.vehicle_timeout} s")
+
+    def _no_vehicles_left(self) -> bool:
+        """No live vehicle for ``start_timeout`` s (a grace for a restart or a reconnection); never
+        when serving."""
+        if self._live():
+            self._silent_since = None
+            return False
+        now = time.monotonic()
+        if self._silent_since is None:
+            self._silent_since = now
+        return not self.serve and now - self._silent_since >= self.start_timeout
+
+    def _lateness_percentiles(self) -> None:
+        k = min(self._late_count, _LATENESS_SAMPLES)
+        if k:
+            p50, p99 = np.percentile(self._lateness[:k], [50.0, 99.0])
+            self.stats.tick_lateness_p50_s, self.stats.tick_lateness_p99_s = float(p50), float(p99)
 
     def _all_arrived(self) -> bool:
         live = self._live()
@@ -219,7 +333,14 @@ class SimServer:
         stop = stop or threading.Event()
         wall0 = time.monotonic()
         self._wait_for_vehicles(stop)
-        result = self.engine.initial()
+        if self._resume_from is not None:
+            step, eta, nu = self._resume_from
+            log.info("resuming the run of %s at step %d", self.run_dir, step)
+            self.stats.resumed_from_step = step
+            result = self.engine.resume(step, eta, nu)
+        else:
+            result = self.engine.initial()
+        log_truth = self._resume_from is None  # the resumed row is in the log already
         answered = 0
         arrived_since: float | None = None
         period = 1.0 / (self.engine.scenario.sim.control_rate * self.speed)
@@ -228,7 +349,8 @@ class SimServer:
         ended_by = "duration"
         try:
             while True:
-                self._publish(result, answered)
+                self._publish(result, answered, log_truth=log_truth)
+                log_truth = True
                 step = result.truth.step
                 if stop.is_set():
                     ended_by = "stopped"
@@ -243,15 +365,23 @@ class SimServer:
                 else:
                     arrived_since = None
                 if not self._live():
-                    ended_by = "no live vehicles"
-                    break
+                    if not self._await_any(result, answered, stop):
+                        ended_by = "no live vehicles"
+                        break
+                    next_tick = time.monotonic()
                 if self.clock is ClockMode.LOCKSTEP:
-                    self._await_answers(step, stop)
+                    self._await_answers(result, answered, stop)
                 else:
                     next_tick += period
                     while (left := next_tick - time.monotonic()) > 0 and not stop.is_set():
                         self._drain(left)
                     self._drain(0.0)
+                    late = time.monotonic() - next_tick
+                    self._lateness[self._late_count % _LATENESS_SAMPLES] = late
+                    self._late_count += 1
+                    if late > 1.0:  # far behind (a stall): catch up with the wall clock, do not race
+                        next_tick = time.monotonic()
+                    self._expire_silent()
                 tau, answered = self._thrust(step)
                 result = self.engine.tick(tau)
                 now = time.monotonic()
@@ -266,6 +396,7 @@ class SimServer:
             self.stats.sim_time_s = self.engine.t
             self.stats.wall_time_s = time.monotonic() - wall0
             self.stats.ended_by = ended_by
+            self._lateness_percentiles()
             self.close()
         return self.stats
 

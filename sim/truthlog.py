@@ -25,10 +25,14 @@ SCHEMA_VERSION = 1
 
 
 class TruthLog:
-    """Writer for ``t``, ``step``, ``eta``, ``nu``, ``tau`` of N vehicles per tick."""
+    """Writer for ``t``, ``step``, ``eta``, ``nu``, ``tau`` of N vehicles per tick.
+
+    ``append=True`` continues an existing log (a restarted simulator resuming its run): every column
+    is first cut to the rows all of them hold in full, so a torn last row is not carried on.
+    """
 
     def __init__(self, run_dir: Path, n_vehicles: int, flush_interval: float = 1.0,
-                 chunk_rows: int = 512) -> None:
+                 chunk_rows: int = 512, *, append: bool = False) -> None:
         self.dir = Path(run_dir) / "truth"
         self.dir.mkdir(parents=True, exist_ok=True)
         n = n_vehicles
@@ -47,16 +51,28 @@ class TruthLog:
         }
         (self.dir / "schema.json").write_text(json.dumps(schema, indent=2))
         self._buf = {k: np.zeros((chunk_rows, *s), dtype=d) for k, (d, s) in self.columns.items()}
+        row_bytes = {k: np.dtype(d).itemsize * int(np.prod(s, dtype=int))
+                     for k, (d, s) in self.columns.items()}
+        if append:
+            whole = min(_size(self.dir / f"{k}.bin") // b for k, b in row_bytes.items())
+            for k, b in row_bytes.items():
+                path = self.dir / f"{k}.bin"
+                with open(path, "ab") as f:
+                    f.truncate(whole * b)
         # Long-lived append handles, closed by close(): a context manager cannot span the run.
+        mode = "ab" if append else "wb"
         self._files: dict[str, IO[bytes]] = {
-            k: open(self.dir / f"{k}.bin", "wb") for k in self.columns  # noqa: SIM115
+            k: open(self.dir / f"{k}.bin", mode) for k in self.columns  # noqa: SIM115
         }
         self._rows = 0
         self._flush_interval = flush_interval
         self._last_flush = time.monotonic()
-        self._contacts_file = open(self.dir / "contacts.csv", "w", newline="")  # noqa: SIM115
+        contacts = self.dir / "contacts.csv"
+        header = not (append and contacts.exists())
+        self._contacts_file = open(contacts, "a" if append else "w", newline="")  # noqa: SIM115
         self._contacts = csv.writer(self._contacts_file)
-        self._contacts.writerow(["t", "kind", "vehicle", "other", "distance_m"])
+        if header:
+            self._contacts.writerow(["t", "kind", "vehicle", "other", "distance_m"])
         self._contacts_file.flush()
 
     def append(self, step: int, t: float, eta: NDArray[np.float64], nu: NDArray[np.float64],
@@ -108,6 +124,21 @@ def read_truth(run_dir: Path) -> dict[str, NDArray[np.generic]]:
         raw[name] = np.frombuffer(data[: n * row], dtype=dtype).reshape(n, *shape)
     rows = min(a.shape[0] for a in raw.values())
     return {k: v[:rows] for k, v in raw.items()}
+
+
+def _size(path: Path) -> int:
+    return path.stat().st_size if path.exists() else 0
+
+
+def last_state(run_dir: Path, n_vehicles: int) -> tuple[int, NDArray[np.float64], NDArray[np.float64]] | None:
+    """``(step, eta, nu)`` of the last whole row of ``RUN/truth``, or None if there is no usable log
+    (none, empty, or of another fleet size)."""
+    if not (Path(run_dir) / "truth" / "schema.json").exists():
+        return None
+    truth = read_truth(run_dir)
+    if truth["t"].shape[0] == 0 or truth["eta"].shape[1] != n_vehicles:
+        return None
+    return int(truth["step"][-1]), truth["eta"][-1].astype(float), truth["nu"][-1].astype(float)
 
 
 def read_contacts(run_dir: Path) -> list[dict[str, str]]:

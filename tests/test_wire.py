@@ -24,6 +24,9 @@ from common.wire import (
     NavState,
     Sample,
     SensorBundle,
+    SimStatus,
+    VehicleState,
+    VehicleStatus,
     Truth,
     WireError,
     decode,
@@ -86,6 +89,10 @@ def _all_messages() -> list[Message]:
         _bundle(rng, with_sonar=False, rows=0),
         _truth(),
         _truth(0),
+        SimStatus(step=7, t=0.7, live=0b1011, dead=0b0100),
+        SimStatus(step=0, t=0.0, live=(1 << 64) - 1, dead=0),
+        VehicleStatus(vehicle=3, state=VehicleState.SIM_LOST, step=120),
+        VehicleStatus(vehicle=64, state=VehicleState.WAITING, step=-1),
     ]
 
 
@@ -212,7 +219,7 @@ def test_wrong_version(version: int) -> None:
         decode(bytes(buf))
 
 
-@pytest.mark.parametrize("kind", [0, 6, 200, 255])
+@pytest.mark.parametrize("kind", [0, 8, 200, 255])
 def test_unknown_kind(kind: int) -> None:
     buf = bytearray(encode(Clock(1, 0.1)))
     buf[3] = kind
@@ -250,6 +257,13 @@ def test_non_finite_actuator_is_rejected(bad: float, dof: int) -> None:
     buf = encode(ActuatorCommand(1, 5, tuple(tau)))  # type: ignore[arg-type]
     with pytest.raises(WireError, match="non-finite"):
         decode(buf)
+
+
+def test_unknown_vehicle_state_is_rejected() -> None:
+    buf = bytearray(encode(VehicleStatus(2, VehicleState.ACTIVE, 5)))
+    buf[8] = 99
+    with pytest.raises(WireError, match="vehicle state"):
+        decode(bytes(buf))
 
 
 def test_non_finite_nav_state_is_rejected() -> None:

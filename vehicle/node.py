@@ -13,6 +13,20 @@ Per sensor bundle of step ``k`` the node
    ``k + 1`` once every command of ``k`` is in, so each neighbour's NavState ``k`` is already on its
    way when the next tick starts and the wait in 2. cannot deadlock.
 
+Faults (:class:`~common.wire.VehicleState`, published as ``VehicleStatus``):
+
+* the simulator's liveliness token vanishes, or neither a bundle nor a Clock (the simulator repeats
+  it while its clock waits) arrives for ``sim_timeout`` s of wall time: ``SIM_LOST``. The vehicle
+  commands zero thrust and waits; it does not exit. When bundles flow again it carries on; if the
+  simulator is a new one (its token came back, or the steps went backwards) or the steps jumped by
+  more than ``_MAX_GAP_S`` of sim time, the vehicle re-initialises its estimator from its sensors;
+* a vehicle that joins a run under way (its first bundle is not step 0: it was restarted) does not
+  know where the plant has taken it. It answers with zero thrust and a NavState flagged
+  ``FLAG_NO_FIX`` (``INITIALISING``) until its first USBL or GPS fix starts its estimator, and takes
+  the formation's waypoint from its neighbours' messages;
+* a neighbour not heard for ``[comms] timeout`` s of sim time leaves this vehicle's consensus graph
+  until it is heard again.
+
 Zenoh callbacks only enqueue; the loop in :meth:`VehicleNode.run` owns every piece of state.
 Malformed payloads are dropped and counted. With ``[comms] loss_probability > 0`` each neighbour
 message is dropped deterministically (a hash of seed, sender, receiver and step), so a lossy lockstep
@@ -51,7 +65,12 @@ _SIM_ALIVE = "sim_alive"
 
 FLAG_ARRIVED = 1 << 0
 FLAG_OBSTACLE = 1 << 1
+FLAG_NO_FIX = 1 << 2  # the sender has no position estimate yet: its position is not to be used
 WAYPOINT_SHIFT = 8  # bits 8..15 of NavState.flags: index of the waypoint the vehicle heads for
+
+_MAX_GAP_S = 2.0  # s of sim time: a longer gap between bundles restarts the estimator from a fix
+_STATUS_PERIOD_S = 1.0  # s wall between VehicleStatus repeats
+_ZERO_TAU = (0.0, 0.0, 0.0, 0.0, 0.0)
 
 _NAV_ROW = struct.Struct("<4d")  # t, n, e, d of the estimate
 
@@ -64,6 +83,8 @@ class NodeStats:
     dropped_payloads: int = 0
     comms_dropped: int = 0
     neighbour_timeouts: int = 0
+    sim_lost: int = 0  # times the simulator was lost
+    reinitialised: int = 0  # times the estimator restarted from a fix
     ended_by: str = ""
 
 
@@ -91,6 +112,8 @@ class VehicleNode:
     start_timeout : float
         s of wall time to wait at step 0 until every other vehicle's liveliness token is visible (the
         peer-to-peer links are set up by gossip, after the connection to the simulator).
+    sim_timeout : float
+        s of wall time without a bundle or a Clock after which the simulator is taken as lost.
     """
 
     def __init__(
@@ -104,6 +127,7 @@ class VehicleNode:
         run_dir: Path | None = None,
         neighbour_timeout: float = 10.0,
         start_timeout: float = 10.0,
+        sim_timeout: float = 1.0,
         flush_interval: float = 1.0,
     ) -> None:
         n = scenario.n_vehicles
@@ -117,11 +141,17 @@ class VehicleNode:
         self.prefix = prefix
         self.neighbour_timeout = neighbour_timeout
         self.start_timeout = start_timeout
+        self.sim_timeout = sim_timeout
         self.stats = NodeStats()
+        self.state = wire.VehicleState.WAITING
+        self._params = params
         self.nav = VehicleNav(scenario, self.row)
         self.autopilot = FormationAutopilot(scenario, np.array([self.row]), params)
         self._seed = scenario.sim.seed
         self._loss = scenario.comms.loss_probability
+        self._dt = 1.0 / scenario.sim.control_rate
+        self._stale_steps = round(scenario.comms.timeout * scenario.sim.control_rate)
+        self._max_gap = round(_MAX_GAP_S * scenario.sim.control_rate)
         # Defaults of the fleet view for neighbours never heard of: their starts and first-leg slots,
         # as in the lab runner (masked out by ``known`` anyway).
         self._default_pos = np.array([v.start for v in scenario.vehicles], dtype=float)
@@ -133,7 +163,13 @@ class VehicleNode:
         self._pending: list[wire.SensorBundle] = []
         self._pending_since = 0.0
         self._last_step = -1
-        self._sim_seen = False
+        self._last_answer: tuple[bytes, bytes] | None = None  # NavState and command of _last_step
+        self._sim_seen = False  # the simulator's token has been seen
+        self._sim_gone = False  # ... and has vanished since
+        self._new_sim = False  # a simulator appeared after one was lost: start a new session
+        self._sim_heard = 0.0  # wall time of the latest bundle or Clock
+        self._lost_at = 0.0
+        self._status_sent = (self.state, 0.0)
         self._done = ""
         self._closed = False
 
@@ -147,6 +183,7 @@ class VehicleNode:
 
         self._nav_pub = session.declare_publisher(wire.key_nav(vehicle_id, prefix))
         self._act_pub = session.declare_publisher(wire.key_actuators(vehicle_id, prefix))
+        self._status_pub = session.declare_publisher(wire.key_vehicle_status(vehicle_id, prefix))
         # Subscribers first, token last: whoever sees the token can rely on the subscriptions.
         self._subs = [
             session.declare_subscriber(wire.key_sensors(vehicle_id, prefix), self._on_sensors),
@@ -187,9 +224,13 @@ class VehicleNode:
         kind, key, value = item
         if kind == _SIM_ALIVE:
             if value:
-                self._sim_seen = True
+                if self._sim_gone:
+                    log.info("a simulator is back")
+                    self._new_sim = True
+                self._sim_seen, self._sim_gone = True, False
             elif self._sim_seen:
-                self._done = self._done or "simulator gone"
+                self._sim_gone = True
+                self._lose_sim("the simulator's liveliness token vanished")
             return
         if kind == _ALIVE:
             try:
@@ -213,10 +254,21 @@ class VehicleNode:
                 self._drop(key, "not a Clock")
             elif not msg.running:
                 self._done = self._done or "clock stopped"
+            else:
+                self._sim_heard = time.monotonic()
             return
         if kind == _SENSORS:
             if not isinstance(msg, wire.SensorBundle) or msg.vehicle != self.id:
                 self._drop(key, "not this vehicle's SensorBundle")
+                return
+            self._sim_heard = time.monotonic()
+            if self._new_sim or msg.step < self._last_step:
+                self._new_session(msg.step)
+            if msg.step == self._last_step and self._last_answer is not None:
+                # The simulator sent it again: our answer was lost on the way (a link was down).
+                nav, act = self._last_answer
+                self._nav_pub.put(nav)
+                self._act_pub.put(act)
             elif msg.step > self._last_step and all(msg.step != b.step for b in self._pending):
                 self._pending.append(msg)
                 self._pending.sort(key=lambda b: b.step)
@@ -232,6 +284,9 @@ class VehicleNode:
             return
         if sender == self.id:
             return  # our own broadcast, delivered back by the session
+        if msg.flags & FLAG_NO_FIX:
+            self._nav.pop(sender, None)  # restarted: what it said before no longer holds
+            return
         if message_lost(self._seed, sender, msg.step, self._loss):
             self.stats.comms_dropped += 1
             return
@@ -244,6 +299,54 @@ class VehicleNode:
     def _drain(self, timeout: float) -> None:
         drain(self._inbox, self._handle, timeout)
 
+    # ---- faults ------------------------------------------------------------------------------------
+
+    def _lose_sim(self, why: str) -> None:
+        if self.state is wire.VehicleState.SIM_LOST:
+            return
+        log.warning("simulator lost (%s): zero thrust, waiting for it", why)
+        self.state = wire.VehicleState.SIM_LOST
+        self.stats.sim_lost += 1
+        self._lost_at = time.monotonic()
+        self._act_pub.put(wire.encode(wire.ActuatorCommand(self.id, max(self._last_step, 0), _ZERO_TAU)))
+
+    def _new_session(self, step: int) -> None:
+        """A new simulator (restarted, or resumed from its log): forget the old one's steps."""
+        log.info("new simulator session at step %d: re-initialising", step)
+        self._new_sim = False
+        self._pending = []
+        self._nav = {}
+        self._last_step = -1
+        self._last_answer = None
+        if step > 0:
+            self._restart_navigation()
+
+    def _restart_navigation(self) -> None:
+        """Estimator from the next fix, and a fresh control memory (its last tick is stale); the
+        waypoint the formation heads for is kept (the neighbours' messages would restore it too)."""
+        self.stats.reinitialised += 1
+        self.nav = VehicleNav.from_sensors(self.scenario, self.row)
+        wp = self.autopilot.wp.copy()
+        self.autopilot = FormationAutopilot(self.scenario, np.array([self.row]),
+                                            self._params or VehicleParams.from_toml())
+        self.autopilot.wp[:] = wp
+
+    def _watch_sim(self, now: float) -> None:
+        """``SIM_LOST`` after ``sim_timeout`` s of silence; the state of the vehicle on its return."""
+        if self.state is wire.VehicleState.SIM_LOST:
+            if now - self._sim_heard < self.sim_timeout and not self._sim_gone:
+                log.info("simulator back after %.1f s", now - self._lost_at)
+                self.state = (wire.VehicleState.ACTIVE if self.nav.has_fix
+                              else wire.VehicleState.INITIALISING)
+        elif self.state is not wire.VehicleState.WAITING and now - self._sim_heard > self.sim_timeout:
+            self._lose_sim(f"nothing from it for {self.sim_timeout:.1f} s")
+
+    def _publish_status(self, now: float) -> None:
+        state, sent = self._status_sent
+        if state is not self.state or now - sent >= _STATUS_PERIOD_S:
+            self._status_sent = (self.state, now)
+            self._status_pub.put(wire.encode(wire.VehicleStatus(self.id, self.state, self._last_step)))
+
     # ---- control tick ------------------------------------------------------------------------------
 
     def _awaited(self, bundle: wire.SensorBundle) -> list[int]:
@@ -253,6 +356,8 @@ class VehicleNode:
         NavState before its command, so it is on its way and a lockstep run stays deterministic.
         """
         step = bundle.step
+        if self._last_step < 0 and step > 0:
+            return []  # joined under way: nothing of step - 1 was meant for us
         if step == 0:
             # Before the first tick: wait until every other vehicle is visible (its links are up),
             # so that no one's step-0 NavState goes to a peer not yet connected.
@@ -297,7 +402,7 @@ class VehicleNode:
             # then its latest older message stands in.
             msg = by_step.get(step - 1)
             if msg is None:
-                older = [s for s in by_step if s < step - 1]
+                older = [s for s in by_step if step - 1 - self._stale_steps <= s < step - 1]
                 if not older or message_lost(self._seed, sender, step - 1, self._loss):
                     continue
                 msg = by_step[max(older)]
@@ -308,6 +413,18 @@ class VehicleNode:
         return FleetView(pos, vel, off, wp, known)
 
     def _tick(self, bundle: wire.SensorBundle) -> None:
+        if self._last_step >= 0 and bundle.step - self._last_step > self._max_gap:
+            log.warning("%.1f s of sensor data missed: re-initialising from the next fix",
+                        (bundle.step - self._last_step) * self._dt)
+            self._restart_navigation()
+        if not self.nav.seek_fix(bundle):
+            self.state = wire.VehicleState.INITIALISING
+            self._answer(wire.NavState(self.id, bundle.step, bundle.t, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                                       (0.0, 0.0, 0.0), FLAG_NO_FIX), _ZERO_TAU)
+            return
+        if self.state is not wire.VehicleState.ACTIVE:
+            log.info("estimating and flying from step %d", bundle.step)
+        self.state = wire.VehicleState.ACTIVE
         nav = self.nav.update(bundle)
         out = self.autopilot.step(nav.eta[None, :], nav.nu[None, :], nav.velocity_ned[None, :],
                                   self._fleet_view(bundle.step), [nav.reference_points])
@@ -316,13 +433,17 @@ class VehicleNode:
             (int(out.waypoint[0]) & 0xFF) << WAYPOINT_SHIFT)
         state = wire.NavState(self.id, bundle.step, bundle.t, _vec3(nav.eta[:3]),
                               _vec3(nav.velocity_ned), _vec3(out.offset[0]), flags)
-        # NavState first: see the module docstring for why the order matters.
-        self._nav_pub.put(wire.encode(state))
-        tau = tuple(float(x) for x in out.tau[0])
-        self._act_pub.put(wire.encode(wire.ActuatorCommand(self.id, bundle.step, tau)))  # type: ignore[arg-type]
-        self._last_step = bundle.step
-        self.stats.steps += 1
+        self._answer(state, tuple(float(x) for x in out.tau[0]))  # type: ignore[arg-type]
         self._record(bundle.t, nav.eta[:3])
+
+    def _answer(self, state: wire.NavState, tau: tuple[float, float, float, float, float]) -> None:
+        """Publish the tick's NavState, then its command (see the module docstring for the order)."""
+        answer = (wire.encode(state), wire.encode(wire.ActuatorCommand(self.id, state.step, tau)))
+        self._nav_pub.put(answer[0])
+        self._act_pub.put(answer[1])
+        self._last_answer = answer
+        self._last_step = state.step
+        self.stats.steps += 1
 
     def _record(self, t: float, position: FloatArray) -> None:
         if self._nav_file is None:
@@ -357,6 +478,7 @@ class VehicleNode:
             while not stop.is_set() and not self._done:
                 self._drain(0.02 if self._pending else 0.1)
                 now = time.monotonic()
+                self._watch_sim(now)
                 while self._pending and not self._done:
                     if self._pending_since == 0.0:
                         self._pending_since = now
@@ -364,9 +486,10 @@ class VehicleNode:
                         break
                     self._tick(self._pending.pop(0))
                     self._pending_since = now if self._pending else 0.0
-                if (first_bundle_timeout is not None and self._last_step < 0 and not self._pending
+                if (first_bundle_timeout is not None and self.stats.steps == 0 and not self._pending
                         and now - started > first_bundle_timeout):
                     self._done = "no sensor bundle"
+                self._publish_status(now)
             self.stats.ended_by = self._done or "stopped"
         finally:
             self.close()
