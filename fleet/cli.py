@@ -1,18 +1,38 @@
-"""``shoal-fleet``: run the simulator and every vehicle as processes, then summarise and plot the run."""
+"""``shoal-fleet``: run a fleet of simulator and vehicle processes.
+
+    shoal-fleet run --scenario NAME|PATH [...]   fly the scenario to its end, then summarise and plot it
+    shoal-fleet up  --scenario NAME|PATH [...]   keep the fleet up (realtime) until Ctrl-C or --duration
+    shoal-fleet --list-scenarios                 the shipped scenarios
+
+``shoal-fleet --scenario X`` (no command) is ``shoal-fleet run --scenario X``.
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import NoReturn
 
 from rich.console import Console
 
-from common.scenario import ClockMode, ControllerKind, ScenarioError, resolve_scenario_path
+from common.scenario import ClockMode, ControllerKind, ScenarioError, resolve_scenario_path, shipped_scenarios
 from common.shutdown import stop_on_signals
-from fleet.launcher import FleetOptions, run_fleet, summary_table
+from fleet.launcher import (
+    Fleet,
+    FleetOptions,
+    FleetResult,
+    fleet_table,
+    run_fleet,
+    serve_fleet,
+    summary_table,
+)
+
+_COMMANDS = ("run", "up")
 
 
 class UsageError(Exception):
@@ -24,20 +44,51 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="shoal-fleet", description=__doc__)
+def _positive(kind: Callable[[str], float]) -> Callable[[str], float]:
+    """An argparse type: a finite number > 0 of ``kind``."""
+
+    def parse(text: str) -> float:
+        try:
+            val = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+        if not math.isfinite(val) or val <= 0:
+            raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+        return val
+    return parse
+
+
+def _add_fleet_args(p: argparse.ArgumentParser, *, up: bool) -> None:
     p.add_argument("--scenario", required=True, metavar="NAME|PATH",
-                   help="shipped scenario name (e.g. paper) or path to a TOML file")
+                   help="shipped scenario name (e.g. paper; see --list-scenarios) or path to a TOML file")
+    p.add_argument("--vehicles", type=_positive(int), default=None, metavar="N",
+                   help="fleet size (default: the scenario's; starts and slots are generated for another N)")
     p.add_argument("--controller", choices=[c.value for c in ControllerKind], default=None,
                    help="apf or iapf (default: the scenario's)")
     p.add_argument("--seed", type=int, default=None, help="re-seed every draw (default: the scenario's)")
     p.add_argument("--clock", choices=[c.value for c in ClockMode], default=None,
-                   help="lockstep or realtime (default: the scenario's)")
-    p.add_argument("--speed", type=float, default=None, help="realtime speed factor")
-    p.add_argument("--duration", type=float, default=None, help="sim-time limit, s")
+                   help="lockstep or realtime (default: " + ("realtime" if up else "the scenario's") + ")")
+    p.add_argument("--speed", type=_positive(float), default=None,
+                   help="realtime speed factor (default: " + ("1" if up else "the scenario's") + ")")
+    p.add_argument("--duration", type=_positive(float), default=None, metavar="S",
+                   help="sim-time limit, s (default: " + ("none: until Ctrl-C" if up else "the scenario's")
+                   + ")")
     p.add_argument("--run-dir", type=Path, default=None,
                    help="output directory (default: runs/<scenario>-<timestamp>)")
+    p.add_argument("--prefix", default="shoal", help="Zenoh key prefix of this fleet (default: %(default)s)")
+    p.add_argument("--restart", action="store_true",
+                   help="start a process that dies again with its manifest command")
     p.add_argument("--no-plots", dest="plots", action="store_false", help="skip the PNG figures")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="shoal-fleet", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--list-scenarios", action="store_true", help="print the shipped scenarios and exit")
+    sub = p.add_subparsers(dest="command", parser_class=_Parser, metavar="{run,up}")
+    _add_fleet_args(sub.add_parser("run", help="fly a scenario to its end, then summarise and plot it"),
+                    up=False)
+    _add_fleet_args(sub.add_parser("up", help="keep the fleet up until Ctrl-C, SIGTERM or --duration"),
+                    up=True)
     return p
 
 
@@ -46,10 +97,23 @@ def default_run_dir(scenario: str) -> Path:
     return Path("runs") / f"{stem}-{time.strftime('%Y%m%d-%H%M%S')}"
 
 
+def _argv(argv: list[str] | None) -> list[str]:
+    """The old spelling ``shoal-fleet --scenario X`` means ``shoal-fleet run --scenario X``."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if args and args[0] not in _COMMANDS and not {"-h", "--help", "--list-scenarios"} & set(args):
+        args.insert(0, "run")
+    return args
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run the fleet; 0 if every process ended cleanly, 1 on a crash or interruption, 2 on bad input."""
+    """0 if every process ended cleanly, 1 on a crash or interruption of ``run``, 2 on bad input."""
     try:
-        args = build_parser().parse_args(argv)
+        args = build_parser().parse_args(_argv(argv))
+        if args.list_scenarios:
+            print("\n".join(shipped_scenarios()))
+            return 0
+        if args.command is None:
+            raise UsageError("give a command: run or up (see --help)")
     except UsageError as exc:
         print(f"shoal-fleet: error: {exc}", file=sys.stderr)
         return 2
@@ -61,24 +125,47 @@ def main(argv: list[str] | None = None) -> int:
         clock=ClockMode(args.clock) if args.clock else None,
         speed=args.speed,
         duration=args.duration,
+        vehicles=args.vehicles,
+        prefix=args.prefix,
+        restart=args.restart,
     )
     console = Console(stderr=True)
     stop = stop_on_signals()
-
-    def progress(t: float, duration: float) -> None:
-        console.print(f"\rsim t = {t:7.1f} / {duration:.0f} s", end="", highlight=False)
-
     try:
-        result = run_fleet(opts, stop=stop, progress=progress if console.is_terminal else None,
-                           status=console.print, plots=args.plots)
+        if args.command == "up":
+            result = _up(opts, console, stop, args.plots)
+        else:
+            result = _run(opts, console, stop, args.plots)
     except (ScenarioError, ValueError) as exc:
         print(f"shoal-fleet: error: {exc}", file=sys.stderr)
         return 2
-    console.print()
     Console().print(summary_table(result.summary, f"{opts.scenario} -> {result.run_dir}"))
     if result.crashed:
         console.print(f"[red]crashed: {', '.join(result.crashed)} (see {result.run_dir / 'logs'})[/red]")
     return 0 if result.ok else 1
+
+
+def _run(opts: FleetOptions, console: Console, stop: threading.Event, plots: bool) -> FleetResult:
+    def progress(t: float, duration: float) -> None:
+        console.print(f"\rsim t = {t:7.1f} / {duration:.0f} s", end="", highlight=False)
+
+    def report(line: str) -> None:
+        console.print(("\n" if console.is_terminal else "") + line, highlight=False)
+
+    result = run_fleet(opts, stop=stop, progress=progress if console.is_terminal else None,
+                       status=console.print, report=report, plots=plots)
+    console.print()
+    return result
+
+
+def _up(opts: FleetOptions, console: Console, stop: threading.Event, plots: bool) -> FleetResult:
+    def ready(fleet: Fleet) -> None:
+        console.print(fleet_table(fleet.manifest(), f"fleet up: {fleet.run_dir / 'fleet.json'}"))
+        console.print(f"zenoh: {fleet.endpoint} (prefix {opts.prefix});  Ctrl-C stops the fleet",
+                      highlight=False)
+
+    return serve_fleet(opts, stop=stop, status=console.print,
+                       report=lambda line: console.print(line, highlight=False), ready=ready, plots=plots)
 
 
 if __name__ == "__main__":

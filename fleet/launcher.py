@@ -1,9 +1,19 @@
-"""Launch a whole process-stack run: one ``shoal-sim`` and N ``shoal-vehicle`` processes on loopback.
+"""Launch a fleet: one ``shoal-sim`` and N ``shoal-vehicle`` processes on loopback, supervised.
 
-The launcher picks a free TCP port on 127.0.0.1 for the simulator, starts every child with
-``sys.executable -m ...`` (logs in ``RUN/logs/``), follows the sim clock with its own Zenoh session
-for the progress display, waits for the simulator to end, then stops the vehicles and evaluates the
-run from ground truth: ``RUN/summary.json`` (:func:`lab.metrics.summarize`) and the paper's plots.
+Two ways to run it (``shoal-fleet run`` and ``shoal-fleet up``):
+
+* :func:`run_fleet` flies a scenario to its end -- the simulator's duration or every vehicle
+  arrived -- then stops the vehicles and evaluates the run from ground truth: ``RUN/summary.json``
+  (:func:`lab.metrics.summarize`) and the paper's plots;
+* :func:`serve_fleet` keeps the fleet standing (the simulator with ``--serve``) until it is stopped
+  or ``--duration`` runs out, reporting every event, then evaluates what was flown.
+
+Both pick a free TCP port on 127.0.0.1 for the simulator, start every child with
+``sys.executable -m ...`` (logs in ``RUN/logs/``), write ``RUN/fleet.json`` (:mod:`fleet.manifest`)
+once every child is up and on every change, and follow the fleet with a Zenoh session of their own
+(:class:`fleet.watch.FleetWatch`). A child that dies is reported at once; with ``restart`` it is
+started again with its manifest command (a restarted simulator resumes its truth log). The run
+directory belongs to the run: what an earlier run left there is replaced.
 """
 
 from __future__ import annotations
@@ -11,23 +21,24 @@ from __future__ import annotations
 import json
 import logging
 import os
-import queue
+import shutil
 import signal
 import socket
-import subprocess
 import sys
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 from rich.table import Table
 
 from common import wire
-from common.scenario import ClockMode, ControllerKind, Scenario, load_scenario
-from common.zenoh_config import ZenohSettings
+from common.scenario import ClockMode, ControllerKind, Scenario, load_scenario, resolve_scenario_path
+from fleet.manifest import Manifest, ProcessEntry, ProcessState, VehicleEntry
+from fleet.process import Child, describe_exit, stop_all
+from fleet.watch import FleetEvent, FleetWatch
 from lab.metrics import nav_error_rms, summarize
 from lab.report import write_figures
 from sim.engine import warm_up as warm_sim
@@ -38,7 +49,11 @@ from vehicle.node import warm_up as warm_vehicle
 log = logging.getLogger("shoal.fleet")
 
 _VEHICLE_GRACE_S = 5.0  # s for vehicles to see the clock stop and exit by themselves
-_TERM_GRACE_S = 5.0  # s between SIGTERM and SIGKILL
+_RESTART_BACKOFF_S = (1.0, 30.0)  # s: first and largest wait before starting a crashed child again
+#: What a run leaves in its directory; a new run there removes these first.
+_RUN_ARTIFACTS = ("truth", "logs", "world.json", "sim_stats.json", "summary.json", "fleet.json",
+                  "report.md", "paths.png", "positions.png", "velocities.png", "attitude.png",
+                  "formation.png")
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -59,8 +74,10 @@ class FleetOptions:
     clock: ClockMode | None = None
     speed: float | None = None
     duration: float | None = None
+    vehicles: int | None = None  # fleet size (default: the scenario's)
     prefix: str = wire.DEFAULT_PREFIX
     start_timeout: float = 30.0
+    restart: bool = False  # start a child that dies again
     extra_sim_args: tuple[str, ...] = ()
     extra_vehicle_args: tuple[str, ...] = ()
 
@@ -81,6 +98,8 @@ class FleetResult:
 def effective_scenario(opts: FleetOptions) -> Scenario:
     """The scenario as the children run it (same overrides as their command lines)."""
     sc = load_scenario(opts.scenario)
+    if opts.vehicles is not None:
+        sc = sc.with_fleet_size(opts.vehicles)
     if opts.seed is not None:
         sc = sc.with_seed(opts.seed)
     if opts.duration is not None:
@@ -90,12 +109,30 @@ def effective_scenario(opts: FleetOptions) -> Scenario:
     return sc
 
 
-def sim_command(opts: FleetOptions, endpoint: str) -> list[str]:
-    cmd = [sys.executable, "-m", "sim.cli", "--scenario", opts.scenario, "--listen", endpoint,
-           "--run-dir", str(opts.run_dir), "--prefix", opts.prefix,
-           "--start-timeout", str(opts.start_timeout)]
+def _scenario_arg(scenario: str) -> str:
+    """A scenario file as an absolute path (a manifest command must work from any directory);
+    a shipped scenario's name as it is."""
+    path = resolve_scenario_path(scenario)
+    return str(path.resolve()) if Path(scenario).suffix == ".toml" or Path(scenario).exists() else scenario
+
+
+def _common_args(opts: FleetOptions) -> list[str]:
+    cmd = ["--scenario", _scenario_arg(opts.scenario), "--run-dir", str(Path(opts.run_dir).resolve()),
+           "--prefix", opts.prefix]
+    if opts.vehicles is not None:
+        cmd += ["--vehicles", str(opts.vehicles)]
     if opts.seed is not None:
         cmd += ["--seed", str(opts.seed)]
+    return cmd
+
+
+def sim_command(opts: FleetOptions, endpoint: str, *, serve: bool = False) -> list[str]:
+    """The simulator's argv. ``--resume`` is harmless on the first start (the launcher empties the
+    run directory) and makes the same command, started again, carry on the run."""
+    cmd = [sys.executable, "-m", "sim.cli", *_common_args(opts), "--listen", endpoint,
+           "--start-timeout", str(opts.start_timeout), "--resume"]
+    if serve:
+        cmd.append("--serve")
     if opts.clock is not None:
         cmd += ["--clock", opts.clock.value]
     if opts.speed is not None:
@@ -106,90 +143,183 @@ def sim_command(opts: FleetOptions, endpoint: str) -> list[str]:
 
 
 def vehicle_command(opts: FleetOptions, vid: int, endpoint: str) -> list[str]:
-    cmd = [sys.executable, "-m", "vehicle.cli", "--scenario", opts.scenario, "--id", str(vid),
-           "--connect", endpoint, "--run-dir", str(opts.run_dir), "--prefix", opts.prefix]
-    if opts.seed is not None:
-        cmd += ["--seed", str(opts.seed)]
+    cmd = [sys.executable, "-m", "vehicle.cli", *_common_args(opts), "--id", str(vid),
+           "--connect", endpoint]
     if opts.controller is not None:
         cmd += ["--controller", opts.controller.value]
     return cmd + list(opts.extra_vehicle_args)
 
 
-class _Child:
-    """A subprocess with its log file."""
-
-    def __init__(self, name: str, cmd: list[str], log_path: Path) -> None:
-        self.name = name
-        self._log: IO[bytes] = open(log_path, "wb")  # noqa: SIM115 -- closed in wait()
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, env=env,
-                                     stdin=subprocess.DEVNULL)
-
-    def poll(self) -> int | None:
-        return self.proc.poll()
-
-    def signal(self, sig: int) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-
-    def wait(self, timeout: float) -> int | None:
-        try:
-            return self.proc.wait(timeout=max(timeout, 0.0))
-        except subprocess.TimeoutExpired:
-            return None
-
-    def stop(self, grace: float = _TERM_GRACE_S) -> int:
-        """SIGTERM, then SIGKILL after ``grace`` s; returns the exit code and closes the log."""
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            if self.wait(grace) is None:
-                self.proc.kill()
-        code = self.proc.wait()
-        self._log.close()
-        return code
+def clear_run_dir(run_dir: Path) -> None:
+    """Remove what an earlier run left in ``run_dir`` (only the files a run writes)."""
+    for name in _RUN_ARTIFACTS:
+        path = run_dir / name
+        if path.is_dir():
+            shutil.rmtree(path)
+        elif path.exists():
+            path.unlink()
+    for path in run_dir.glob("nav_*.bin"):
+        path.unlink()
 
 
-class _ClockWatch:
-    """The latest sim clock, from a Zenoh session of the launcher's own (progress display only)."""
+class Fleet:
+    """The simulator and vehicle processes of one run, their manifest and their events.
 
-    def __init__(self, endpoint: str, prefix: str) -> None:
-        self._q: queue.Queue[bytes] = queue.Queue()
-        self.t = 0.0
-        self.step = 0
-        self._session: Any = None
-        self._sub: Any = None
-        try:
-            self._session = ZenohSettings(connect=(endpoint,)).open()
-            self._sub = self._session.declare_subscriber(
-                wire.key_clock(prefix), lambda s: self._q.put(s.payload.to_bytes()))
-        except Exception as exc:  # progress is optional; zenoh raises its own ZError
-            log.warning("no progress display: %s", exc)
+    Parameters
+    ----------
+    opts : FleetOptions
+    scenario : Scenario
+        ``effective_scenario(opts)``.
+    serve : bool
+        Start the simulator as a service (``--serve``).
+    report : callable, optional
+        Called with one line of text per event.
+    """
 
-    def poll(self) -> None:
-        while True:
-            try:
-                raw = self._q.get_nowait()
-            except queue.Empty:
-                return
-            try:
-                msg = wire.decode(raw)
-            except wire.WireError:
-                continue
-            if isinstance(msg, wire.Clock):
-                self.t, self.step = msg.t, msg.step
+    def __init__(self, opts: FleetOptions, scenario: Scenario, *, serve: bool = False,
+                 report: Callable[[str], None] | None = None) -> None:
+        self.opts = opts
+        self.scenario = scenario
+        self.serve = serve
+        self.run_dir = Path(opts.run_dir)
+        self._report = report or (lambda line: log.info("%s", line))
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        clear_run_dir(self.run_dir)
+        logs = self.run_dir / "logs"
+        logs.mkdir(parents=True, exist_ok=True)
+        self.sim = Child("sim", sim_command(opts, self.endpoint, serve=serve), logs / "sim.log")
+        self.vehicles = [Child(f"vehicle{i}", vehicle_command(opts, i, self.endpoint),
+                               logs / f"vehicle{i}.log") for i in range(1, scenario.n_vehicles + 1)]
+        self.watch = FleetWatch(self.endpoint, opts.prefix, scenario.n_vehicles)
+        self.stopping = False
+        self._state = {c.name: ProcessState.RUNNING for c in self.children}
+        self._exit: dict[str, int] = {}  # exit code of a child that died and was not restarted
+        self._restart_at: dict[str, float] = {}
+        self._backoff: dict[str, float] = {}
+        self._manifest_written = False
 
-    def close(self) -> None:
-        if self._sub is not None:
-            self._sub.undeclare()
-        if self._session is not None:
-            self._session.close()
+    @property
+    def children(self) -> list[Child]:
+        return [self.sim, *self.vehicles]
+
+    # ---- manifest ----------------------------------------------------------------------------------
+
+    def manifest(self) -> Manifest:
+        sc = self.scenario
+        clock = (self.opts.clock or (ClockMode.REALTIME if self.serve else sc.sim.clock)).value
+        states = self.watch.states
+        return Manifest(
+            scenario=_scenario_arg(self.opts.scenario), clock=clock, run_dir=str(self.run_dir.resolve()),
+            launcher_pid=os.getpid(),
+            sim=ProcessEntry(self.sim.pid, self._state["sim"].value, self.sim.cmd),
+            zenoh={"endpoints": [self.endpoint], "prefix": self.opts.prefix},
+            vehicles=[VehicleEntry(pid=c.pid, state=self._state[c.name].value, cmd=c.cmd, sysid=i,
+                                   vehicle_state=states[i].name.lower() if i in states else None)
+                      for i, c in enumerate(self.vehicles, start=1)])
+
+    def write_manifest(self) -> None:
+        self.manifest().write(self.run_dir)
+        self._manifest_written = True
+
+    def wait_up(self, stop: threading.Event, timeout: float) -> bool:
+        """Wait until the simulator and every vehicle have announced themselves (their liveliness
+        tokens), then write the manifest; False if ``timeout`` s passed first (written anyway)."""
+        deadline = time.monotonic() + timeout
+        up = False
+        while not stop.is_set() and time.monotonic() < deadline:
+            self.supervise()
+            if self.watch.sim_up and len(self.watch.tokens) == len(self.vehicles):
+                up = True
+                break
+            if self.sim.poll() is not None and not self.opts.restart:
+                break
+            stop.wait(0.05)
+        self.write_manifest()
+        return up
+
+    # ---- supervision -------------------------------------------------------------------------------
+
+    def supervise(self) -> bool:
+        """Report what happened since the last call, start again what is due; whether anything
+        changed (the manifest is then rewritten)."""
+        changed = False
+        for event in self.watch.poll():
+            self._event(event)
+            changed |= event.vehicle > 0
+        now = time.monotonic()
+        for i, child in enumerate(self.children):
+            code = child.poll()
+            if code is not None and self._state[child.name] is not ProcessState.DEAD and not self.stopping:
+                self._state[child.name] = ProcessState.DEAD
+                self._exit[child.name] = code
+                self._event(FleetEvent(i, f"process {child.pid} ended: {describe_exit(code)}"))
+                changed = True
+                if self.opts.restart and not (child is self.sim and code == 0):
+                    wait = self._backoff.get(child.name, 0.0)
+                    self._restart_at[child.name] = now + wait
+                    self._backoff[child.name] = min(max(2.0 * wait, _RESTART_BACKOFF_S[0]),
+                                                    _RESTART_BACKOFF_S[1])
+            due = self._restart_at.get(child.name)
+            if due is not None and now >= due and not self.stopping:
+                del self._restart_at[child.name]
+                self._exit.pop(child.name, None)
+                child.start()
+                self._state[child.name] = ProcessState.RESTARTED
+                self._event(FleetEvent(i, f"started again: pid {child.pid}"))
+                changed = True
+        if changed and self._manifest_written:
+            self.write_manifest()
+        return changed
+
+    def _event(self, event: FleetEvent) -> None:
+        who = "simulator" if event.vehicle == 0 else f"vehicle {event.vehicle}"
+        self._report(f"t={self.watch.t:8.1f} s  {who}: {event.text}")
+
+    def sim_finished(self) -> bool:
+        """The simulator ended by itself with success (duration, arrival) and is not to be restarted."""
+        return self._exit.get("sim") == 0
+
+    def sim_failed(self) -> bool:
+        """The simulator died and will not be started again."""
+        code = self._exit.get("sim")
+        return code is not None and code != 0 and "sim" not in self._restart_at
+
+    def stop(self) -> dict[str, int | None]:
+        """Stop the simulator (it writes its stats and stops the clock), let the vehicles leave by
+        themselves, then stop whatever is left; each child's exit code (0 for one we stopped)."""
+        self.stopping = True
+        codes: dict[str, int | None] = {}
+        already = {c.name: c.poll() for c in self.children}
+        codes.update(stop_all([self.sim]))
+        deadline = time.monotonic() + _VEHICLE_GRACE_S
+        for v in self.vehicles:
+            v.wait(deadline - time.monotonic())
+        codes.update(stop_all(self.vehicles))
+        self.watch.close()
+        for name, code in codes.items():
+            # A child we had to stop did not crash; one that died by itself with an error did.
+            dead = self._exit.get(name)
+            codes[name] = dead if dead is not None else (code if already[name] is not None else 0)
+        return codes
+
+
+def _prepare(scenario: Scenario, status: Callable[[str], None] | None) -> None:
+    """Compile (first run after an install) or load the numba kernels once here, so that the
+    children find them in the cache instead of all compiling at once on two cores."""
+    message = "preparing the compiled kernels (the first run after an install compiles them, ~15 s)"
+    log.info(message)
+    if status is not None:
+        status(message)
+    warm_sim(scenario)
+    warm_vehicle(scenario, 1)  # every vehicle runs the same kernels on the same array types
 
 
 def run_fleet(opts: FleetOptions, *, stop: threading.Event | None = None,
               progress: Callable[[float, float], None] | None = None,
               status: Callable[[str], None] | None = None,
+              report: Callable[[str], None] | None = None,
               plots: bool = True) -> FleetResult:
-    """Run the simulator and every vehicle as processes, then evaluate the run.
+    """Run the simulator and every vehicle as processes until the simulator ends, then evaluate.
 
     Parameters
     ----------
@@ -200,6 +330,8 @@ def run_fleet(opts: FleetOptions, *, stop: threading.Event | None = None,
         Called about twice a second with ``(sim time, duration)``.
     status : callable, optional
         Called with a line of text before each slow step of the start-up.
+    report : callable, optional
+        Called with one line per fleet event (a child died, restarted, declared dead, rejoined).
     plots : bool
         Write the PNG figures.
 
@@ -210,58 +342,86 @@ def run_fleet(opts: FleetOptions, *, stop: threading.Event | None = None,
     """
     stop = stop or threading.Event()
     scenario = effective_scenario(opts)
-    run_dir = Path(opts.run_dir)
-    logs = run_dir / "logs"
-    logs.mkdir(parents=True, exist_ok=True)
-    # Compile (first run after an install) or load the numba kernels once here, so that the children
-    # find them in the cache instead of all compiling at once on two cores.
-    message = "preparing the compiled kernels (the first run after an install compiles them, ~15 s)"
-    log.info(message)
-    if status is not None:
-        status(message)
-    warm_sim(scenario)
-    warm_vehicle(scenario, 1)  # every vehicle runs the same kernels on the same array types
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    _prepare(scenario, status)
     wall0 = time.monotonic()
-    sim = _Child("sim", sim_command(opts, endpoint), logs / "sim.log")
-    vehicles = [_Child(f"vehicle{i}", vehicle_command(opts, i, endpoint), logs / f"vehicle{i}.log")
-                for i in range(1, scenario.n_vehicles + 1)]
-    watch = _ClockWatch(endpoint, opts.prefix)
-    codes: dict[str, int | None] = {}
+    fleet = Fleet(opts, scenario, report=report)
     interrupted = False
     try:
+        fleet.wait_up(stop, opts.start_timeout)
         last = 0.0
-        while sim.wait(0.1) is None:
+        while not fleet.sim_finished() and not fleet.sim_failed():
             if stop.is_set() and not interrupted:
                 interrupted = True
-                sim.signal(signal.SIGTERM)  # the sim writes its stats and stops the clock
-            watch.poll()
+                fleet.sim.signal(signal.SIGINT)  # the sim writes its stats and stops the clock
+                fleet.stopping = True
+            if interrupted and fleet.sim.poll() is not None:
+                break
+            fleet.supervise()
             now = time.monotonic()
             if progress is not None and now - last >= 0.5:
                 last = now
-                progress(watch.t, scenario.sim.duration)
-        watch.poll()
+                progress(fleet.watch.t, scenario.sim.duration)
+            fleet.sim.wait(0.1)
         if progress is not None:
-            progress(watch.t, scenario.sim.duration)
-        # Vehicles exit by themselves on Clock(running=False); stop the ones that do not.
-        deadline = time.monotonic() + _VEHICLE_GRACE_S
-        for v in vehicles:
-            v.wait(deadline - time.monotonic())
+            fleet.watch.poll()
+            progress(fleet.watch.t, scenario.sim.duration)
     finally:
-        watch.close()
-        codes["sim"] = sim.stop()
-        for v in vehicles:
-            already = v.poll()
-            code = v.stop()
-            # A vehicle we had to terminate did not crash; one that died by itself with an error did.
-            codes[v.name] = code if already is not None else 0
-    wall = time.monotonic() - wall0
+        codes = fleet.stop()
+    return _finish(scenario, fleet, codes, time.monotonic() - wall0, interrupted, plots)
+
+
+def serve_fleet(opts: FleetOptions, *, stop: threading.Event | None = None,
+                status: Callable[[str], None] | None = None,
+                report: Callable[[str], None] | None = None,
+                ready: Callable[[Fleet], None] | None = None,
+                plots: bool = True) -> FleetResult:
+    """Keep the fleet up until ``stop`` is set or the simulator reaches ``opts.duration``.
+
+    The clock defaults to ``realtime`` at speed 1 (a person or a ground station is on the other end).
+    ``ready`` is called once with the fleet when every child is up (or the start-up timed out).
+    The simulator dying is reported; without ``restart`` the vehicles hold (``sim_lost``) and the
+    fleet stays up, so that a simulator started by hand with the manifest's command takes over.
+    """
+    stop = stop or threading.Event()
+    if opts.clock is None:
+        opts = replace(opts, clock=ClockMode.REALTIME, speed=opts.speed or 1.0)
+    scenario = effective_scenario(opts)
+    _prepare(scenario, status)
+    wall0 = time.monotonic()
+    fleet = Fleet(opts, scenario, serve=True, report=report)
+    try:
+        fleet.wait_up(stop, opts.start_timeout)
+        if ready is not None:
+            ready(fleet)
+        while not stop.is_set() and not fleet.sim_finished():
+            fleet.supervise()
+            stop.wait(0.1)
+    finally:
+        codes = fleet.stop()
+    return _finish(scenario, fleet, codes, time.monotonic() - wall0, False, plots)
+
+
+def _finish(scenario: Scenario, fleet: Fleet, codes: dict[str, int | None], wall: float,
+            interrupted: bool, plots: bool) -> FleetResult:
     crashed = [name for name, c in codes.items() if c not in (0, None)]
-    summary = evaluate(scenario, run_dir, wall, plots=plots)
+    summary = evaluate(scenario, fleet.run_dir, wall, plots=plots)
     summary["fleet"] = {"exit_codes": codes, "crashed": crashed, "interrupted": interrupted,
-                        "launcher_wall_time_s": wall}
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-    return FleetResult(run_dir, summary, codes, crashed, interrupted)
+                        "launcher_wall_time_s": wall,
+                        "restarts": {c.name: c.starts - 1 for c in fleet.children if c.starts > 1}}
+    (fleet.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    return FleetResult(fleet.run_dir, summary, codes, crashed, interrupted)
+
+
+def fleet_table(manifest: Manifest, title: str = "fleet") -> Any:
+    """A rich table of the manifest's processes: id, pid, state, vehicle state, MAVLink port."""
+    table = Table(title=title)
+    for col in ("id", "pid", "process", "vehicle", "mavlink"):
+        table.add_column(col)
+    table.add_row("sim", str(manifest.sim.pid), manifest.sim.state, "-", "-")
+    for v in manifest.vehicles:
+        table.add_row(str(v.sysid), str(v.pid), v.state, v.vehicle_state or "-",
+                      "-" if v.mavlink_port is None else str(v.mavlink_port))
+    return table
 
 
 def evaluate(scenario: Scenario, run_dir: Path, wall_time_s: float, *, plots: bool = True

@@ -24,6 +24,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="lockstep or realtime (default: the scenario's [sim] clock)")
     p.add_argument("--speed", type=float, default=None,
                    help="realtime speed factor (default: the scenario's [sim] speed)")
+    p.add_argument("--vehicles", type=int, default=None, metavar="N",
+                   help="fly the scenario with N vehicles (default: the scenario's fleet); give every "
+                        "process of the fleet the same N")
     p.add_argument("--seed", type=int, default=None,
                    help="re-seed obstacles, sensors and controller (default: the scenario's seeds)")
     p.add_argument("--duration", type=float, default=None,
@@ -51,6 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         scenario = load_scenario(args.scenario)
+        if args.vehicles is not None:
+            scenario = scenario.with_fleet_size(args.vehicles)
         if args.seed is not None:
             scenario = scenario.with_seed(args.seed)
         if args.duration is not None or args.serve:

@@ -47,6 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", required=True, metavar="NAME|PATH",
                    help="shipped scenario name (e.g. paper) or path to a TOML file")
     p.add_argument("--id", type=int, required=True, metavar="N", help="vehicle id, 1-based")
+    p.add_argument("--vehicles", type=int, default=None, metavar="N",
+                   help="fly the scenario with N vehicles (default: the scenario's fleet); give every "
+                        "process of the fleet the same N")
     p.add_argument("--controller", choices=[c.value for c in ControllerKind], default=None,
                    help="apf or iapf (default: the scenario's [controller] kind)")
     p.add_argument("--seed", type=int, default=None,
@@ -60,6 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--peer-timeout", type=_seconds, default=10.0, metavar="S",
                    help="s of wall time to wait at step 0 until every other vehicle is visible before "
                         "starting without the missing ones (default: %(default)s)")
+    p.add_argument("--sim-timeout", type=_seconds, default=1.0, metavar="S",
+                   help="s of wall time without a sensor bundle or clock after which the simulator is "
+                        "taken as lost: zero thrust until it is back (default: %(default)s)")
     p.add_argument("--first-bundle-timeout", type=_seconds, default=120.0, metavar="S",
                    help="s of wall time to wait for the first sensor bundle before giving up with exit "
                         "status 1 (default: %(default)s)")
@@ -79,6 +85,8 @@ def main(argv: list[str] | None = None) -> int:
                         format=f"%(asctime)s %(name)s[{args.id}] %(levelname)s %(message)s")
     try:
         scenario = load_scenario(args.scenario)
+        if args.vehicles is not None:
+            scenario = scenario.with_fleet_size(args.vehicles)
         if args.seed is not None:
             scenario = scenario.with_seed(args.seed)
         if args.controller is not None:
@@ -103,7 +111,8 @@ def main(argv: list[str] | None = None) -> int:
     log = logging.getLogger("shoal.vehicle")
     try:
         node = VehicleNode(scenario, args.id, session, settings.prefix, run_dir=args.run_dir,
-                           neighbour_timeout=args.neighbour_timeout, start_timeout=args.peer_timeout)
+                           neighbour_timeout=args.neighbour_timeout, start_timeout=args.peer_timeout,
+                           sim_timeout=args.sim_timeout)
         stats = node.run(stop, first_bundle_timeout=args.first_bundle_timeout)
     finally:
         session.close()
