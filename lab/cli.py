@@ -116,6 +116,17 @@ def configure(scenario: Scenario, controller: str | None, seed: int | None) -> S
     return scenario
 
 
+def _prepare_kernels(scenario: Scenario, ideal_nav: bool) -> None:
+    """Compile (first run after an install) or load the numba kernels before the runs, saying so on
+    stderr as ``shoal-fleet`` does: a silent first compile looks like a hang, and a sweep's workers
+    then load the kernels from the cache instead of all compiling them at once."""
+    print("shoal-lab: preparing the compiled kernels (the first run after an install compiles them, ~15 s)",
+          file=sys.stderr)
+    # numba compiles a kernel at its first call: a second of a throwaway run makes the calls a whole run
+    # makes (all of them on the paper scenario) and leaves no state behind for the real runs.
+    run_lab(replace(scenario, sim=replace(scenario.sim, duration=1.0)), ideal_nav=ideal_nav)
+
+
 def _print_table(summary: dict[str, object], run_dir: Path) -> None:
     table = Table(title=f"shoal-lab: {run_dir}")
     table.add_column("metric")
@@ -133,6 +144,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         return 2
     run_dir = args.run_dir or Path("runs") / (
         f"lab-{scenario.name}-{scenario.controller.kind.value}-{scenario.sim.seed}")
+    _prepare_kernels(scenario, args.ideal_nav)
     with Progress(transient=True) as bar:
         task = bar.add_task(f"{scenario.name} ({scenario.controller.kind.value})",
                             total=scenario.sim.duration)
@@ -205,6 +217,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         return fail(str(exc))
     run_dir = args.run_dir or Path("runs") / f"sweep-{scenario.name}"
     table = run_dir / "runs.csv"
+    _prepare_kernels(scenario, args.ideal_nav)
     try:
         rows = run_sweep(tasks, args.jobs, table, progress=True)
     except KeyboardInterrupt:
@@ -229,7 +242,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     try:
         seeds = parse_seeds(args.seeds)
         sens_seeds = parse_seeds(args.sensitivity_seeds)
-        load_with_overrides(args.scenario, args.overrides)
+        scenario = load_with_overrides(args.scenario, args.overrides)
         overrides = normalise_overrides(args.overrides)
     except ValueError as exc:
         print(f"shoal-lab: error: {exc}", file=sys.stderr)
@@ -238,6 +251,7 @@ def cmd_study(args: argparse.Namespace) -> int:
         print(f"shoal-lab: error: --jobs: must be >= 1, got {args.jobs}", file=sys.stderr)
         return 2
     cfg = StudyConfig(args.scenario, seeds, sens_seeds, args.jobs, args.run_dir, args.ideal_nav, overrides)
+    _prepare_kernels(scenario, args.ideal_nav)
     try:
         report = run_study(cfg)
     except KeyboardInterrupt:

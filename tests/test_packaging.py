@@ -67,6 +67,7 @@ def test_installed_lab_cli_runs_a_shipped_scenario(site: Path, tmp_path: Path) -
     proc = _installed(site, "-m", "lab.cli", "run", "--scenario", "traps/line", "--run-dir", "out",
                       "--no-plots", "--set", "sim.duration=5", cwd=tmp_path, jit=False)
     assert proc.returncode == 0, proc.stderr
+    assert "preparing the compiled kernels" in proc.stderr  # the first run says why it takes a while
     world = json.loads((tmp_path / "out" / "world.json").read_text())
     assert Path(world["scenario"]) == site.resolve() / "common" / "scenarios" / "traps" / "line.toml"
     assert (tmp_path / "out" / "summary.json").is_file()
