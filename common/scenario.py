@@ -26,6 +26,12 @@ SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 #: A vehicle's NavState carries the index of the waypoint it heads for in 8 bits (0..255).
 MAX_WAYPOINTS = 256
 
+#: A SensorBundle says which vehicles answered the last step in a 64-bit mask (``answered``).
+MAX_VEHICLES = 64
+
+#: Generated starts keep at least this many formation spacings between any two vehicles.
+START_SEPARATION = 2.0
+
 
 class ScenarioError(ValueError):
     """A scenario file is unreadable or invalid: ``file``, ``field`` and ``reason`` say where and why."""
@@ -59,9 +65,22 @@ class FormationShape(Enum):
 
 
 class CommGraph(Enum):
+    AUTO = "auto"  # complete while it costs no more links than nearest would, nearest above
     COMPLETE = "complete"
     RING = "ring"
     LINE = "line"
+    NEAREST = "nearest"  # each vehicle with the [formation] degree nearest slots, symmetrised
+
+    def resolve(self, n: int, degree: int) -> CommGraph:
+        """The graph a fleet of ``n`` flies: ``auto`` by fleet size, any other graph as stated.
+
+        A symmetrised nearest graph gives a vehicle at most ``2 degree`` links (see
+        :func:`vehicle.consensus.nearest_adjacency`), so up to ``2 degree + 1`` vehicles the complete
+        graph costs no more per vehicle, and its consensus is the fastest; above, it grows as ``N^2``.
+        """
+        if self is not CommGraph.AUTO:
+            return self
+        return CommGraph.COMPLETE if n - 1 <= 2 * degree else CommGraph.NEAREST
 
 
 @dataclass(frozen=True)
@@ -95,13 +114,28 @@ class World:
 class Formation:
     shape: FormationShape = FormationShape.LINE
     spacing: float = 10.0  # m
-    graph: CommGraph = CommGraph.COMPLETE
+    graph: CommGraph = CommGraph.AUTO
+    degree: int = 4  # k of the nearest graph: a vehicle's own links before symmetrisation
 
 
 @dataclass(frozen=True)
 class VehicleStart:
     start: tuple[float, float, float]  # NED m
     heading: float = 0.0  # rad, 0 = north
+
+
+@dataclass(frozen=True)
+class Fleet:
+    """Where a fleet of any size starts: the ``[[vehicles]]`` tables and the ``[fleet]`` start region.
+
+    The tables are flown as they are when the fleet has as many vehicles; any other size gets
+    generated starts (:func:`fleet_starts`).
+    """
+
+    explicit: tuple[VehicleStart, ...] = ()  # the file's [[vehicles]] tables
+    start_region: tuple[tuple[float, float], tuple[float, float]] | None = None  # ((n0, e0), (n1, e1))
+    # m; None: derived from the explicit starts (fleet_starts)
+    start_depth: float = 5.0  # m, depth of the generated starts
 
 
 @dataclass(frozen=True)
@@ -224,6 +258,7 @@ class Scenario:
     sim: SimSettings = SimSettings()
     sensors: Sensors = Sensors()
     comms: Comms = Comms()
+    fleet: Fleet = Fleet()
     source: str = "<memory>"
     description: str = ""
 
@@ -242,6 +277,130 @@ class Scenario:
             sim=replace(self.sim, seed=seed),
             controller=replace(self.controller, seed=seed),
         )
+
+    def with_fleet_size(self, n: int) -> Scenario:
+        """The same scenario flown by ``n`` vehicles (``--vehicles N``): this one if it has ``n``,
+        the file's ``[[vehicles]]`` if there are ``n`` of them, else generated starts.
+
+        Raises
+        ------
+        ScenarioError
+            ``n`` outside 1..:data:`MAX_VEHICLES`, or a start region that cannot hold ``n`` starts.
+        """
+        if n == self.n_vehicles:
+            return self
+        starts = fleet_starts(n, self.fleet, self.formation, self.world, self.mission.waypoints[0],
+                              self.source)
+        return replace(self, vehicles=starts)
+
+
+# ------------------------------------------------------------------------------------ fleet starts
+
+
+def fleet_starts(n: int, fleet: Fleet, formation: Formation, world: World,
+                 toward: tuple[float, float, float], file: str = "<memory>") -> tuple[VehicleStart, ...]:
+    """Starts of a fleet of ``n``: the explicit ones if there are ``n``, else a deterministic grid.
+
+    The grid is the one of ``rows x cols >= n`` nodes spread evenly over the start region (corners
+    included) with the largest pitch; its ``n`` nodes nearest the first waypoint ``toward`` are the
+    starts, at ``fleet.start_depth``, every two at least ``START_SEPARATION * spacing`` apart, each
+    heading for ``toward``. Vehicle ids follow the formation's slot order (port to starboard for
+    ``line`` and ``wedge``, front to back for ``column``, across and along the course from the starts'
+    centroid to ``toward``) so that no vehicle has to cross the fleet to reach its slot. The default
+    region is the bounding box of the explicit starts, each side grown away from ``toward`` to the
+    side of the square grid of ``ceil(sqrt(n))`` nodes a side, which always holds ``n``.
+
+    Parameters
+    ----------
+    n : fleet size, 1..MAX_VEHICLES
+    fleet, formation, world : the scenario's sections (the starts keep ``spacing`` m from the surface
+        of every explicit obstacle)
+    toward : (3,) NED m, the first waypoint
+    file : named in errors
+
+    Returns
+    -------
+    tuple of n VehicleStart
+
+    Raises
+    ------
+    ScenarioError
+        ``fleet.count`` outside 1..MAX_VEHICLES; ``fleet.start_region`` missing (no explicit starts),
+        too small for ``n`` starts, or putting a start at an obstacle.
+    """
+    if not 1 <= n <= MAX_VEHICLES:
+        raise ScenarioError(file, "fleet.count",
+                            f"must be 1..{MAX_VEHICLES} (a sensor bundle's `answered` mask has one bit "
+                            f"per vehicle), got {n}")
+    if n == len(fleet.explicit):
+        return fleet.explicit
+    gap = START_SEPARATION * formation.spacing
+    goal = np.array(toward[:2])
+    if fleet.start_region is not None:
+        lo, hi = np.array(fleet.start_region[0]), np.array(fleet.start_region[1])
+    elif fleet.explicit:
+        pts = np.array([v.start[:2] for v in fleet.explicit])
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        grow = np.maximum((math.ceil(math.sqrt(n)) - 1) * gap - (hi - lo), 0.0)
+        # Grown behind the fleet (both ways on an axis the goal is level with the centre on): the
+        # water ahead, towards the first waypoint, may hold obstacles.
+        behind = np.sign(0.5 * (lo + hi) - goal)
+        lo, hi = lo - 0.5 * grow * (1.0 - behind), hi + 0.5 * grow * (1.0 + behind)
+    else:
+        raise ScenarioError(file, "fleet.start_region", "is required when there are no [[vehicles]] tables")
+    size = hi - lo
+
+    def grid(rows: int) -> tuple[float, int]:
+        """(pitch, minus the empty nodes) of the grid of ``rows`` rows that holds ``n``."""
+        cols = -(-n // rows)
+        return min(_pitch(size[0], rows), _pitch(size[1], cols)), n - rows * cols
+
+    rows = max(range(1, n + 1), key=grid)  # the coarsest grid; of equals, the fullest, then fewest rows
+    cols = -(-n // rows)
+    if grid(rows)[0] < gap:
+        fits = (math.floor(size[0] / gap) + 1) * (math.floor(size[1] / gap) + 1)
+        raise ScenarioError(file, "fleet.start_region",
+                            f"{size[0]:g} x {size[1]:g} m holds at most {fits} starts {gap:g} m apart "
+                            f"({START_SEPARATION:g} x formation.spacing), {n} asked")
+    nodes = np.stack(np.meshgrid(_spread(lo[0], size[0], rows), _spread(lo[1], size[1], cols),
+                                 indexing="ij"), axis=-1).reshape(-1, 2)
+    # Rounded keys: ties (a grid square to the goal) break by node index, the same on every machine.
+    near = np.argsort(np.round(np.hypot(*(nodes - goal).T), 6), kind="stable")[:n]
+    pts = nodes[near]
+    d = goal - pts.mean(axis=0)
+    course = math.atan2(d[1], d[0])
+    along = np.round(pts @ np.array([math.cos(course), math.sin(course)]), 6)
+    across = np.round(pts @ np.array([-math.sin(course), math.cos(course)]), 6)  # to starboard
+    if formation.shape is FormationShape.COLUMN:
+        order = np.lexsort((across, -along))  # vehicle 1 leads
+    else:
+        order = np.lexsort((-along, across))  # vehicle 1 on the port wing
+    pts = pts[order]
+    depth = fleet.start_depth
+    for j, o in enumerate(world.obstacles):
+        c = np.array(o.center)
+        dist = (np.hypot(*(pts - c[:2]).T) if o.kind is ObstacleKind.CYLINDER
+                else np.sqrt(np.sum((pts - c[:2]) ** 2, axis=1) + (depth - c[2]) ** 2))
+        i = int(np.argmin(dist))
+        if dist[i] - o.radius < formation.spacing:
+            derived = "" if fleet.start_region is not None else " (region derived from [[vehicles]])"
+            raise ScenarioError(file, "fleet.start_region",
+                                f"the start of vehicle {i + 1} of {n}, ({pts[i, 0]:g}, {pts[i, 1]:g}) m, "
+                                f"is within formation.spacing of world.obstacles[{j}]{derived}")
+    return tuple(VehicleStart((float(p[0]), float(p[1]), depth),
+                              math.atan2(toward[1] - p[1], toward[0] - p[0])) for p in pts)
+
+
+def _pitch(extent: float, count: int) -> float:
+    """Distance (m) between ``count`` points spread evenly over ``extent`` m, ends included."""
+    return extent / (count - 1) if count > 1 else math.inf
+
+
+def _spread(lo: float, extent: float, count: int) -> NDArray[np.float64]:
+    """``count`` coordinates (count,) spread evenly over ``[lo, lo + extent]``; one sits mid-way."""
+    if count == 1:
+        return np.array([lo + 0.5 * extent])
+    return lo + extent * np.arange(count) / (count - 1)
 
 
 # --------------------------------------------------------------------------------------------- loading
@@ -352,16 +511,22 @@ def _obstacle(r: _Reader) -> Obstacle:
     return Obstacle(kind, center, radius)  # type: ignore[arg-type]
 
 
-def _random_obstacles(r: _Reader) -> RandomObstacles:
-    region = r.get("region")
+def _region(r: _Reader, key: str) -> tuple[tuple[float, float], tuple[float, float]]:
+    """A horizontal box ``[[north_min, east_min], [north_max, east_max]]``, m (corner order unchecked)."""
+    region = r.get(key)
     if (
         not isinstance(region, list)
         or len(region) != 2
         or any(not isinstance(c, list) or len(c) != 2 for c in region)
     ):
-        raise r.error("region", "must be [[north_min, east_min], [north_max, east_max]]")
-    lo = r.vector("region", 2, value=region[0])
-    hi = r.vector("region", 2, value=region[1])
+        raise r.error(key, "must be [[north_min, east_min], [north_max, east_max]]")
+    lo = r.vector(key, 2, value=region[0])
+    hi = r.vector(key, 2, value=region[1])
+    return (lo[0], lo[1]), (hi[0], hi[1])
+
+
+def _random_obstacles(r: _Reader) -> RandomObstacles:
+    lo, hi = _region(r, "region")
     if hi[0] <= lo[0] or hi[1] <= lo[1]:
         raise r.error("region", "max corner must be north and east of min corner")
     rad = r.vector("radius", 2)
@@ -370,7 +535,7 @@ def _random_obstacles(r: _Reader) -> RandomObstacles:
     out = RandomObstacles(
         count=r.integer("count", lo=0),
         seed=r.integer("seed", 0),
-        region=(lo, hi),  # type: ignore[arg-type]
+        region=(lo, hi),
         radius=rad,  # type: ignore[arg-type]
         kind=r.enum("kind", ObstacleKind, ObstacleKind.CYLINDER),
         clearance=r.number("clearance", 4.0, lo=0.0),
@@ -481,7 +646,10 @@ def parse_scenario(data: dict[str, Any], file: str = "<memory>", name: str = "sc
     formation = Formation(
         shape=f.enum("shape", FormationShape, FormationShape.LINE),
         spacing=f.number("spacing", 10.0, positive=True),
-        graph=f.enum("graph", CommGraph, CommGraph.COMPLETE),
+        graph=f.enum("graph", CommGraph, CommGraph.AUTO),
+        # >= 2: then every slot's nearest include the slots next to it in the shape, so the nearest
+        # graph holds the chain 1-2-...-N and is connected (vehicle.consensus.nearest_adjacency)
+        degree=f.integer("degree", 4, lo=2),
     )
     f.finish()
 
@@ -492,8 +660,13 @@ def parse_scenario(data: dict[str, Any], file: str = "<memory>", name: str = "sc
             raise v.error("start", f"depth {start[2]} m is outside the water column")
         vehicles.append(VehicleStart(start, math.radians(v.number("heading_deg", 0.0))))  # type: ignore[arg-type]
         v.finish()
-    if not vehicles:
-        raise ScenarioError(file, "vehicles", "at least one [[vehicles]] table is required")
+    if len(vehicles) > MAX_VEHICLES:
+        raise ScenarioError(file, "vehicles", f"at most {MAX_VEHICLES} (a sensor bundle's `answered` mask "
+                                              f"has one bit per vehicle), got {len(vehicles)}")
+    fl = top.sub("fleet")
+    if not vehicles and "count" not in fl.table:
+        raise ScenarioError(file, "vehicles",
+                            "at least one [[vehicles]] table (or a [fleet] count) is required")
 
     m = top.sub("mission", required=True)
     wps = m.get("waypoints")
@@ -509,6 +682,17 @@ def parse_scenario(data: dict[str, Any], file: str = "<memory>", name: str = "sc
     mission = Mission(waypoints, m.number("acceptance_radius", 5.0, positive=True),  # type: ignore[arg-type]
                       m.number("settle_time", 5.0, lo=0.0))
     m.finish()
+
+    count = fl.integer("count", len(vehicles))
+    region = _region(fl, "start_region") if "start_region" in fl.table else None
+    if region is not None and (region[1][0] < region[0][0] or region[1][1] < region[0][1]):
+        raise fl.error("start_region", "max corner must not be south or west of min corner")
+    depth_default = (sum(v.start[2] for v in vehicles) / len(vehicles)) if vehicles else waypoints[0][2]
+    fleet = Fleet(tuple(vehicles), region, fl.number("start_depth", depth_default, lo=0.0))
+    if fleet.start_depth >= world.seafloor_depth:
+        raise fl.error("start_depth", f"depth {fleet.start_depth} m is outside the water column")
+    fl.finish()
+    starts = fleet_starts(count, fleet, formation, world, waypoints[0], file)  # type: ignore[arg-type]
 
     c = top.sub("comms")
     comms = Comms(loss_probability=c.number("loss_probability", 0.0, lo=0.0, hi=1.0))
@@ -526,12 +710,13 @@ def parse_scenario(data: dict[str, Any], file: str = "<memory>", name: str = "sc
         name=str(top.get("name", name)),
         world=world,
         formation=formation,
-        vehicles=tuple(vehicles),
+        vehicles=starts,
         mission=mission,
         controller=controller,
         sim=sim,
         sensors=sensors,
         comms=comms,
+        fleet=fleet,
         source=file,
         description=str(top.get("description", "")),
     )

@@ -1,7 +1,7 @@
 """``shoal-lab``: run scenarios in one process (no Zenoh, no MAVLink) for research.
 
-    shoal-lab run --scenario paper [--controller apf|iapf] [--seed N] [--run-dir DIR] [--ideal-nav]
-                  [--set KEY=VALUE ...]
+    shoal-lab run --scenario paper [--controller apf|iapf] [--seed N] [--vehicles N] [--run-dir DIR]
+                  [--ideal-nav] [--set KEY=VALUE ...]
 
 writes ``DIR/summary.json``, ``DIR/record.npz``, ``DIR/world.json`` and the figures, and prints a table.
 
@@ -61,8 +61,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="override the scenario's [controller] kind (default: the scenario's)")
     run.add_argument("--seed", type=int, default=None,
                      help="re-seed obstacles, sensors and controller (default: the scenario's seeds)")
+    run.add_argument("--vehicles", type=int, default=None, metavar="N",
+                     help="fly N vehicles (1..64): the scenario's own starts if it has N, else starts "
+                          "generated in its [fleet] start region (default: the scenario's fleet)")
     run.add_argument("--run-dir", type=Path, default=None,
-                     help="output directory (default: runs/lab-<scenario>-<controller>-<seed>)")
+                     help="output directory (default: runs/lab-<scenario>-<controller>-<seed>[-<N>v])")
     run.add_argument("--ideal-nav", action="store_true",
                      help="feed the autopilot the true state instead of the estimator's")
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -139,11 +142,14 @@ def _print_table(summary: dict[str, object], run_dir: Path) -> None:
 def cmd_run(args: argparse.Namespace) -> int:
     try:
         scenario = configure(load_with_overrides(args.scenario, args.overrides), args.controller, args.seed)
+        if args.vehicles is not None:
+            scenario = scenario.with_fleet_size(args.vehicles)
     except (ScenarioError, ValueError) as exc:
         print(f"shoal-lab: error: {exc}", file=sys.stderr)
         return 2
+    fleet = "" if args.vehicles is None else f"-{scenario.n_vehicles}v"
     run_dir = args.run_dir or Path("runs") / (
-        f"lab-{scenario.name}-{scenario.controller.kind.value}-{scenario.sim.seed}")
+        f"lab-{scenario.name}-{scenario.controller.kind.value}-{scenario.sim.seed}{fleet}")
     _prepare_kernels(scenario, args.ideal_nav)
     with Progress(transient=True) as bar:
         task = bar.add_task(f"{scenario.name} ({scenario.controller.kind.value})",

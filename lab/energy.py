@@ -109,7 +109,8 @@ class EnergySeries:
 
 def consensus_laplacian(scenario: Scenario) -> FloatArray:
     """Symmetric part ``L_s`` (N, N) of the row-normalised Laplacian the consensus term uses."""
-    a = adjacency(scenario.n_vehicles, scenario.formation.graph)
+    f = scenario.formation
+    a = adjacency(scenario.n_vehicles, f.graph, shape=f.shape, degree=f.degree)
     deg = a.sum(axis=1, keepdims=True)
     w = np.divide(a, deg, out=np.zeros_like(a), where=deg > 0)
     lap = np.diag((deg[:, 0] > 0).astype(float)) - w  # an isolated vehicle has no consensus term

@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 
 from common.scenario import CommGraph, Controller, FormationShape
-from vehicle.consensus import adjacency, consensus_input, formation_error, formation_offsets, laplacian
+from vehicle.consensus import (
+    adjacency,
+    consensus_input,
+    formation_error,
+    formation_offsets,
+    laplacian,
+    nearest_adjacency,
+)
 
 
 @pytest.mark.parametrize("graph", list(CommGraph))
@@ -24,11 +31,85 @@ def test_adjacency_and_laplacian(graph: CommGraph, n: int) -> None:
     eig = np.linalg.eigvalsh(lap)
     assert eig[0] == pytest.approx(0.0, abs=1e-12)
     assert eig[1] > 1e-9  # connected: a single zero eigenvalue
-    degree = {CommGraph.COMPLETE: n - 1, CommGraph.LINE: None, CommGraph.RING: 2 if n > 2 else 1}[graph]
-    if degree is not None:
+    # a fleet this small flies the complete graph under auto, and is its own 4-nearest up to 5
+    degree = {CommGraph.COMPLETE: n - 1, CommGraph.AUTO: n - 1, CommGraph.LINE: None,
+              CommGraph.RING: 2 if n > 2 else 1, CommGraph.NEAREST: n - 1 if n <= 5 else 4}[graph]
+    if graph is CommGraph.NEAREST and n > 5:
+        assert a.sum(axis=1).min() == degree
+    elif degree is not None:
         np.testing.assert_array_equal(a.sum(axis=1), degree)
     else:
         assert a.sum() == 2 * (n - 1)
+
+
+@pytest.mark.parametrize("shape", list(FormationShape))
+@pytest.mark.parametrize("degree", [2, 4, 7])
+def test_nearest_graph_is_symmetric_bounded_and_connected_for_every_fleet_size(shape: FormationShape,
+                                                                               degree: int) -> None:
+    for n in range(1, 65):
+        a = adjacency(n, CommGraph.NEAREST, shape=shape, degree=degree)
+        assert a.shape == (n, n)
+        np.testing.assert_array_equal(a, a.T)
+        assert np.all(np.diag(a) == 0.0)
+        if n == 1:
+            continue
+        links = a.sum(axis=1)
+        assert links.min() >= min(degree, n - 1), n
+        assert links.max() <= 2 * degree, n  # bounded: a tick costs at most 2 k N messages, not N^2
+        assert np.linalg.eigvalsh(laplacian(a))[1] > 1e-9, n  # connected
+        chain = np.arange(n - 1)
+        np.testing.assert_array_equal(a[chain, chain + 1], 1.0)  # the shape's own chain 1-2-...-N
+
+
+@pytest.mark.parametrize("shape", list(FormationShape))
+def test_nearest_graph_links_the_nearest_slots_at_any_spacing_and_course(shape: FormationShape) -> None:
+    n, k = 20, 4
+    a = adjacency(n, CommGraph.NEAREST, shape=shape, degree=k)
+    slots = formation_offsets(n, shape, 7.5, 1.1)
+    np.testing.assert_array_equal(nearest_adjacency(slots, k), a)
+    dist = np.linalg.norm(slots[:, None] - slots[None], axis=-1)
+    for i in range(n):
+        linked = dist[i, a[i] > 0]
+        others = dist[i, (a[i] == 0) & (np.arange(n) != i)]
+        # every vehicle's k nearest slots are linked; any further link is a symmetrisation
+        assert np.sum(linked <= np.sort(dist[i])[k] + 1e-9) >= k
+        assert others.min() >= np.sort(dist[i])[k] - 1e-9
+
+
+def test_nearest_line_links_two_slots_each_side() -> None:
+    a = adjacency(20, CommGraph.NEAREST, shape=FormationShape.LINE, degree=4)
+    assert np.flatnonzero(a[10]).tolist() == [8, 9, 11, 12]
+    assert np.flatnonzero(a[0]).tolist() == [1, 2, 3, 4]
+    assert np.flatnonzero(a[3]).tolist() == [0, 1, 2, 4, 5]  # vehicle 1 counts 4 among its nearest
+    big = adjacency(64, CommGraph.NEAREST, shape=FormationShape.LINE, degree=4)
+    assert big.sum() <= 4.2 * 64  # about k links a vehicle: 1/15 of the complete graph's 64 x 63
+
+
+def test_auto_graph_is_complete_up_to_2k_plus_1_vehicles_then_nearest() -> None:
+    for k in (2, 4, 6):
+        for n in range(1, 65):
+            expected = CommGraph.COMPLETE if n <= 2 * k + 1 else CommGraph.NEAREST
+            assert CommGraph.AUTO.resolve(n, k) is expected
+            np.testing.assert_array_equal(adjacency(n, CommGraph.AUTO, shape=FormationShape.WEDGE, degree=k),
+                                          adjacency(n, expected, shape=FormationShape.WEDGE, degree=k))
+    for graph in CommGraph:  # a graph the scenario names is kept at any size
+        if graph is not CommGraph.AUTO:
+            assert graph.resolve(64, 4) is graph
+
+
+@pytest.mark.parametrize("shape", list(FormationShape))
+def test_formation_slots_of_large_fleets_keep_the_spacing(shape: FormationShape) -> None:
+    spacing = 10.0
+    for n in range(2, 65):
+        d = formation_offsets(n, shape, spacing, 0.4)
+        dist = np.linalg.norm(d[:, None] - d[None], axis=-1)
+        np.fill_diagonal(dist, np.inf)
+        assert dist.min() >= spacing - 1e-9  # no two slots closer than the spacing
+        assert dist.min(axis=1).max() <= math.sqrt(2.0) * spacing + 1e-9  # nor any slot far out
+        # the shape's extent grows linearly with n: (n - 1) spacings across a line or a wedge
+        across = d @ np.array([-math.sin(0.4), math.cos(0.4), 0.0])
+        if shape is not FormationShape.COLUMN:
+            assert across.max() - across.min() == pytest.approx((n - 1) * spacing)
 
 
 @pytest.mark.parametrize("shape", list(FormationShape))
@@ -147,3 +228,23 @@ def test_convergence_rate_matches_the_slowest_laplacian_mode(graph: CommGraph) -
     sel = (t > 40.0) & (envelope > 1e-9)
     rate = -np.polyfit(t[sel], np.log(envelope[sel]), 1)[0]
     assert rate == pytest.approx(expected, rel=0.15)
+
+
+def test_nearest_graph_consensus_of_a_large_fleet_converges_at_its_slowest_mode() -> None:
+    """Bounded degree trades speed for messages: a line of 16 on its 4-nearest graph still converges,
+    at the rate of its slowest Laplacian mode -- some twenty times slower than on the complete graph."""
+    k_p, k_v, n = 0.05, 0.3, 16
+    a = adjacency(n, CommGraph.NEAREST)
+
+    def slowest_rate(a: np.ndarray) -> float:
+        lam = np.sort(np.linalg.eigvals(np.eye(n) - a / a.sum(axis=1, keepdims=True)).real)[1]
+        return float(-np.roots([1.0, k_v * lam, k_p * lam]).real.max())
+
+    expected = slowest_rate(a)
+    assert 0.0 < 20.0 * expected < slowest_rate(adjacency(n, CommGraph.COMPLETE))
+    t, err = _simulate(CommGraph.NEAREST, n, k_p, k_v, t_end=600.0, dt=0.2, seed=3)
+    assert err[-1] < 0.05 * err[0]
+    envelope = np.maximum.accumulate(err[::-1])[::-1]
+    sel = t > 150.0
+    rate = -np.polyfit(t[sel], np.log(envelope[sel]), 1)[0]
+    assert rate == pytest.approx(expected, rel=0.1)

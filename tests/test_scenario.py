@@ -277,3 +277,97 @@ def test_comms_has_no_rate_field() -> None:
     with pytest.raises(ScenarioError) as info:
         parse_scenario(data, "mem.toml")
     assert info.value.field == "comms.rate"
+
+
+def test_paper_scenario_flies_its_own_four_starts_on_the_complete_graph() -> None:
+    s = load_scenario("paper")
+    assert s.formation.graph is CommGraph.COMPLETE  # named in the file: kept at any fleet size
+    assert s.fleet.explicit == s.vehicles
+    assert s.with_fleet_size(4) is s
+    data = tomllib.loads(_paper_text())
+    data["fleet"] = {"count": 4}
+    assert parse_scenario(data, str(PAPER), "paper") == s  # [fleet] count = 4 changes nothing
+
+
+def test_formation_graph_defaults_to_auto_with_degree_4() -> None:
+    s = parse_scenario(tomllib.loads(MINIMAL), "mem.toml")
+    assert s.formation.graph is CommGraph.AUTO
+    assert s.formation.degree == 4
+    data = tomllib.loads(MINIMAL)
+    data["formation"] = {"graph": "nearest", "degree": 6}
+    f = parse_scenario(data, "mem.toml").formation
+    assert f.graph is CommGraph.NEAREST and f.degree == 6
+
+
+def test_fleet_count_generates_starts_and_keeps_the_tables_for_their_own_count() -> None:
+    data = tomllib.loads(MINIMAL)
+    data["fleet"] = {"count": 6, "start_region": [[-40.0, -30.0], [0.0, 30.0]]}
+    s = parse_scenario(data, "mem.toml")
+    assert s.n_vehicles == 6
+    assert s.fleet.explicit == parse_scenario(tomllib.loads(MINIMAL), "mem.toml").vehicles
+    back = s.with_fleet_size(2)
+    assert back.vehicles == s.fleet.explicit  # the file's two [[vehicles]] for a fleet of two
+    assert s.vehicles[0].start[2] == pytest.approx(5.0)  # the explicit starts' depth by default
+
+
+def test_fleet_without_vehicle_tables_needs_a_count_and_a_region() -> None:
+    data = tomllib.loads(MINIMAL)
+    del data["vehicles"]
+    data["fleet"] = {"count": 3}
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(data, "mem.toml")
+    assert info.value.field == "fleet.start_region"
+    assert "required" in info.value.reason
+    data["fleet"]["start_region"] = [[0.0, -20.0], [0.0, 20.0]]  # a line of starts is a region too
+    s = parse_scenario(data, "mem.toml")
+    assert [v.start for v in s.vehicles] == [(0.0, -20.0, 5.0), (0.0, 0.0, 5.0), (0.0, 20.0, 5.0)]
+
+
+# (description, [fleet] table, dotted field named in the error, words of the reason)
+BROKEN_FLEET: list[tuple[str, dict[str, object], str, str]] = [
+    ("zero vehicles", {"count": 0}, "fleet.count", "1..64"),
+    ("over the wire limit", {"count": 65}, "fleet.count", "1..64"),
+    ("fractional count", {"count": 2.5}, "fleet.count", "integer"),
+    ("typo", {"count": 3, "start_regoin": [[0, 0], [10, 10]]}, "fleet.start_regoin", "unknown field"),
+    ("flat region", {"count": 3, "start_region": [0.0, 0.0, 10.0, 10.0]}, "fleet.start_region",
+     "north_min"),
+    ("inverted region", {"count": 3, "start_region": [[10.0, 0.0], [0.0, 40.0]]}, "fleet.start_region",
+     "south or west"),
+    ("region too small", {"count": 9, "start_region": [[0.0, 0.0], [30.0, 30.0]]}, "fleet.start_region",
+     "holds at most 4 starts 20 m apart"),
+    ("start on an obstacle", {"count": 3, "start_region": [[45.0, -10.0], [55.0, 30.0]]},
+     "fleet.start_region", "world.obstacles[0]"),
+    ("start below the seafloor", {"count": 3, "start_depth": 45.0}, "fleet.start_depth", "water column"),
+]
+
+
+@pytest.mark.parametrize(("what", "table", "dotted", "reason"), BROKEN_FLEET,
+                         ids=[b[0] for b in BROKEN_FLEET])
+def test_broken_fleet_names_the_field(what: str, table: dict[str, object], dotted: str, reason: str) -> None:
+    data = tomllib.loads(MINIMAL)
+    data["fleet"] = table
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(data, "mem.toml")
+    assert info.value.field == dotted, f"{what}: {info.value}"
+    assert reason in info.value.reason, f"{what}: {info.value}"
+    assert info.value.file == "mem.toml"
+
+
+def test_too_many_vehicle_tables_are_rejected() -> None:
+    data = tomllib.loads(MINIMAL)
+    data["vehicles"] = [{"start": [0.0, 20.0 * i, 5.0]} for i in range(65)]
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(data, "mem.toml")
+    assert info.value.field == "vehicles"
+    assert "64" in info.value.reason
+    data["vehicles"].pop()
+    assert parse_scenario(data, "mem.toml").n_vehicles == 64
+
+
+@pytest.mark.parametrize("n", [0, 65])
+def test_with_fleet_size_bounds(n: int) -> None:
+    s = load_scenario("paper")
+    with pytest.raises(ScenarioError) as info:
+        s.with_fleet_size(n)
+    assert info.value.field == "fleet.count"
+    assert info.value.file == str(PAPER)

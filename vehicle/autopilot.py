@@ -363,7 +363,7 @@ class FormationAutopilot:
         r = self.rows.shape[0]
         # slots[w] (N, 3): the nominal formation at leg w
         self.slots, self.waypoints = route_slots(scenario)
-        self.adjacency = adjacency(n, f.graph)
+        self.adjacency = adjacency(n, f.graph, shape=f.shape, degree=f.degree)
         self.wp = np.zeros(r, dtype=np.int64)
         self.gains = LawGains(
             iapf=c.kind is ControllerKind.IAPF, kappa=float(c.kappa), lam=float(c.lam),

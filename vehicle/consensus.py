@@ -24,11 +24,20 @@ import numpy as np
 
 from common.auv_model import BoolArray, FloatArray, IntArray
 from common.kernel import kernel
-from common.scenario import CommGraph, FormationShape
+from common.scenario import CommGraph, Formation, FormationShape
 
 
-def adjacency(n: int, graph: CommGraph) -> FloatArray:
-    """Adjacency matrix ``a_ij`` (n, n) of the communication graph, zero diagonal."""
+def adjacency(n: int, graph: CommGraph, *, shape: FormationShape = FormationShape.LINE,
+              degree: int = Formation.degree) -> FloatArray:
+    """Adjacency matrix ``a_ij`` (n, n) of the communication graph, zero diagonal.
+
+    ``graph`` ``auto`` is resolved by fleet size (:meth:`CommGraph.resolve`); ``shape`` and
+    ``degree`` matter only to the nearest graph (:func:`nearest_adjacency`). ``complete`` costs
+    ``N (N - 1)`` received messages a tick, ``nearest`` at most ``2 degree N``.
+    """
+    graph = graph.resolve(n, degree)
+    if graph is CommGraph.NEAREST:
+        return nearest_adjacency(formation_offsets(n, shape, 1.0, 0.0), degree)
     a = np.zeros((n, n))
     if graph is CommGraph.COMPLETE:
         a[:] = 1.0
@@ -39,6 +48,28 @@ def adjacency(n: int, graph: CommGraph) -> FloatArray:
             a[0, n - 1] = a[n - 1, 0] = 1.0
     np.fill_diagonal(a, 0.0)
     return a
+
+
+def nearest_adjacency(slots: FloatArray, degree: int) -> FloatArray:
+    """Adjacency (N, N) linking each vehicle to the ``degree`` vehicles of the nearest slots (N, 3).
+
+    Symmetrised (``a_ij = 1`` if either is among the other's nearest), so a vehicle has at least
+    ``min(degree, N - 1)`` links and, for the shapes of :func:`formation_offsets`, at most
+    ``2 degree`` (the slots that count it among their nearest lie within ``degree`` places of it
+    along the shape). Equal distances go to the lower index. Connected for ``degree >= 2``: a slot's
+    neighbours along the shape (``i - 1``, ``i + 1``) are at most ``sqrt(2)`` spacings away (one in
+    a line or a column and between the middle two slots of an even wedge, ``sqrt(2)`` along a
+    wedge's wing) and every other slot at least 2, so they are its two nearest and the chain
+    ``1-2-...-N`` is in the graph. The slots' scale and rotation do not change the graph.
+    """
+    n = slots.shape[0]
+    # Rounded: the centred slots carry round-off, which must not decide between equal distances.
+    dist = np.round(np.linalg.norm(slots[:, None, :] - slots[None, :, :], axis=-1), 9)
+    np.fill_diagonal(dist, np.inf)
+    nearest = np.argsort(dist, axis=1, kind="stable")[:, :min(degree, n - 1)]
+    a = np.zeros((n, n))
+    a[np.arange(n)[:, None], nearest] = 1.0
+    return np.maximum(a, a.T)
 
 
 def laplacian(a: FloatArray) -> FloatArray:
