@@ -245,6 +245,9 @@ class Sensors:
 @dataclass(frozen=True)
 class Comms:
     loss_probability: float = 0.0  # per broadcast: a lost message is lost for every receiver
+    # s of sim time after which a neighbour's latest message no longer stands in for it: the
+    # neighbour leaves the consensus graph until it is heard again (a dead or unreachable vehicle)
+    timeout: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -695,7 +698,8 @@ def parse_scenario(data: dict[str, Any], file: str = "<memory>", name: str = "sc
     starts = fleet_starts(count, fleet, formation, world, waypoints[0], file)  # type: ignore[arg-type]
 
     c = top.sub("comms")
-    comms = Comms(loss_probability=c.number("loss_probability", 0.0, lo=0.0, hi=1.0))
+    comms = Comms(loss_probability=c.number("loss_probability", 0.0, lo=0.0, hi=1.0),
+                  timeout=c.number("timeout", Comms.timeout, positive=True))
     c.finish()
 
     controller = _controller(top.sub("controller"))

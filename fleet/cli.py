@@ -32,8 +32,6 @@ from fleet.launcher import (
     summary_table,
 )
 
-_COMMANDS = ("run", "up")
-
 
 class UsageError(Exception):
     """A bad command line; reported as one line, exit status 2."""
@@ -100,7 +98,7 @@ def default_run_dir(scenario: str) -> Path:
 def _argv(argv: list[str] | None) -> list[str]:
     """The old spelling ``shoal-fleet --scenario X`` means ``shoal-fleet run --scenario X``."""
     args = list(sys.argv[1:] if argv is None else argv)
-    if args and args[0] not in _COMMANDS and not {"-h", "--help", "--list-scenarios"} & set(args):
+    if args and args[0].startswith("-") and not {"-h", "--help", "--list-scenarios"} & set(args):
         args.insert(0, "run")
     return args
 

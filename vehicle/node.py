@@ -413,7 +413,10 @@ class VehicleNode:
         return FleetView(pos, vel, off, wp, known)
 
     def _tick(self, bundle: wire.SensorBundle) -> None:
-        if self._last_step >= 0 and bundle.step - self._last_step > self._max_gap:
+        if self.stats.steps == 0 and bundle.step > 0:
+            log.info("joining a run under way at step %d: waiting for a position fix", bundle.step)
+            self._restart_navigation()
+        elif self._last_step >= 0 and bundle.step - self._last_step > self._max_gap:
             log.warning("%.1f s of sensor data missed: re-initialising from the next fix",
                         (bundle.step - self._last_step) * self._dt)
             self._restart_navigation()

@@ -1,0 +1,304 @@
+"""``shoal-fleet up`` and ``run`` as a service: the manifest, a clean stop, and the faults a fleet
+survives -- a vehicle SIGKILLed and started again, the simulator SIGKILLed and started again.
+
+Real processes, real Zenoh on loopback; faults are injected from outside by pid, from ``fleet.json``.
+Every wait is on a condition with a timeout.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+import pytest
+
+from fleet import cli as fleet_cli
+from sim.truthlog import read_truth
+from vehicle.node import read_nav
+
+WAIT_S = 90.0  # wall s for any one condition, generous for a loaded 2-core machine
+
+#: Three vehicles line abreast on a long, open route: long enough in sim time that a vehicle killed
+#: early and started again rejoins a formation still under way, even in lockstep.
+LONG_ROUTE = """\
+name = "long_route"
+
+[world]
+seafloor_depth = 40.0
+
+[formation]
+shape = "line"
+spacing = 10.0
+
+[[vehicles]]
+start = [0.0, -10.0, 5.0]
+
+[[vehicles]]
+start = [0.0, 0.0, 5.0]
+
+[[vehicles]]
+start = [0.0, 10.0, 5.0]
+
+[mission]
+waypoints = [[{north}, 0.0, 5.0]]
+settle_time = 5.0
+
+[sim]
+duration = {duration}
+seed = 4
+vehicle_timeout = 2.0
+
+[comms]
+timeout = 2.0
+"""
+
+
+@pytest.fixture
+def long_route(tmp_path: Path) -> Callable[..., Path]:
+    def make(north: float = 500.0, duration: float = 1200.0) -> Path:
+        path = tmp_path / "long_route.toml"
+        path.write_text(LONG_ROUTE.format(north=north, duration=duration))
+        return path
+    return make
+
+
+class Launcher:
+    """``shoal-fleet`` as a subprocess, its output collected in a file."""
+
+    def __init__(self, argv: list[str], run_dir: Path) -> None:
+        self.run_dir = run_dir
+        self.out_path = run_dir.parent / f"{run_dir.name}.out"
+        self._out: IO[bytes] = open(self.out_path, "wb")  # noqa: SIM115 -- closed in close()
+        self.proc = subprocess.Popen([sys.executable, "-m", "fleet.cli", *argv, "--run-dir", str(run_dir),
+                                      "--no-plots"], stdout=self._out, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL)
+
+    def output(self) -> str:
+        return self.out_path.read_text(errors="replace")
+
+    def logs(self) -> str:
+        return self.output() + "".join(f"\n--- {p.name}\n{p.read_text(errors='replace')[-3000:]}"
+                                       for p in sorted((self.run_dir / "logs").glob("*.log")))
+
+    def manifest(self) -> dict[str, Any]:
+        return json.loads((self.run_dir / "fleet.json").read_text())  # type: ignore[no-any-return]
+
+    def wait_for(self, what: str, cond: Callable[[], bool], timeout: float = WAIT_S) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if cond():
+                return
+            if self.proc.poll() is not None and not cond():
+                pytest.fail(f"launcher ended ({self.proc.returncode}) before {what}:\n{self.logs()}")
+            time.sleep(0.05)  # polling interval of the condition, not a wait for an outcome
+        pytest.fail(f"no {what} within {timeout} s:\n{self.logs()}")
+
+    def wait_manifest(self) -> dict[str, Any]:
+        self.wait_for("fleet.json", (self.run_dir / "fleet.json").exists)
+        return self.manifest()
+
+    def wait_exit(self, timeout: float = WAIT_S) -> int:
+        try:
+            return self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"launcher still running after {timeout} s:\n{self.logs()}")
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        self._out.close()
+
+
+@contextmanager
+def launcher(argv: list[str], run_dir: Path) -> Iterator[Launcher]:
+    fl = Launcher(argv, run_dir)
+    try:
+        yield fl
+    finally:
+        fl.close()
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # A zombie is gone for good: its parent just has not reaped it.
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except OSError:
+        return False
+
+
+def sim_time(run_dir: Path) -> float:
+    """Sim time of the last truth row flushed to disk, s."""
+    try:
+        t = read_truth(run_dir)["t"]
+    except (OSError, ValueError, KeyError):
+        return 0.0
+    return float(t[-1]) if t.size else 0.0
+
+
+def summary(run_dir: Path) -> dict[str, Any]:
+    return json.loads((run_dir / "summary.json").read_text())  # type: ignore[no-any-return]
+
+
+def nav_error_after(run_dir: Path, vehicle: int, t0: float) -> float:
+    """Largest horizontal distance between vehicle ``vehicle``'s estimate and the truth after ``t0``."""
+    truth = read_truth(run_dir)
+    nav = read_nav(run_dir / f"nav_{vehicle}.bin")
+    nav = nav[nav[:, 0] > t0]
+    idx = np.searchsorted(truth["t"].astype(float), nav[:, 0])
+    ok = (idx < truth["t"].shape[0]) & np.isclose(truth["t"][np.minimum(idx, truth["t"].shape[0] - 1)],
+                                                   nav[:, 0])
+    true_ne = truth["eta"][idx[ok], vehicle - 1, :2]
+    assert ok.sum() > 50, "too few estimates after the restart to judge"
+    return float(np.max(np.linalg.norm(nav[ok, 1:3] - true_ne, axis=1)))
+
+
+# ------------------------------------------------------------------------------------------ tests
+
+
+@pytest.mark.slow
+def test_up_serves_until_stopped_and_leaves_no_process(tmp_path: Path, pair_scenario: Callable[..., Path]
+                                                      ) -> None:
+    # Three vehicles from a two-vehicle file: the third start is generated.
+    run_dir = tmp_path / "up"
+    with launcher(["up", "--scenario", str(pair_scenario()), "--vehicles", "3", "--speed", "4"],
+                  run_dir) as fl:
+        m = fl.wait_manifest()
+        assert m["clock"] == "realtime"
+        assert [v["sysid"] for v in m["vehicles"]] == [1, 2, 3]
+        assert all(v["state"] == "running" and v["mavlink_port"] is None for v in m["vehicles"])
+        assert m["zenoh"]["prefix"] == "shoal" and m["zenoh"]["endpoints"][0].startswith("tcp/127.0.0.1:")
+        pids = [m["sim"]["pid"], *(v["pid"] for v in m["vehicles"])]
+        assert all(alive(p) for p in pids)
+        for v in m["vehicles"]:  # a command that starts the vehicle again, from anywhere
+            assert v["cmd"][:3] == [sys.executable, "-m", "vehicle.cli"]
+            assert Path(v["cmd"][v["cmd"].index("--run-dir") + 1]).is_absolute()
+            assert v["cmd"][v["cmd"].index("--id") + 1] == str(v["sysid"])
+        # The pair scenario's 20 s duration does not end a service: it runs until it is stopped.
+        fl.wait_for("sim time past the scenario's duration", lambda: sim_time(run_dir) > 24.0)
+        assert fl.proc.poll() is None
+        fl.proc.send_signal(signal.SIGTERM)
+        assert fl.wait_exit() == 0, fl.logs()
+    assert not [p for p in pids if alive(p)], "orphan processes left"
+    s = summary(run_dir)
+    assert s["sim"]["ended_by"] == "stopped" and s["fleet"]["crashed"] == []
+    assert s["sim_time_s"] > 24.0 and s["collisions"] == 0
+    assert read_truth(run_dir)["eta"].shape[1] == 3
+
+
+@pytest.mark.slow
+def test_killed_launcher_takes_its_children_along(tmp_path: Path, pair_scenario: Callable[..., Path]
+                                                  ) -> None:
+    run_dir = tmp_path / "up"
+    with launcher(["up", "--scenario", str(pair_scenario())], run_dir) as fl:
+        m = fl.wait_manifest()
+        pids = [m["sim"]["pid"], *(v["pid"] for v in m["vehicles"])]
+        fl.proc.kill()
+        fl.proc.wait()
+        deadline = time.monotonic() + 30.0
+        while [p for p in pids if alive(p)] and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not [p for p in pids if alive(p)], "children outlived a SIGKILLed launcher"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+def test_killed_vehicle_is_dropped_restarted_and_rejoins(tmp_path: Path, long_route: Callable[..., Path],
+                                                         clock: str) -> None:
+    run_dir = tmp_path / clock
+    argv = ["run", "--scenario", str(long_route()), "--clock", clock, "--restart"]
+    if clock == "realtime":
+        argv += ["--speed", "8"]
+    with launcher(argv, run_dir) as fl:
+        victim = fl.wait_manifest()["vehicles"][1]
+        fl.wait_for("t > 30 s", lambda: sim_time(run_dir) > 30.0)
+        os.kill(victim["pid"], signal.SIGKILL)
+        killed_at = sim_time(run_dir)
+        fl.wait_for("the restart", lambda: fl.manifest()["vehicles"][1]["state"] == "restarted")
+        restarted = fl.manifest()["vehicles"][1]
+        assert restarted["pid"] != victim["pid"] and restarted["cmd"] == victim["cmd"]
+        assert fl.wait_exit(240.0) == 0, fl.logs()
+    out = fl.output()
+    for event in ("vehicle 2: process", "killed by SIGKILL", "vehicle 2: started again",
+                  "vehicle 2: declared dead by the simulator", "vehicle 2: rejoined"):
+        assert event in out, f"{event!r} not reported:\n{fl.logs()}"
+    s = summary(run_dir)
+    assert s["success"], (s, fl.logs())
+    assert s["collisions"] == 0 and all(s["arrived"])
+    assert s["sim"]["ended_by"] == "arrived"
+    assert s["fleet"]["restarts"] == {"vehicle2": 1}
+    # It navigated from its own fix after the restart, not from the scenario's start (where the
+    # plant no longer was): its estimate stayed within a few metres of the truth.
+    assert nav_error_after(run_dir, 2, killed_at + 1.0) < 5.0
+    log = (run_dir / "logs" / "vehicle2.log").read_text()
+    assert "joining a run under way" in log and "estimating and flying from step" in log
+
+
+@pytest.mark.slow
+def test_killed_simulator_is_held_through_and_resumed(tmp_path: Path, long_route: Callable[..., Path]
+                                                      ) -> None:
+    run_dir = tmp_path / "sim"
+    with launcher(["run", "--scenario", str(long_route(north=300.0)), "--clock", "lockstep", "--restart"],
+                  run_dir) as fl:
+        first = fl.wait_manifest()["sim"]
+        fl.wait_for("t > 40 s", lambda: sim_time(run_dir) > 40.0)
+        os.kill(first["pid"], signal.SIGKILL)
+        fl.wait_for("the simulator's restart", lambda: fl.manifest()["sim"]["state"] == "restarted")
+        assert fl.wait_exit(240.0) == 0, fl.logs()
+    out = fl.output()
+    for i in (1, 2, 3):
+        assert f"vehicle {i}: active -> sim_lost" in out, fl.logs()
+    s = summary(run_dir)
+    assert s["success"] and s["collisions"] == 0, (s, fl.logs())
+    stats = json.loads((run_dir / "sim_stats.json").read_text())
+    assert stats["resumed_from_step"] is not None and stats["resumed_from_step"] > 0
+    # One truth log across both simulators: every step once, in order, none missing.
+    steps = read_truth(run_dir)["step"]
+    np.testing.assert_array_equal(steps, np.arange(steps[0], steps[0] + steps.shape[0]))
+    for i in (1, 2, 3):
+        log = (run_dir / "logs" / f"vehicle{i}.log").read_text()
+        assert "simulator lost" in log and "new simulator session" in log, log[-2000:]
+
+
+def test_list_scenarios(capsys: pytest.CaptureFixture[str]) -> None:
+    assert fleet_cli.main(["--list-scenarios"]) == 0
+    names = capsys.readouterr().out.split()
+    assert "paper" in names and "traps/line" in names
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["up", "--scenario", "paper", "--vehicles", "0"], "--vehicles"),
+    (["up", "--scenario", "paper", "--speed", "-2"], "--speed"),
+    (["run", "--scenario", "paper", "--duration", "nan"], "--duration"),
+    (["up", "--scenario", "paper", "--clock", "fast"], "--clock"),
+    (["up", "--scenario", "paper", "--bogus"], "--bogus"),
+    (["down", "--scenario", "paper"], "invalid choice"),
+    (["up"], "--scenario"),
+    (["up", "--scenario", "no-such-scenario"], "no such file"),
+    (["up", "--scenario", "paper", "--vehicles", "65"], "64"),
+])
+def test_bad_command_lines_exit_2_with_one_line(argv: list[str], needle: str,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    assert fleet_cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert needle in err and "Traceback" not in err, err
+    assert len(err.strip().splitlines()) == 1, err
+
+
+def test_old_spelling_is_run(capsys: pytest.CaptureFixture[str]) -> None:
+    # ``shoal-fleet --scenario X`` is still ``run``: its errors are run's.
+    assert fleet_cli.main(["--scenario", "no-such-scenario"]) == 2
+    assert "no such file" in capsys.readouterr().err
