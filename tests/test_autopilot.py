@@ -3,12 +3,14 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from common.auv_model import VehicleParams, kinematics
 from common.scenario import load_scenario
 from sim.dynamics import PlantState, integrate, saturate
-from vehicle.autopilot import FleetView, FormationAutopilot
+from vehicle.autopilot import FleetView, FormationAutopilot, Route
 
 P = VehicleParams.from_toml()
 
@@ -71,3 +73,45 @@ def test_a_lost_neighbour_does_not_enter_the_formation_term() -> None:
     np.testing.assert_array_equal(tau(np.array([False, False, False, False]), 500.0), alone)
     # known neighbours far ahead pull the vehicle: the command changes
     assert not np.allclose(tau(np.ones(n, dtype=bool), 500.0), alone)
+
+
+def _fly_alone(route_changes: dict[str, object], seconds: float
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One vehicle of the paper's fleet flying alone on truth along a two-waypoint route; returns the
+    times (K,), speeds over ground (K,) and waypoint indices (K,) of each tick."""
+    scenario = load_scenario("paper")
+    n = scenario.n_vehicles
+    pilot = FormationAutopilot(scenario, np.array([0]), P)
+    start = np.array(scenario.vehicles[0].start, dtype=float)
+    wps = start + np.array([[60.0, 0.0, 0.0], [160.0, 0.0, 0.0]])
+    route = Route(start, wps, np.full(2, 5.0), np.zeros(2), np.full(2, 1.5))
+    pilot.set_route(replace(route, **route_changes))  # type: ignore[arg-type]
+    pilot.slots[:] = 0.0  # alone: its slot is the centre
+    state = PlantState.at_rest(start[None, :], np.zeros(1))
+    view = FleetView(np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, dtype=int),
+                     np.zeros(n, dtype=bool))
+    k = round(seconds * 10)
+    t, speed, wp = np.arange(k) * 0.1, np.zeros(k), np.zeros(k, dtype=int)
+    for i in range(k):
+        vel = kinematics(state.eta, state.nu)[:, :3]
+        out = pilot.step(state.eta.copy(), state.nu.copy(), vel, view, [np.zeros((0, 3))])
+        speed[i], wp[i] = np.hypot(vel[0, 0], vel[0, 1]), out.waypoint[0]
+        integrate(P, state, saturate(out.tau, np.asarray(P.tau_max)), np.zeros(3), 0.02, 5)
+    return t, speed, wp
+
+
+def test_route_hold_time_keeps_the_vehicle_at_the_waypoint() -> None:
+    t, _, wp = _fly_alone({}, 150.0)
+    t_h, _, wp_h = _fly_alone({"hold": np.array([30.0, 0.0])}, 150.0)
+    moved_on = t[np.argmax(wp == 1)]
+    moved_on_held = t_h[np.argmax(wp_h == 1)]
+    assert wp[-1] == 1 and wp_h[-1] == 1
+    assert moved_on_held - moved_on >= 30.0  # it held at least 30 s within the acceptance radius
+
+
+def test_route_leg_speed_sets_the_cruise_speed() -> None:
+    _, fast, _ = _fly_alone({}, 60.0)
+    _, slow, _ = _fly_alone({"speed": np.array([0.8, 0.8])}, 60.0)
+    # cruising, between the start-up and the approach to the first waypoint
+    assert 1.3 < np.median(fast[150:350]) < 1.7
+    assert 0.65 < np.median(slow[150:350]) < 0.95

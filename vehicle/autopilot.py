@@ -92,14 +92,42 @@ def field_gain(c: Controller) -> float:
     return c.omega * c.cruise_speed * c.lam**2 / c.kappa
 
 
+@dataclass(frozen=True)
+class Route:
+    """The route of the formation centre (W waypoints) and how each leg is flown.
+
+    A scenario's ``[mission]`` gives one (:meth:`from_scenario`); a MAVLink mission replaces it at
+    run time. ``start`` fixes the course of the first leg, and so the orientation of the formation's
+    slots on it: every vehicle must be given the same route to compute the same slots.
+    """
+
+    start: FloatArray  # (3,) NED m, where the formation centre starts from
+    waypoints: FloatArray  # (W, 3) NED m
+    acceptance: FloatArray  # (W,) m: a vehicle within it of its slot at waypoint w has reached it
+    hold: FloatArray  # (W,) s to stay there before the formation moves on
+    speed: FloatArray  # (W,) m/s, cruise speed on the leg that ends at waypoint w
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario) -> Route:
+        """The scenario's mission, started from the centroid of the vehicles' starts."""
+        starts = np.array([v.start for v in scenario.vehicles], dtype=float)
+        waypoints = np.array(scenario.mission.waypoints, dtype=float)
+        w = waypoints.shape[0]
+        return cls(starts.mean(axis=0), waypoints, np.full(w, float(scenario.mission.acceptance_radius)),
+                   np.zeros(w), np.full(w, float(scenario.controller.cruise_speed)))
+
+
+def formation_slots(route: Route, scenario: Scenario) -> FloatArray:
+    """The formation's nominal slots per leg of ``route`` (W, N, 3), NED m."""
+    f = scenario.formation
+    return np.stack([formation_offsets(scenario.n_vehicles, f.shape, f.spacing, crs)
+                     for crs in leg_courses(route.start[None, :], route.waypoints)])
+
+
 def route_slots(scenario: Scenario) -> tuple[FloatArray, FloatArray]:
     """The formation's nominal slots per route leg (W, N, 3) and the waypoints (W, 3), NED m."""
-    starts = np.array([v.start for v in scenario.vehicles], dtype=float)
-    waypoints = np.array(scenario.mission.waypoints, dtype=float)
-    f = scenario.formation
-    slots = np.stack([formation_offsets(scenario.n_vehicles, f.shape, f.spacing, crs)
-                      for crs in leg_courses(starts, waypoints)])
-    return slots, waypoints
+    route = Route.from_scenario(scenario)
+    return formation_slots(route, scenario), route.waypoints
 
 
 def leg_courses(starts: FloatArray, waypoints: FloatArray) -> FloatArray:
@@ -130,7 +158,6 @@ class LawGains(NamedTuple):
     formation_correction: float
     max_offset_shift: float
     separation_radius: float
-    acceptance: float
     dt: float
     stall_escape_time: float
 
@@ -141,14 +168,18 @@ def _control_law(
     eta: FloatArray, nu: FloatArray, velocity_ned: FloatArray,
     fleet_position: FloatArray, fleet_velocity: FloatArray, fleet_offset: FloatArray,
     fleet_waypoint: IntArray, fleet_known: BoolArray, adjacency: FloatArray,
-    waypoints: FloatArray, slots: FloatArray, points: FloatArray, point_mask: BoolArray, r_n: FloatArray,
-    wp: IntArray, aux_side: IntArray, psi_hold: FloatArray, current: FloatArray,
+    waypoints: FloatArray, slots: FloatArray, acceptance: FloatArray, hold: FloatArray,
+    leg_speed: FloatArray,
+    points: FloatArray, point_mask: BoolArray, r_n: FloatArray,
+    wp: IntArray, held: FloatArray, aux_side: IntArray, psi_hold: FloatArray, current: FloatArray,
     prev_eta: FloatArray, prev_nu: FloatArray, prev_tau: FloatArray, has_prev: bool,
     virtual: FloatArray, virtual_count: IntArray, stalled_for: FloatArray, stall_anchor: FloatArray,
 ) -> tuple[FloatArray, FloatArray, BoolArray, BoolArray, FloatArray]:
     """Steps 1-5 of the module docstring for each controlled row; updates the law's state in place.
 
-    ``wp``, ``aux_side``, ``psi_hold`` (R,) and ``current`` (R, 2) are the autopilot's memory;
+    ``acceptance``, ``hold`` and ``leg_speed`` (W,) are the route's per-waypoint radius (m), hold time (s)
+    and leg cruise speed (m/s). ``wp``, ``held`` (s within the acceptance radius of the current
+    waypoint), ``aux_side``, ``psi_hold`` (R,) and ``current`` (R, 2) are the autopilot's memory;
     ``prev_*`` (R, 5) the state and thrust of the last tick; ``virtual`` (R, V, 3) the virtual
     obstacles (NED m) of which ``virtual_count`` (R,) are set, ``stalled_for`` (R,) s the time each
     vehicle has stayed within ``_STALL_RADIUS`` of ``stall_anchor`` (R, 2) NED m. Returns ``tau``
@@ -198,9 +229,18 @@ def _control_law(
                 nb_wp = max(nb_wp, fleet_waypoint[j])
         wp[i] = max(wp[i], min(nb_wp, last))
         target = waypoints[wp[i]] + slots[wp[i], row]
-        if np.linalg.norm(pos - target) < g.acceptance and wp[i] < last:
-            wp[i] += 1
-            target = waypoints[wp[i]] + slots[wp[i], row]
+        if np.linalg.norm(pos - target) < acceptance[wp[i]]:
+            if held[i] >= hold[wp[i]] - 1e-9 and wp[i] < last:
+                wp[i] += 1
+                held[i] = 0.0
+                target = waypoints[wp[i]] + slots[wp[i], row]
+            else:
+                held[i] += g.dt
+        else:
+            held[i] = 0.0
+        # The leg's cruise speed scales the field gain (V in G = omega V lambda^2 / kappa).
+        cruise = leg_speed[wp[i]]
+        gain = g.gain * (cruise / g.cruise_speed)
 
         # 1. field forces: attraction, obstacle repulsion, auxiliary field (iapf). The obstacle
         # reference points are the sonar's and the vehicle's virtual obstacles (correction 4 below).
@@ -241,7 +281,7 @@ def _control_law(
                 if j != row and fleet_known[j]:
                     crowded |= math.hypot(fleet_position[j, 0] - pos[0],
                                           fleet_position[j, 1] - pos[1]) < 2.0 * g.separation_radius
-            if not moved and view and dist > g.acceptance and not crowded:
+            if not moved and view and dist > acceptance[wp[i]] and not crowded:
                 stalled_for[i] += g.dt
             else:
                 stalled_for[i] = 0.0
@@ -300,16 +340,16 @@ def _control_law(
         # itself, pulled into the obstacle by them): a formation deadlock.
         ux, uy, uz = consensus_input_1(row, position, velocity, offsets, known, adjacency, g.k_p, g.k_v)
         fvx, fvy = ux / g.omega, uy / g.omega
-        scale = min(1.0, _FORMATION_SPEED_FRACTION * g.cruise_speed / max(math.hypot(fvx, fvy), 1e-9))
-        vx = g.gain / g.omega * (-ax + obs_x) + scale * fvx
-        vy = g.gain / g.omega * (-ay + obs_y) + scale * fvy
+        scale = min(1.0, _FORMATION_SPEED_FRACTION * cruise / max(math.hypot(fvx, fvy), 1e-9))
+        vx = gain / g.omega * (-ax + obs_x) + scale * fvx
+        vy = gain / g.omega * (-ay + obs_y) + scale * fvy
         rho = math.hypot(target[0] - pos[0], target[1] - pos[1])
         cap = min(g.max_speed, math.sqrt(2.0 * g.brake_accel * rho) + 0.05)
         scale = min(1.0, cap / max(math.hypot(vx, vy), 1e-9))
         # The neighbours' repulsion is added after the braking cap: two vehicles closing on their
         # slots must still be able to get out of each other's way.
-        vx = scale * vx - g.gain / g.omega * nx
-        vy = scale * vy - g.gain / g.omega * ny
+        vx = scale * vx - gain / g.omega * nx
+        vy = scale * vy - gain / g.omega * ny
         scale = min(1.0, g.max_speed / max(math.hypot(vx, vy), 1e-9))
         vx, vy = scale * vx, scale * vy
         vz = min(max(_DEPTH_GAIN * (target[2] - pos[2]), -_MAX_DEPTH_RATE), _MAX_DEPTH_RATE)
@@ -336,7 +376,7 @@ def _control_law(
         linearising_thrust_1(model, eta[i], nu[i], y_ddot, _SWAY_DECAY, _SWAY_DECAY, blend, cur3, tau[i])
         for j in range(5):
             tau[i, j] = min(max(tau[i, j], -tau_max[j]), tau_max[j])
-        arrived[i] = (wp[i] == last and np.linalg.norm(pos - target) < g.acceptance
+        arrived[i] = (wp[i] == last and np.linalg.norm(pos - target) < acceptance[last]
                       and np.linalg.norm(vel) < 0.5)
     return tau, offset_out, arrived, in_view, force
 
@@ -361,10 +401,13 @@ class FormationAutopilot:
         n = scenario.n_vehicles
         f = scenario.formation
         r = self.rows.shape[0]
-        # slots[w] (N, 3): the nominal formation at leg w
-        self.slots, self.waypoints = route_slots(scenario)
-        self.adjacency = adjacency(n, f.graph, shape=f.shape, degree=f.degree)
+        self._scenario = scenario
+        self.graph = adjacency(n, f.graph, shape=f.shape, degree=f.degree)
+        self._no_graph = np.zeros_like(self.graph)
+        self.formation = True  # consensus on: the formation flies together (off: each on its own)
         self.wp = np.zeros(r, dtype=np.int64)
+        self._held = np.zeros(r)
+        self.set_route(Route.from_scenario(scenario))
         self.gains = LawGains(
             iapf=c.kind is ControllerKind.IAPF, kappa=float(c.kappa), lam=float(c.lam),
             gamma2=float(c.gamma**2 * c.repulsion_scale), repulsion_k=float(c.repulsion_k),
@@ -373,8 +416,7 @@ class FormationAutopilot:
             cruise_speed=float(c.cruise_speed), max_speed=float(c.max_speed),
             accel_max=float(c.accel_max), brake_accel=float(c.brake_accel),
             formation_correction=float(c.formation_correction), max_offset_shift=2.0 * f.spacing,
-            separation_radius=float(c.separation_radius),
-            acceptance=float(scenario.mission.acceptance_radius), dt=1.0 / scenario.sim.control_rate,
+            separation_radius=float(c.separation_radius), dt=1.0 / scenario.sim.control_rate,
             stall_escape_time=float(c.stall_escape_time))
         self._rng = [np.random.default_rng(np.random.SeedSequence([c.seed, int(row), 22]))
                      for row in self.rows]
@@ -391,6 +433,18 @@ class FormationAutopilot:
         self._virtual_count = np.zeros(r, dtype=np.int64)
         self._stalled_for = np.zeros(r)
         self._stall_anchor = np.full((r, 2), np.nan)  # NaN: the first tick sets it
+
+    def set_route(self, route: Route, waypoint: int = 0) -> None:
+        """Fly ``route`` from its waypoint ``waypoint`` on (a new mission, a go-to, a hold point)."""
+        self.route = route
+        # slots[w] (N, 3): the nominal formation at leg w
+        self.slots = formation_slots(route, self._scenario)
+        self.waypoints = np.ascontiguousarray(route.waypoints, dtype=np.float64)
+        self._acceptance = np.ascontiguousarray(route.acceptance, dtype=np.float64)
+        self._hold = np.ascontiguousarray(route.hold, dtype=np.float64)
+        self._speed = np.ascontiguousarray(route.speed, dtype=np.float64)
+        self.wp[:] = min(max(waypoint, 0), route.waypoints.shape[0] - 1)
+        self._held[:] = 0.0
 
     @property
     def current_estimate(self) -> FloatArray:
@@ -435,8 +489,9 @@ class FormationAutopilot:
             self.gains, self.params.coefficients, self.tau_max, self.rows, eta, nu,
             _c(velocity_ned), _c(fleet.position), _c(fleet.velocity), _c(fleet.offset),
             np.asarray(fleet.waypoint, dtype=np.int64), np.asarray(fleet.known, dtype=np.bool_),
-            self.adjacency, self.waypoints, self.slots, pts, mask, r_n,
-            self.wp, self._aux_side, self._psi_hold, self._current, *self._prev, self._has_prev,
+            self.graph if self.formation else self._no_graph, self.waypoints, self.slots,
+            self._acceptance, self._hold, self._speed, pts, mask, r_n,
+            self.wp, self._held, self._aux_side, self._psi_hold, self._current, *self._prev, self._has_prev,
             self._virtual, self._virtual_count, self._stalled_for, self._stall_anchor)
         self._prev = (eta, nu, tau.copy())  # the caller may modify what it is given
         self._has_prev = True
