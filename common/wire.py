@@ -12,6 +12,8 @@ Key expressions (``P`` is the fleet prefix, default ``shoal``; ``I`` the vehicle
     P/vehicle/I/nav           I -> fleet      NavState      neighbour-state exchange (eq. 33)
     P/vehicle/I/status        I -> all        VehicleStatus on every change of its state, and at 1 Hz
     P/vehicle/I/alive         liveliness token of vehicle I
+    P/fleet/mission           I -> fleet      FleetMission  on every accepted upload; also a queryable
+                                                            (a vehicle that starts late asks for it)
 
 Every payload starts with the 8-byte header ``magic(2s) version(B) kind(B) vehicle(H) reserved(H)``.
 :func:`decode` raises :class:`WireError` for anything malformed, truncated, of an unknown kind or of
@@ -46,6 +48,7 @@ class Kind(IntEnum):
     TRUTH = 5
     STATUS = 6
     VEHICLE_STATUS = 7
+    MISSION = 8
 
 
 class VehicleState(IntEnum):
@@ -98,6 +101,10 @@ def key_actuators(vehicle: int | str, prefix: str = DEFAULT_PREFIX) -> str:
 
 def key_nav(vehicle: int | str, prefix: str = DEFAULT_PREFIX) -> str:
     return f"{prefix}/vehicle/{vehicle}/nav"
+
+
+def key_fleet_mission(prefix: str = DEFAULT_PREFIX) -> str:
+    return f"{prefix}/fleet/mission"
 
 
 def key_vehicle_status(vehicle: int | str, prefix: str = DEFAULT_PREFIX) -> str:
@@ -199,6 +206,25 @@ class NavState:
     flags: int = 0  # bit 0 arrived, bit 1 obstacle in view, bit 2 no position fix yet, 8..15 waypoint
 
 
+#: Columns of FleetMission.items: a MISSION_ITEM_INT as stored (x, y degE7; z m, negative down).
+MISSION_COLUMNS = ("seq", "frame", "command", "current", "autocontinue", "param1", "param2", "param3",
+                   "param4", "x", "y", "z", "mission_type")
+
+
+@dataclass(frozen=True)
+class FleetMission:
+    """The formation's mission, shared by every vehicle; the highest ``(version, -origin)`` wins.
+
+    ``start`` (NED m) is where the formation centre starts its first leg, fixed by the vehicle that
+    accepted the upload, so that every member computes the same slots."""
+
+    origin: int  # the vehicle that accepted the upload
+    version: int
+    current: int  # seq of the current item
+    start: tuple[float, float, float]
+    items: NDArray[np.float64]  # (K, 13), MISSION_COLUMNS
+
+
 @dataclass(frozen=True)
 class Truth:
     step: int
@@ -208,7 +234,8 @@ class Truth:
     tau: NDArray[np.float64]  # (N, 5), after saturation
 
 
-Message = Clock | SensorBundle | ActuatorCommand | NavState | Truth | SimStatus | VehicleStatus
+Message = (Clock | SensorBundle | ActuatorCommand | NavState | Truth | SimStatus | VehicleStatus
+           | FleetMission)
 
 # ---------------------------------------------------------------------------------------- codec
 
@@ -221,6 +248,7 @@ _NAV = struct.Struct("<Id9dI")
 _TRUTH = struct.Struct("<IdH")
 _STATUS = struct.Struct("<IdQQ")
 _VEHICLE_STATUS = struct.Struct("<Bq")
+_MISSION = struct.Struct("<QI3dH")
 
 _SAMPLE_WIDTH = {Sample.IMU: 7, Sample.DVL: 6, Sample.DEPTH: 2, Sample.AHRS: 3, Sample.GPS: 4,
                  Sample.USBL: 5}
@@ -242,6 +270,10 @@ def encode(msg: Message) -> bytes:
         return _header(Kind.CLOCK, 0) + _CLOCK.pack(msg.step, msg.t, msg.running)
     if isinstance(msg, SimStatus):
         return _header(Kind.STATUS, 0) + _STATUS.pack(msg.step, msg.t, msg.live, msg.dead)
+    if isinstance(msg, FleetMission):
+        items = np.ascontiguousarray(msg.items, dtype="<f8").reshape(-1, len(MISSION_COLUMNS))
+        return (_header(Kind.MISSION, msg.origin)
+                + _MISSION.pack(msg.version, msg.current, *msg.start, items.shape[0]) + items.tobytes())
     if isinstance(msg, VehicleStatus):
         return _header(Kind.VEHICLE_STATUS, msg.vehicle) + _VEHICLE_STATUS.pack(msg.state, msg.step)
     if isinstance(msg, ActuatorCommand):
@@ -294,6 +326,16 @@ def decode(buf: bytes) -> Message:
         step, t, live, dead = _unpack(_STATUS, buf, off)
         _expect_end(buf, off + _STATUS.size)
         return SimStatus(step, t, live, dead)
+    if kind is Kind.MISSION:
+        version, current, n, e, d, count = _unpack(_MISSION, buf, off)
+        off += _MISSION.size
+        width = len(MISSION_COLUMNS)
+        _expect_end(buf, off + count * width * 8)
+        items = np.frombuffer(buf, dtype="<f8", count=count * width, offset=off).reshape(count, width)
+        if not np.all(np.isfinite(items[:, [0, 1, 2, 3, 4, 9, 10, 12]])) or not all(
+                np.isfinite((n, e, d))):
+            raise WireError("non-finite mission")
+        return FleetMission(vehicle, version, current, (n, e, d), items.copy())
     if kind is Kind.VEHICLE_STATUS:
         state, step = _unpack(_VEHICLE_STATUS, buf, off)
         _expect_end(buf, off + _VEHICLE_STATUS.size)

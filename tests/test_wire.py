@@ -19,6 +19,7 @@ from common.wire import (
     VERSION,
     ActuatorCommand,
     Clock,
+    FleetMission,
     Kind,
     Message,
     NavState,
@@ -93,6 +94,10 @@ def _all_messages() -> list[Message]:
         SimStatus(step=0, t=0.0, live=(1 << 64) - 1, dead=0),
         VehicleStatus(vehicle=3, state=VehicleState.SIM_LOST, step=120),
         VehicleStatus(vehicle=64, state=VehicleState.WAITING, step=-1),
+        FleetMission(origin=2, version=7, current=1, start=(1.0, 2.0, 5.0),
+                     items=np.array([[0, 6, 16, 1, 1, 0.0, 5.0, 0.0, np.nan, 599000000, 107000000, -5.0, 0],
+                                     [1, 2, 178, 0, 1, 1.0, 1.2, -1.0, 0.0, 0, 0, 0.0, 0]])),
+        FleetMission(origin=1, version=0, current=0, start=(0.0, 0.0, 0.0), items=np.zeros((0, 13))),
     ]
 
 
@@ -113,6 +118,10 @@ def _assert_same(a: Message, b: Message) -> None:
             assert b.sonar.dtype == np.float32
             np.testing.assert_array_equal(b.sonar, a.sonar)  # NaN == NaN here
             np.testing.assert_array_equal(np.isnan(b.sonar), np.isnan(a.sonar))
+    elif isinstance(a, FleetMission):
+        assert isinstance(b, FleetMission)
+        assert (a.origin, a.version, a.current, a.start) == (b.origin, b.version, b.current, b.start)
+        np.testing.assert_array_equal(b.items, a.items)  # NaN == NaN here: a param may be NaN
     elif isinstance(a, Truth):
         assert isinstance(b, Truth)
         assert (a.step, a.t) == (b.step, b.t)
@@ -219,7 +228,7 @@ def test_wrong_version(version: int) -> None:
         decode(bytes(buf))
 
 
-@pytest.mark.parametrize("kind", [0, 8, 200, 255])
+@pytest.mark.parametrize("kind", [0, 9, 200, 255])
 def test_unknown_kind(kind: int) -> None:
     buf = bytearray(encode(Clock(1, 0.1)))
     buf[3] = kind
