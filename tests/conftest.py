@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import os
+
+# pymavlink's mavutil speaks MAVLink 1 unless this is set before it is first imported.
+os.environ.setdefault("MAVLINK20", "1")
+
 from collections.abc import Callable
 from pathlib import Path
 

@@ -300,6 +300,11 @@ class Commander:
             self._new_plan(self.waypoint_of(first_seq))
         return None
 
+    def set_current(self, seq: int) -> None:
+        """Fly the mission on from item ``seq`` (MISSION_SET_CURRENT, DO_SET_MISSION_CURRENT)."""
+        if self.mode is FlightMode.AUTO:
+            self._new_plan(self.waypoint_of(seq))
+
     def goto(self, north: float, east: float, down: float, nav: NavSnapshot | None,
              formation_centre: FloatArray | None = None) -> str | None:
         """GUIDED: the formation centre goes to ``(north, east, down)`` NED m."""

@@ -1,0 +1,199 @@
+"""The vehicle's MAVLink endpoint against a pymavlink ground station over real UDP on loopback:
+exact exchanges for identity, parameters, commands, message rates, addressing and signing.
+
+The endpoint is driven as the vehicle loop drives it (a thread draining the link's queue, calling
+``handle`` and ``poll``); the vehicle's state is set through ``update`` as a control tick would."""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
+
+from common.scenario import load_scenario
+from vehicle.battery import Battery
+from vehicle.commander import Commander
+from vehicle.mavlink_endpoint import CAPABILITIES, MavlinkEndpoint, Telemetry
+from vehicle.mavlink_link import MavlinkLink, key_from_passphrase
+from vehicle.params import ParamTable, vehicle_params
+
+SYSID = 3
+WAIT = 5.0
+
+
+@dataclass
+class Vehicle:
+    endpoint: MavlinkEndpoint
+    port: int
+    stop: threading.Event
+    thread: threading.Thread
+
+    def converged(self) -> None:
+        sc = self.endpoint.scenario
+        eta = np.array([*sc.vehicles[SYSID - 1].start, 0.0, 0.3])
+        self.endpoint.update(Telemetry(t=12.3, eta=eta, position_std=0.4, has_fix=True,
+                                       sensors_seen={"imu": 12.3, "depth": 12.3}))
+
+
+def _serve(ep: MavlinkEndpoint, inbox: queue.Queue[tuple[str, tuple[str, int], bytes]],
+           stop: threading.Event) -> None:
+    while not stop.is_set():
+        wait = ep.poll(time.monotonic())
+        try:
+            _tag, address, data = inbox.get(timeout=min(wait, 0.05))
+        except queue.Empty:
+            continue
+        for msg in ep.link.parse(address, data):
+            ep.handle(msg, address, time.monotonic())
+
+
+@pytest.fixture
+def vehicle(request: pytest.FixtureRequest) -> Iterator[Vehicle]:
+    key = getattr(request, "param", None)
+    sc = load_scenario("paper")
+    inbox: queue.Queue[tuple[str, tuple[str, int], bytes]] = queue.Queue()
+    link = MavlinkLink(SYSID, "127.0.0.1", 0, targets=(), inbox=inbox, signing_key=key)
+    params = ParamTable(vehicle_params(sc))
+    ep = MavlinkEndpoint(link, sc, Commander(sc, SYSID, params), params, Battery(1000.0, 15.0),
+                         signing_required=key is not None)
+    stop = threading.Event()
+    thread = threading.Thread(target=_serve, args=(ep, inbox, stop), daemon=True)
+    thread.start()
+    try:
+        yield Vehicle(ep, link.address[1], stop, thread)
+    finally:
+        stop.set()
+        thread.join()
+        link.close()
+
+
+@pytest.fixture
+def gcs(vehicle: Vehicle) -> Iterator[mavutil.mavudp]:
+    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{vehicle.port}", source_system=255,
+                                      source_component=190)
+    conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    try:
+        yield conn
+    finally:
+        conn.close()
+
+
+def recv(conn: mavutil.mavudp, kind: str, cond: object = None,
+         timeout: float = WAIT) -> mavlink.MAVLink_message:
+    deadline = time.monotonic() + timeout
+    while (left := deadline - time.monotonic()) > 0:
+        msg = conn.recv_match(type=kind, blocking=True, timeout=left)
+        if msg is not None and (cond is None or cond(msg)):  # type: ignore[operator]
+            return msg
+    pytest.fail(f"no {kind} within {timeout} s")
+
+
+def command(conn: mavutil.mavudp, cmd: int, *p: float, target: int = SYSID) -> mavlink.MAVLink_message:
+    params = list(p) + [0.0] * (7 - len(p))
+    conn.mav.command_long_send(target, 1, cmd, 0, *params)
+    return recv(conn, "COMMAND_ACK", lambda m: m.command == cmd)
+
+
+def test_heartbeat_identity(vehicle: Vehicle, gcs: mavutil.mavudp) -> None:
+    hb = recv(gcs, "HEARTBEAT")
+    assert (hb.get_srcSystem(), hb.get_srcComponent()) == (SYSID, 1)
+    assert hb.type == mavlink.MAV_TYPE_SUBMARINE and hb.autopilot == mavlink.MAV_AUTOPILOT_GENERIC
+    assert hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    assert hb.system_status == mavlink.MAV_STATE_STANDBY and hb.custom_mode == 19  # MANUAL
+    assert hb.get_msgbuf()[0] == 0xFD  # MAVLink 2 framing
+
+
+def test_parameter_list_set_and_refusal(vehicle: Vehicle, gcs: mavutil.mavudp) -> None:
+    gcs.mav.param_request_list_send(SYSID, 1)
+    n = len(vehicle.endpoint.params)
+    got = {}
+    while len(got) < n:
+        pv = recv(gcs, "PARAM_VALUE")
+        assert pv.param_count == n
+        got[pv.param_index] = pv.param_id
+    assert sorted(got) == list(range(n)) and "APF_KAPPA" in got.values()
+    gcs.mav.param_set_send(SYSID, 1, b"CTL_SPEED", 1.2, mavlink.MAV_PARAM_TYPE_REAL32)
+    pv = recv(gcs, "PARAM_VALUE", lambda m: m.param_id == "CTL_SPEED")
+    assert pv.param_value == pytest.approx(1.2)
+    gcs.mav.param_set_send(SYSID, 1, b"CTL_SPEED", 99.0, mavlink.MAV_PARAM_TYPE_REAL32)
+    pv = recv(gcs, "PARAM_VALUE", lambda m: m.param_id == "CTL_SPEED")
+    assert pv.param_value == pytest.approx(1.2)  # refused: the old value, and why
+    assert "CTL_SPEED must be" in recv(gcs, "STATUSTEXT").text
+    gcs.mav.param_request_read_send(SYSID, 1, b"FS_GCS_ENABLE", -1)
+    pv = recv(gcs, "PARAM_VALUE", lambda m: m.param_id == "FS_GCS_ENABLE")
+    assert pv.param_type == mavlink.MAV_PARAM_TYPE_INT32 and pv.param_value == 0.0
+
+
+def test_arming_is_refused_until_the_estimate_converges(vehicle: Vehicle, gcs: mavutil.mavudp) -> None:
+    ack = command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack.result == mavlink.MAV_RESULT_DENIED
+    assert (ack.target_system, ack.target_component) == (255, 190)
+    assert "no position estimate" in recv(gcs, "STATUSTEXT").text
+    vehicle.converged()
+    assert command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED
+    hb = recv(gcs, "HEARTBEAT", lambda m: m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert hb.system_status == mavlink.MAV_STATE_ACTIVE
+
+
+@pytest.mark.parametrize("p2, p3, custom", [(3, 0, 3), (4, 4, 3), (16, 0, 16), (4, 3, 16)])
+def test_set_mode_in_either_spelling(vehicle: Vehicle, gcs: mavutil.mavudp, p2: int, p3: int,
+                                     custom: int) -> None:
+    vehicle.converged()
+    ack = command(gcs, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, p2, p3)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    recv(gcs, "HEARTBEAT", lambda m: m.custom_mode == custom)
+
+
+def test_requests_intervals_and_unknown_commands(vehicle: Vehicle, gcs: mavutil.mavudp) -> None:
+    ack = command(gcs, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    version = recv(gcs, "AUTOPILOT_VERSION")
+    assert version.capabilities == CAPABILITIES
+    assert version.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    assert command(gcs, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION).result == 0
+    recv(gcs, "HOME_POSITION")
+    assert command(gcs, mavlink.MAV_CMD_REQUEST_MESSAGE, 9999).result == mavlink.MAV_RESULT_DENIED
+    assert command(gcs, mavlink.MAV_CMD_NAV_TAKEOFF).result == mavlink.MAV_RESULT_UNSUPPORTED
+    # ATTITUDE off, then back to its default
+    ack = command(gcs, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE, -1)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    # A heartbeat sent after the ACK marks where the stream must have stopped.
+    recv(gcs, "HEARTBEAT")
+    assert gcs.recv_match(type="ATTITUDE", blocking=True, timeout=1.0) is None
+    command(gcs, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE, 0)
+    recv(gcs, "ATTITUDE")
+
+
+def test_messages_for_another_system_are_ignored(vehicle: Vehicle, gcs: mavutil.mavudp) -> None:
+    gcs.mav.command_long_send(SYSID + 1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=1.0) is None
+    # broadcast (0) is for everyone
+    ack = command(gcs, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION, target=0)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+
+
+KEY = key_from_passphrase("a shared secret")
+
+
+@pytest.mark.parametrize("vehicle", [KEY], indirect=True)
+def test_with_signing_unsigned_writes_are_refused(vehicle: Vehicle, gcs: mavutil.mavudp) -> None:
+    vehicle.converged()
+    hb = recv(gcs, "HEARTBEAT")
+    assert hb.get_msgbuf()[2] & mavlink.MAVLINK_IFLAG_SIGNED  # telemetry goes out signed
+    assert command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_DENIED
+    gcs.mav.param_set_send(SYSID, 1, b"CTL_SPEED", 1.2, mavlink.MAV_PARAM_TYPE_REAL32)
+    assert recv(gcs, "PARAM_VALUE", lambda m: m.param_id == "CTL_SPEED").param_value == pytest.approx(1.5)
+    gcs.mav.mission_clear_all_send(SYSID, 1)
+    assert recv(gcs, "MISSION_ACK").type == mavlink.MAV_MISSION_DENIED
+    assert vehicle.endpoint.commander.mission  # the mission is still there
+    # Signed with the key, the same command goes through.
+    gcs.setup_signing(KEY, sign_outgoing=True)
+    assert command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED
