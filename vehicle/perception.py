@@ -75,12 +75,16 @@ def _sector_fast(dn: float, de: float, sectors: int) -> int:
     steep = ay > ax
     big = ay if steep else ax
     small = ax if steep else ay
-    b = _atan_unit(small / big)  # angle to the nearest axis, in [0, pi/4]; NaN for (0, 0)
+    # The angle to the nearest axis, in [0, pi/4]; NaN for (0, 0). That NaN is spelled out rather than
+    # left to 0 / 0, which gives it compiled (numpy's error model) but raises under NUMBA_DISABLE_JIT.
+    b = _atan_unit(small / big if big > 0.0 else math.nan)
     b = 0.5 * math.pi - b if steep else b
     b = math.pi - b if dn < 0.0 else b
     b = -b if de < 0.0 else b
     v = (b + math.pi) * (sectors / (2 * math.pi))
-    whole = min(max(math.floor(v), 0.0), sectors - 1.0)  # clipped, so that int() is defined
+    # Clipped, so that int() is defined; np.floor, as NaN passes through it (math.floor raises without the
+    # JIT) and fails the clearance test below.
+    whole = min(max(np.floor(v), 0.0), sectors - 1.0)
     guard = _ATAN_GUARD * _ATAN_POLY_ERROR * (sectors / (2 * math.pi))
     clear = guard < v - whole < 1.0 - guard  # False for NaN
     return int(whole) if clear else _NEAR_BOUNDARY
