@@ -115,3 +115,26 @@ def test_route_leg_speed_sets_the_cruise_speed() -> None:
     # cruising, between the start-up and the approach to the first waypoint
     assert 1.3 < np.median(fast[150:350]) < 1.7
     assert 0.65 < np.median(slow[150:350]) < 0.95
+
+
+def test_a_neighbour_out_of_the_formation_does_not_pull() -> None:
+    scenario = load_scenario("paper")
+    n = scenario.n_vehicles
+    starts = np.array([v.start for v in scenario.vehicles], dtype=float)
+    eta = np.zeros((1, 5))
+    eta[0, :3] = starts[0]
+    offsets = FormationAutopilot(scenario, np.array([0]), P).slots[0]
+    pos = starts.copy()
+    pos[1:, 0] += 500.0  # far ahead: out of repulsion range, but a strong consensus pull
+
+    def tau(known: np.ndarray, member: np.ndarray | None) -> np.ndarray:
+        pilot = FormationAutopilot(scenario, np.array([0]), P)
+        view = FleetView(pos, np.zeros((n, 3)), offsets, np.zeros(n, dtype=int), known, member)
+        return pilot.step(eta, np.zeros((1, 5)), np.zeros((1, 3)), view, [np.zeros((0, 3))]).tau[0]
+
+    alone = tau(np.zeros(n, dtype=bool), None)
+    everyone = np.ones(n, dtype=bool)
+    assert not np.allclose(tau(everyone, None), alone)
+    np.testing.assert_array_equal(tau(everyone, everyone), tau(everyone, None))
+    # disarmed (or holding) neighbours: known, kept clear of, but their slots do not pull
+    np.testing.assert_array_equal(tau(everyone, np.array([True, False, False, False])), alone)

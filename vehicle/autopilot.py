@@ -71,6 +71,9 @@ class FleetView:
     offset: FloatArray  # (N, 3) corrected desired offsets h_j, NED m
     waypoint: IntArray  # (N,) index of the waypoint each vehicle is heading for
     known: BoolArray  # (N,)
+    # (N,) who flies the formation (armed, in a formation mode); None: every known vehicle. The
+    # others are still kept clear of (F_in), but their slots do not pull (consensus).
+    in_formation: BoolArray | None = None
 
 
 @dataclass(frozen=True)
@@ -446,6 +449,18 @@ class FormationAutopilot:
         self.wp[:] = min(max(waypoint, 0), route.waypoints.shape[0] - 1)
         self._held[:] = 0.0
 
+    def _graph_for(self, fleet: FleetView) -> FloatArray:
+        """The consensus graph of this tick: none when not flying the formation; links to vehicles
+        that do not fly it cut."""
+        if not self.formation:
+            return self._no_graph
+        member = fleet.in_formation
+        if member is None or bool(np.all(member)):
+            return self.graph
+        m = np.asarray(member, dtype=np.float64).copy()
+        m[self.rows] = 1.0
+        return np.ascontiguousarray(self.graph * np.outer(m, m))
+
     @property
     def current_estimate(self) -> FloatArray:
         """The estimated horizontal current (R, 2), NED m/s.
@@ -489,7 +504,7 @@ class FormationAutopilot:
             self.gains, self.params.coefficients, self.tau_max, self.rows, eta, nu,
             _c(velocity_ned), _c(fleet.position), _c(fleet.velocity), _c(fleet.offset),
             np.asarray(fleet.waypoint, dtype=np.int64), np.asarray(fleet.known, dtype=np.bool_),
-            self.graph if self.formation else self._no_graph, self.waypoints, self.slots,
+            self._graph_for(fleet), self.waypoints, self.slots,
             self._acceptance, self._hold, self._speed, pts, mask, r_n,
             self.wp, self._held, self._aux_side, self._psi_hold, self._current, *self._prev, self._has_prev,
             self._virtual, self._virtual_count, self._stalled_for, self._stall_anchor)
