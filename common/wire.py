@@ -163,6 +163,7 @@ class VehicleStatus:
     vehicle: int
     state: VehicleState
     step: int
+    mavlink_port: int = 0  # UDP port of its MAVLink endpoint (0: none)
 
 
 @dataclass(frozen=True)
@@ -247,7 +248,7 @@ _ACT = struct.Struct("<I5d")
 _NAV = struct.Struct("<Id9dI")
 _TRUTH = struct.Struct("<IdH")
 _STATUS = struct.Struct("<IdQQ")
-_VEHICLE_STATUS = struct.Struct("<Bq")
+_VEHICLE_STATUS = struct.Struct("<BqH")
 _MISSION = struct.Struct("<QI3dH")
 
 _SAMPLE_WIDTH = {Sample.IMU: 7, Sample.DVL: 6, Sample.DEPTH: 2, Sample.AHRS: 3, Sample.GPS: 4,
@@ -275,7 +276,8 @@ def encode(msg: Message) -> bytes:
         return (_header(Kind.MISSION, msg.origin)
                 + _MISSION.pack(msg.version, msg.current, *msg.start, items.shape[0]) + items.tobytes())
     if isinstance(msg, VehicleStatus):
-        return _header(Kind.VEHICLE_STATUS, msg.vehicle) + _VEHICLE_STATUS.pack(msg.state, msg.step)
+        return _header(Kind.VEHICLE_STATUS, msg.vehicle) + _VEHICLE_STATUS.pack(msg.state, msg.step,
+                                                                                 msg.mavlink_port)
     if isinstance(msg, ActuatorCommand):
         return _header(Kind.ACTUATORS, msg.vehicle) + _ACT.pack(msg.step, *msg.tau)
     if isinstance(msg, NavState):
@@ -337,10 +339,10 @@ def decode(buf: bytes) -> Message:
             raise WireError("non-finite mission")
         return FleetMission(vehicle, version, current, (n, e, d), items.copy())
     if kind is Kind.VEHICLE_STATUS:
-        state, step = _unpack(_VEHICLE_STATUS, buf, off)
+        state, step, port = _unpack(_VEHICLE_STATUS, buf, off)
         _expect_end(buf, off + _VEHICLE_STATUS.size)
         try:
-            return VehicleStatus(vehicle, VehicleState(state), step)
+            return VehicleStatus(vehicle, VehicleState(state), step, port)
         except ValueError:
             raise WireError(f"unknown vehicle state {state}") from None
     if kind is Kind.ACTUATORS:

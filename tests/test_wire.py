@@ -92,7 +92,7 @@ def _all_messages() -> list[Message]:
         _truth(0),
         SimStatus(step=7, t=0.7, live=0b1011, dead=0b0100),
         SimStatus(step=0, t=0.0, live=(1 << 64) - 1, dead=0),
-        VehicleStatus(vehicle=3, state=VehicleState.SIM_LOST, step=120),
+        VehicleStatus(vehicle=3, state=VehicleState.SIM_LOST, step=120, mavlink_port=14563),
         VehicleStatus(vehicle=64, state=VehicleState.WAITING, step=-1),
         FleetMission(origin=2, version=7, current=1, start=(1.0, 2.0, 5.0),
                      items=np.array([[0, 6, 16, 1, 1, 0.0, 5.0, 0.0, np.nan, 599000000, 107000000, -5.0, 0],

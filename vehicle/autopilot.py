@@ -384,6 +384,21 @@ def _control_law(
     return tau, offset_out, arrived, in_view, force
 
 
+def law_gains(scenario: Scenario) -> LawGains:
+    """The scalars of the control law of ``scenario``."""
+    c, f = scenario.controller, scenario.formation
+    return LawGains(
+        iapf=c.kind is ControllerKind.IAPF, kappa=float(c.kappa), lam=float(c.lam),
+        gamma2=float(c.gamma**2 * c.repulsion_scale), repulsion_k=float(c.repulsion_k),
+        influence_radius=float(c.influence_radius), k_o=float(c.k_o), k_p=float(c.k_p),
+        k_v=float(c.k_v), omega=float(c.omega), gain=float(field_gain(c)),
+        cruise_speed=float(c.cruise_speed), max_speed=float(c.max_speed),
+        accel_max=float(c.accel_max), brake_accel=float(c.brake_accel),
+        formation_correction=float(c.formation_correction), max_offset_shift=2.0 * f.spacing,
+        separation_radius=float(c.separation_radius), dt=1.0 / scenario.sim.control_rate,
+        stall_escape_time=float(c.stall_escape_time))
+
+
 def _c(a: FloatArray) -> FloatArray:
     """``a`` as a C-contiguous float64 array: one compiled specialisation of the law for all callers."""
     return np.ascontiguousarray(a, dtype=np.float64)
@@ -411,16 +426,7 @@ class FormationAutopilot:
         self.wp = np.zeros(r, dtype=np.int64)
         self._held = np.zeros(r)
         self.set_route(Route.from_scenario(scenario))
-        self.gains = LawGains(
-            iapf=c.kind is ControllerKind.IAPF, kappa=float(c.kappa), lam=float(c.lam),
-            gamma2=float(c.gamma**2 * c.repulsion_scale), repulsion_k=float(c.repulsion_k),
-            influence_radius=float(c.influence_radius), k_o=float(c.k_o), k_p=float(c.k_p),
-            k_v=float(c.k_v), omega=float(c.omega), gain=float(field_gain(c)),
-            cruise_speed=float(c.cruise_speed), max_speed=float(c.max_speed),
-            accel_max=float(c.accel_max), brake_accel=float(c.brake_accel),
-            formation_correction=float(c.formation_correction), max_offset_shift=2.0 * f.spacing,
-            separation_radius=float(c.separation_radius), dt=1.0 / scenario.sim.control_rate,
-            stall_escape_time=float(c.stall_escape_time))
+        self.gains = law_gains(scenario)
         self._rng = [np.random.default_rng(np.random.SeedSequence([c.seed, int(row), 22]))
                      for row in self.rows]
         # r_n of eq. (21), one per row and tick, drawn in blocks (a block is the same stream as the
@@ -448,6 +454,16 @@ class FormationAutopilot:
         self._speed = np.ascontiguousarray(route.speed, dtype=np.float64)
         self.wp[:] = min(max(waypoint, 0), route.waypoints.shape[0] - 1)
         self._held[:] = 0.0
+
+    def retune(self, scenario: Scenario) -> None:
+        """Gains and formation of ``scenario`` (parameters changed at run time); the route, the
+        waypoint and the law's memory stay."""
+        f = scenario.formation
+        self._scenario = scenario
+        self.gains = law_gains(scenario)
+        self.graph = adjacency(scenario.n_vehicles, f.graph, shape=f.shape, degree=f.degree)
+        self._no_graph = np.zeros_like(self.graph)
+        self.slots = formation_slots(self.route, scenario)
 
     def _graph_for(self, fleet: FleetView) -> FloatArray:
         """The consensus graph of this tick: none when not flying the formation; links to vehicles

@@ -1,0 +1,240 @@
+"""A vehicle as its operators see it: the MAVLink endpoint, the commander, the parameters and the
+battery, and what they decide at each control tick.
+
+:class:`Operations` is what the vehicle loop (:mod:`vehicle.node`) holds besides its estimator and
+autopilot. The loop feeds it the datagrams of the MAVLink socket (:meth:`Operations.receive`), wakes
+it for telemetry (:meth:`Operations.poll`) and asks it, every tick, what to fly
+(:meth:`Operations.control`): the autopilot's route and formation flag follow the commander's
+plan, thrust is zero unless the vehicle is armed and the simulator is there, and the mode picks
+the thrust channels. Mission progress goes out as MISSION_ITEM_REACHED / MISSION_CURRENT.
+"""
+
+from __future__ import annotations
+
+import queue
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from common.auv_model import FloatArray
+from common.scenario import Scenario
+from common.wire import SensorBundle
+from vehicle.autopilot import AutopilotOutput, FleetView, FormationAutopilot
+from vehicle.battery import Battery
+from vehicle.commander import Commander, NavSnapshot
+from vehicle.mavlink_endpoint import MavlinkEndpoint, Telemetry
+from vehicle.mavlink_link import Address, MavlinkLink, default_port
+from vehicle.mission import MissionItem
+from vehicle.modes import FlightMode
+from vehicle.navigation import NavOutput
+from vehicle.params import SHAPES, ParamTable, vehicle_params
+
+MAVLINK_TAG = "mavlink"  # inbox tag of the MAVLink socket's datagrams
+
+
+@dataclass(frozen=True)
+class MavlinkSettings:
+    """Where a vehicle's MAVLink endpoint listens and sends (``shoal-vehicle --mavlink-*``)."""
+
+    host: str = "127.0.0.1"
+    port: int | None = None  # None: 14560 + sysid; 0: any free port
+    targets: tuple[Address, ...] = (("127.0.0.1", 14550),)  # QGroundControl's port
+    signing_key: bytes | None = None
+    tlog: Path | None = None
+
+
+#: Which sensor record of a bundle feeds which SYS_STATUS health bit.
+_SENSOR_RECORDS = {"imu": "imu", "ahrs": "ahrs", "depth": "depth", "gps": "gps", "dvl": "dvl"}
+
+
+class Operations:
+    """The operator-facing side of vehicle ``vehicle_id``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    vehicle_id : int
+    settings : MavlinkSettings
+    inbox : queue.Queue
+        The vehicle loop's inbox: the MAVLink socket's datagrams go there, tagged :data:`MAVLINK_TAG`.
+    params_path : Path, optional
+        Where changed parameters are kept (a restarted vehicle reads them back).
+    on_mission : callable, optional
+        ``on_mission(items)``: a ground station uploaded a mission here; the vehicle shares it.
+    on_formation_command : callable, optional
+        ``on_formation_command(command, params)``: a command the formation obeys was accepted here.
+    """
+
+    def __init__(self, scenario: Scenario, vehicle_id: int, settings: MavlinkSettings,
+                 inbox: queue.Queue[Any], *, params_path: Path | None = None,
+                 on_mission: Callable[[tuple[MissionItem, ...]], None] | None = None,
+                 on_formation_command: Callable[[int, tuple[float, ...]], None] | None = None) -> None:
+        self.scenario = scenario
+        self.id = vehicle_id
+        self.row = vehicle_id - 1
+        self.params = ParamTable(vehicle_params(scenario), params_path)
+        self.commander = Commander(scenario, vehicle_id, self.params)
+        self.battery = Battery(self.params.get("BATT_CAPACITY"), self.params.get("BATT_HOTEL_W"))
+        port = default_port(vehicle_id) if settings.port is None else settings.port
+        self.link = MavlinkLink(vehicle_id, settings.host, port, targets=settings.targets, inbox=inbox,
+                                tag=MAVLINK_TAG, signing_key=settings.signing_key, tlog_path=settings.tlog)
+        self.endpoint = MavlinkEndpoint(self.link, scenario, self.commander, self.params, self.battery,
+                                        signing_required=settings.signing_key is not None,
+                                        on_mission=on_mission, on_formation_command=on_formation_command)
+        self.params.on_change = self._param_changed
+        self._dt = 1.0 / scenario.sim.control_rate
+        self._plan_version = -1
+        self._waypoint = 0
+        self._sensors_seen: dict[str, float] = {}
+
+    @property
+    def port(self) -> int:
+        """The UDP port the MAVLink endpoint listens on."""
+        return self.link.address[1]
+
+    # ---- the loop ----------------------------------------------------------------------------------
+
+    def receive(self, address: Address, data: bytes, now: float) -> None:
+        """A datagram of the MAVLink socket."""
+        for msg in self.link.parse(address, data):
+            self.endpoint.handle(msg, address, now)
+
+    def poll(self, now: float) -> float:
+        """Telemetry and timers; s until something is due again."""
+        return self.endpoint.poll(now)
+
+    # ---- the tick ----------------------------------------------------------------------------------
+
+    def flying(self, sim_lost: bool) -> bool:
+        """Whether thrust may be applied: armed, and the simulator there."""
+        return self.commander.armed and not sim_lost
+
+    @property
+    def in_formation(self) -> bool:
+        """Whether this vehicle flies the formation now (armed, AUTO or GUIDED)."""
+        c = self.commander
+        return c.armed and c.mode in (FlightMode.AUTO, FlightMode.GUIDED) and c.plan().formation
+
+    def control(self, bundle: SensorBundle, nav: NavOutput, position_std: float,
+                autopilot: FormationAutopilot, fleet: FleetView,
+                sim_lost: bool) -> tuple[FloatArray, AutopilotOutput | None]:
+        """This tick's thrust (5,) and the autopilot's output (None when it did not fly)."""
+        plan = self.commander.plan()
+        if plan.version != self._plan_version:
+            self._plan_version = plan.version
+            autopilot.set_route(plan.route, plan.waypoint)
+            autopilot.formation = plan.formation
+        out: AutopilotOutput | None = None
+        tau = np.zeros(5)
+        if self.flying(sim_lost):
+            out = autopilot.step(nav.eta[None, :], nav.nu[None, :], nav.velocity_ned[None, :], fleet,
+                                 [nav.reference_points])
+            tau = out.tau[0]
+            mask = plan.thrust_mask
+            if mask != (1.0, 1.0, 1.0, 1.0, 1.0):
+                tau = tau * np.asarray(mask)
+            self._progress(int(out.waypoint[0]), bool(out.arrived[0]))
+        self.battery.drain(tau, nav.nu, self._dt)
+        self._telemetry(bundle, nav, position_std, autopilot, tau, sim_lost)
+        return tau, out
+
+    def check(self, now: float, sim_lost: bool) -> None:
+        """Failsafes at wall time ``now`` (also between ticks: a lost simulator sends none)."""
+        self.commander.check(now, self.endpoint.nav_snapshot(), sim_lost, self.battery.remaining)
+
+    def _progress(self, waypoint: int, arrived: bool) -> None:
+        """MISSION_ITEM_REACHED for the waypoints passed, MISSION_CURRENT for the new one."""
+        if self.commander.mode is not FlightMode.AUTO or not self.commander.nav_seq:
+            self._waypoint = waypoint
+            return
+        missions = self.endpoint.missions
+        while self._waypoint < waypoint:
+            missions.reached(self.commander.seq_of(self._waypoint))
+            self._waypoint += 1
+        self._waypoint = min(self._waypoint, waypoint)  # a new route, or the current item set back
+        seq = self.commander.seq_of(waypoint)
+        if missions.current != seq and seq < len(missions.items):
+            missions.set_current(seq)
+        if arrived and missions.mission_state != _COMPLETE:
+            missions.mission_state = _COMPLETE
+            missions.reached(seq)
+
+    def _telemetry(self, bundle: SensorBundle, nav: NavOutput, position_std: float,
+                   autopilot: FormationAutopilot, tau: FloatArray, sim_lost: bool) -> None:
+        for name, record in _SENSOR_RECORDS.items():
+            rows = getattr(bundle, record)
+            if rows.shape[0]:
+                self._sensors_seen[name] = float(rows[-1, 0])
+        if bundle.sonar_t is not None:
+            self._sensors_seen["sonar"] = float(bundle.sonar_t)
+        nearest = None
+        if bundle.sonar is not None and np.isfinite(bundle.sonar).any():
+            nearest = float(np.nanmin(bundle.sonar))
+        elif self.endpoint.telemetry.nearest_return is not None and bundle.sonar_t is None:
+            nearest = self.endpoint.telemetry.nearest_return  # no scan this tick: keep the last one
+        wp = int(autopilot.wp[0])
+        target = autopilot.waypoints[wp] + autopilot.slots[wp, self.row]
+        self.endpoint.update(Telemetry(
+            t=bundle.t, eta=nav.eta, nu=nav.nu, velocity_ned=nav.velocity_ned, position_std=position_std,
+            has_fix=True, tau=tau, nearest_return=nearest, target=target, waypoint=wp,
+            sensors_seen=self._sensors_seen, sim_lost=sim_lost))
+
+    def snapshot(self) -> NavSnapshot | None:
+        return self.endpoint.nav_snapshot()
+
+    # ---- the formation -----------------------------------------------------------------------------
+
+    def adopt_mission(self, items: tuple[MissionItem, ...], start: FloatArray) -> None:
+        """The formation's mission, accepted on another vehicle (or re-sent): fly and serve it."""
+        self.endpoint.missions.load(list(items))
+        self.commander.set_mission(items, start)
+
+    def formation_command(self, command: int, params: tuple[float, ...]) -> None:
+        """A command the formation obeys, accepted on another vehicle."""
+        why = self.endpoint.formation_command(command, params)
+        if why:
+            self.endpoint.statustext(4, f"formation command {command}: {why}")
+
+    # ---- parameters with an effect -----------------------------------------------------------------
+
+    def _param_changed(self, name: str, value: float) -> None:
+        if name == "BATT_CAPACITY":
+            fraction = self.battery.remaining
+            self.battery.capacity_wh = value
+            self.battery.energy_wh = fraction * value
+        elif name == "BATT_HOTEL_W":
+            self.battery.hotel_w = value
+        elif name in _LAW_PARAMS or name in ("FORM_SHAPE", "FORM_SPACING"):
+            self.law_changed = True
+
+    law_changed = False  # a control-law or formation parameter changed: the vehicle rebuilds its law
+
+    def retune(self, autopilot: FormationAutopilot) -> None:
+        """Apply changed control-law and formation parameters to ``autopilot`` (live effect)."""
+        if self.law_changed:
+            self.law_changed = False
+            autopilot.retune(self.scenario_with_params())
+
+    def scenario_with_params(self) -> Scenario:
+        """The vehicle's scenario with its control-law and formation parameters applied."""
+        p = self.params
+        sc = self.scenario
+        c = replace(sc.controller, kappa=p.get("APF_KAPPA"), lam=p.get("APF_LAMBDA"),
+                    gamma=p.get("APF_GAMMA"),
+                    repulsion_k=p.get("APF_REP_K"), influence_radius=p.get("APF_INFL_RAD"),
+                    k_o=p.get("APF_AUX_K"), k_p=p.get("CNS_KP"), k_v=p.get("CNS_KV"),
+                    cruise_speed=p.get("CTL_SPEED"), max_speed=p.get("CTL_SPEED_MAX"),
+                    separation_radius=p.get("CTL_SEP_RAD"))
+        f = replace(sc.formation, shape=SHAPES[int(p.get("FORM_SHAPE"))], spacing=p.get("FORM_SPACING"))
+        return replace(sc, controller=c, formation=f)
+
+    def close(self) -> None:
+        self.link.close()
+
+
+_COMPLETE = 5  # MISSION_STATE_COMPLETE
+_LAW_PARAMS = frozenset({"APF_KAPPA", "APF_LAMBDA", "APF_GAMMA", "APF_REP_K", "APF_INFL_RAD", "APF_AUX_K",
+                         "CNS_KP", "CNS_KV", "CTL_SPEED", "CTL_SPEED_MAX", "CTL_SEP_RAD"})
