@@ -14,6 +14,7 @@ Key expressions (``P`` is the fleet prefix, default ``shoal``; ``I`` the vehicle
     P/vehicle/I/alive         liveliness token of vehicle I
     P/fleet/mission           I -> fleet      FleetMission  on every accepted upload; also a queryable
                                                             (a vehicle that starts late asks for it)
+    P/fleet/command           I -> fleet      FleetCommand  a command the whole formation obeys
 
 Every payload starts with the 8-byte header ``magic(2s) version(B) kind(B) vehicle(H) reserved(H)``.
 :func:`decode` raises :class:`WireError` for anything malformed, truncated, of an unknown kind or of
@@ -49,6 +50,7 @@ class Kind(IntEnum):
     STATUS = 6
     VEHICLE_STATUS = 7
     MISSION = 8
+    COMMAND = 9
 
 
 class VehicleState(IntEnum):
@@ -105,6 +107,10 @@ def key_nav(vehicle: int | str, prefix: str = DEFAULT_PREFIX) -> str:
 
 def key_fleet_mission(prefix: str = DEFAULT_PREFIX) -> str:
     return f"{prefix}/fleet/mission"
+
+
+def key_fleet_command(prefix: str = DEFAULT_PREFIX) -> str:
+    return f"{prefix}/fleet/command"
 
 
 def key_vehicle_status(vehicle: int | str, prefix: str = DEFAULT_PREFIX) -> str:
@@ -227,6 +233,17 @@ class FleetMission:
 
 
 @dataclass(frozen=True)
+class FleetCommand:
+    """A MAVLink command accepted by vehicle ``origin`` that every formation member carries out
+    (MISSION_START, DO_REPOSITION, NAV_RETURN_TO_LAUNCH); ``params`` 1..7, 5 and 6 in degrees."""
+
+    origin: int
+    seq: int  # the origin's count of such commands
+    command: int  # MAV_CMD
+    params: tuple[float, float, float, float, float, float, float]
+
+
+@dataclass(frozen=True)
 class Truth:
     step: int
     t: float
@@ -236,7 +253,7 @@ class Truth:
 
 
 Message = (Clock | SensorBundle | ActuatorCommand | NavState | Truth | SimStatus | VehicleStatus
-           | FleetMission)
+           | FleetMission | FleetCommand)
 
 # ---------------------------------------------------------------------------------------- codec
 
@@ -250,6 +267,7 @@ _TRUTH = struct.Struct("<IdH")
 _STATUS = struct.Struct("<IdQQ")
 _VEHICLE_STATUS = struct.Struct("<BqH")
 _MISSION = struct.Struct("<QI3dH")
+_COMMAND = struct.Struct("<IH7d")
 
 _SAMPLE_WIDTH = {Sample.IMU: 7, Sample.DVL: 6, Sample.DEPTH: 2, Sample.AHRS: 3, Sample.GPS: 4,
                  Sample.USBL: 5}
@@ -271,6 +289,8 @@ def encode(msg: Message) -> bytes:
         return _header(Kind.CLOCK, 0) + _CLOCK.pack(msg.step, msg.t, msg.running)
     if isinstance(msg, SimStatus):
         return _header(Kind.STATUS, 0) + _STATUS.pack(msg.step, msg.t, msg.live, msg.dead)
+    if isinstance(msg, FleetCommand):
+        return _header(Kind.COMMAND, msg.origin) + _COMMAND.pack(msg.seq, msg.command, *msg.params)
     if isinstance(msg, FleetMission):
         items = np.ascontiguousarray(msg.items, dtype="<f8").reshape(-1, len(MISSION_COLUMNS))
         return (_header(Kind.MISSION, msg.origin)
@@ -328,6 +348,10 @@ def decode(buf: bytes) -> Message:
         step, t, live, dead = _unpack(_STATUS, buf, off)
         _expect_end(buf, off + _STATUS.size)
         return SimStatus(step, t, live, dead)
+    if kind is Kind.COMMAND:
+        seq, command, *params = _unpack(_COMMAND, buf, off)
+        _expect_end(buf, off + _COMMAND.size)
+        return FleetCommand(vehicle, seq, command, tuple(params))  # type: ignore[arg-type]
     if kind is Kind.MISSION:
         version, current, n, e, d, count = _unpack(_MISSION, buf, off)
         off += _MISSION.size

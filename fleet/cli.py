@@ -74,6 +74,16 @@ def _add_fleet_args(p: argparse.ArgumentParser, *, up: bool) -> None:
     p.add_argument("--run-dir", type=Path, default=None,
                    help="output directory (default: runs/<scenario>-<timestamp>)")
     p.add_argument("--prefix", default="shoal", help="Zenoh key prefix of this fleet (default: %(default)s)")
+    p.add_argument("--mavlink-port-base", type=int, default=14560, metavar="N",
+                   help="vehicle i's MAVLink UDP port is N + i; 0 for any free ports, listed in fleet.json "
+                        "(default: %(default)s)")
+    p.add_argument("--mavlink-out", action="append", default=None, metavar="HOST:PORT",
+                   help="every vehicle also sends its telemetry here, repeatable (default: 127.0.0.1:14550, "
+                        "where QGroundControl listens)")
+    p.add_argument("--no-mavlink-out", action="store_true",
+                   help="vehicles send telemetry only to the clients that spoke to them")
+    p.add_argument("--signing-key-file", type=Path, default=None, metavar="FILE",
+                   help="MAVLink 2 signing for every vehicle: FILE holds the passphrase")
     p.add_argument("--restart", action="store_true",
                    help="start a process that dies again with its manifest command")
     p.add_argument("--no-plots", dest="plots", action="store_false", help="skip the PNG figures")
@@ -126,6 +136,9 @@ def main(argv: list[str] | None = None) -> int:
         vehicles=args.vehicles,
         prefix=args.prefix,
         restart=args.restart,
+        mavlink_port_base=args.mavlink_port_base,
+        mavlink_out=() if args.no_mavlink_out else tuple(args.mavlink_out) if args.mavlink_out else None,
+        signing_key_file=args.signing_key_file,
     )
     console = Console(stderr=True)
     stop = stop_on_signals()

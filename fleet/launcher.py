@@ -78,6 +78,10 @@ class FleetOptions:
     prefix: str = wire.DEFAULT_PREFIX
     start_timeout: float = 30.0
     restart: bool = False  # start a child that dies again
+    mavlink_port_base: int = 14560  # vehicle i's MAVLink port is base + i; 0: any free port
+    mavlink_out: tuple[str, ...] | None = None  # HOST:PORT telemetry targets (None: the vehicles' default)
+    signing_key_file: Path | None = None
+    arm_on_start: bool = False  # the vehicles arm and fly the mission by themselves
     extra_sim_args: tuple[str, ...] = ()
     extra_vehicle_args: tuple[str, ...] = ()
 
@@ -145,6 +149,16 @@ def sim_command(opts: FleetOptions, endpoint: str, *, serve: bool = False) -> li
 def vehicle_command(opts: FleetOptions, vid: int, endpoint: str) -> list[str]:
     cmd = [sys.executable, "-m", "vehicle.cli", *_common_args(opts), "--id", str(vid),
            "--connect", endpoint]
+    if opts.mavlink_port_base == 0:
+        cmd += ["--mavlink-port", "0"]
+    else:
+        cmd += ["--mavlink-port-base", str(opts.mavlink_port_base)]
+    if opts.mavlink_out is not None:
+        cmd += [a for target in opts.mavlink_out for a in ("--mavlink-out", target)] or ["--no-mavlink-out"]
+    if opts.signing_key_file is not None:
+        cmd += ["--signing-key-file", str(Path(opts.signing_key_file).resolve())]
+    if opts.arm_on_start:
+        cmd.append("--arm-on-start")
     if opts.controller is not None:
         cmd += ["--controller", opts.controller.value]
     return cmd + list(opts.extra_vehicle_args)
@@ -214,7 +228,8 @@ class Fleet:
             sim=ProcessEntry(self.sim.pid, self._state["sim"].value, self.sim.cmd),
             zenoh={"endpoints": [self.endpoint], "prefix": self.opts.prefix},
             vehicles=[VehicleEntry(pid=c.pid, state=self._state[c.name].value, cmd=c.cmd, sysid=i,
-                                   vehicle_state=states[i].name.lower() if i in states else None)
+                                   vehicle_state=states[i].name.lower() if i in states else None,
+                                   mavlink_port=self.watch.mavlink_ports.get(i))
                       for i, c in enumerate(self.vehicles, start=1)])
 
     def write_manifest(self) -> None:
@@ -228,7 +243,8 @@ class Fleet:
         up = False
         while not stop.is_set() and time.monotonic() < deadline:
             self.supervise()
-            if self.watch.sim_up and len(self.watch.tokens) == len(self.vehicles):
+            if (self.watch.sim_up and len(self.watch.tokens) == len(self.vehicles)
+                    and len(self.watch.mavlink_ports) == len(self.vehicles)):
                 up = True
                 break
             if self.sim.poll() is not None and not self.opts.restart:
@@ -341,6 +357,7 @@ def run_fleet(opts: FleetOptions, *, stop: threading.Event | None = None,
         If the scenario does not load (checked before anything is started).
     """
     stop = stop or threading.Event()
+    opts = replace(opts, arm_on_start=True)
     scenario = effective_scenario(opts)
     _prepare(scenario, status)
     wall0 = time.monotonic()

@@ -37,6 +37,7 @@ class FleetWatch:
         self.sim_up = False
         self.tokens: set[int] = set()  # vehicles whose liveliness token is up
         self.states: dict[int, wire.VehicleState] = {}
+        self.mavlink_ports: dict[int, int] = {}
         self.declared_dead: set[int] = set()
         self._q: queue.Queue[tuple[str, str, Any]] = queue.Queue()
         self._session = ZenohSettings(connect=(endpoint,)).open()
@@ -101,6 +102,8 @@ class FleetWatch:
         elif isinstance(msg, wire.VehicleStatus) and 1 <= msg.vehicle <= self.n:
             before = self.states.get(msg.vehicle)
             self.states[msg.vehicle] = msg.state
+            if msg.mavlink_port:
+                self.mavlink_ports[msg.vehicle] = msg.mavlink_port
             if before is not None and before is not msg.state:
                 return [FleetEvent(msg.vehicle, f"{before.name.lower()} -> {msg.state.name.lower()}")]
         return []

@@ -78,8 +78,9 @@ class Launcher:
         self.run_dir = run_dir
         self.out_path = run_dir.parent / f"{run_dir.name}.out"
         self._out: IO[bytes] = open(self.out_path, "wb")  # noqa: SIM115 -- closed in close()
-        self.proc = subprocess.Popen([sys.executable, "-m", "fleet.cli", *argv, "--run-dir", str(run_dir),
-                                      "--no-plots"], stdout=self._out, stderr=subprocess.STDOUT,
+        cmd = [sys.executable, "-m", "fleet.cli", *argv, "--run-dir", str(run_dir), "--no-plots",
+               "--mavlink-port-base", "0", "--no-mavlink-out"]
+        self.proc = subprocess.Popen(cmd, stdout=self._out, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL)
 
     def output(self) -> str:

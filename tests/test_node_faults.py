@@ -12,13 +12,14 @@ import pytest
 from common import wire
 from common.scenario import load_scenario
 from common.zenoh_config import ZenohSettings
+from vehicle.mavlink_link import MavlinkSettings
 from vehicle.node import _NAV, FLAG_NO_FIX, VehicleNode
 
 
 @pytest.fixture
 def node(pair_scenario: Callable[..., Path]) -> Iterator[VehicleNode]:
     session = ZenohSettings(listen=("tcp/127.0.0.1:0",)).open()
-    n = VehicleNode(load_scenario(pair_scenario()), 1, session)
+    n = VehicleNode(load_scenario(pair_scenario()), 1, session, mavlink=MavlinkSettings(port=0, targets=()))
     try:
         yield n
     finally:

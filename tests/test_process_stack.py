@@ -45,7 +45,8 @@ class Stack:
                                 "--run-dir", str(run_dir), "--start-timeout", "20"], logs / "sim.log")
         self.vehicles = [
             self._start([sys.executable, "-m", "vehicle.cli", *common, "--id", str(i), "--connect",
-                         endpoint, "--run-dir", str(run_dir), "--first-bundle-timeout", "30"],
+                         endpoint, "--run-dir", str(run_dir), "--first-bundle-timeout", "30",
+                         "--mavlink-port", "0", "--no-mavlink-out", "--arm-on-start"],
                         logs / f"vehicle{i}.log")
             for i in range(1, n + 1)
         ]
@@ -204,7 +205,8 @@ def test_killed_vehicle_does_not_stall_lockstep(tmp_path: Path, pair_scenario: C
 
 @pytest.mark.slow
 def test_launcher_writes_summary_and_plots(tmp_path: Path, pair_scenario: Callable[..., Path]) -> None:
-    result = run_fleet(FleetOptions(scenario=str(pair_scenario(duration=10.0)), run_dir=tmp_path / "run"))
+    result = run_fleet(FleetOptions(scenario=str(pair_scenario(duration=10.0)), run_dir=tmp_path / "run",
+                                    mavlink_port_base=0, mavlink_out=()))
     assert result.ok, result.exit_codes
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["collisions"] == 0
@@ -268,7 +270,8 @@ def test_fleet_runs_with_a_cold_kernel_cache(tmp_path: Path, pair_scenario: Call
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
     run_dir = tmp_path / "run"
     done = subprocess.run([sys.executable, "-m", "fleet.cli", "--scenario", str(pair_scenario(duration=5.0)),
-                           "--run-dir", str(run_dir), "--no-plots"],
+                           "--run-dir", str(run_dir), "--no-plots", "--mavlink-port-base", "0",
+                           "--no-mavlink-out"],
                           env=env, capture_output=True, text=True, timeout=300, check=False)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "compiled kernels" in done.stderr  # the status line, on the console of the progress
@@ -284,7 +287,8 @@ def test_lab_runner_flies_the_process_stack_bit_for_bit(tmp_path: Path,
     # The lab runner claims to be the process stack minus Zenoh: same engine, estimators, autopilot,
     # one-tick-old neighbour messages and message loss. Then the truth must be identical, not close.
     path = pair_scenario(duration=20.0)
-    result = run_fleet(FleetOptions(scenario=str(path), run_dir=tmp_path / "run"), plots=False)
+    result = run_fleet(FleetOptions(scenario=str(path), run_dir=tmp_path / "run", mavlink_port_base=0,
+                                    mavlink_out=()), plots=False)
     assert result.ok, result.exit_codes
     truth = read_truth(tmp_path / "run")
     lab = run_lab(load_scenario(path)).record

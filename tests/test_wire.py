@@ -19,6 +19,7 @@ from common.wire import (
     VERSION,
     ActuatorCommand,
     Clock,
+    FleetCommand,
     FleetMission,
     Kind,
     Message,
@@ -98,6 +99,7 @@ def _all_messages() -> list[Message]:
                      items=np.array([[0, 6, 16, 1, 1, 0.0, 5.0, 0.0, np.nan, 599000000, 107000000, -5.0, 0],
                                      [1, 2, 178, 0, 1, 1.0, 1.2, -1.0, 0.0, 0, 0, 0.0, 0]])),
         FleetMission(origin=1, version=0, current=0, start=(0.0, 0.0, 0.0), items=np.zeros((0, 13))),
+        FleetCommand(origin=4, seq=2, command=192, params=(-1.0, 1.0, 0.0, float("nan"), 59.9, 10.7, -5.0)),
     ]
 
 
@@ -118,6 +120,10 @@ def _assert_same(a: Message, b: Message) -> None:
             assert b.sonar.dtype == np.float32
             np.testing.assert_array_equal(b.sonar, a.sonar)  # NaN == NaN here
             np.testing.assert_array_equal(np.isnan(b.sonar), np.isnan(a.sonar))
+    elif isinstance(a, FleetCommand):
+        assert isinstance(b, FleetCommand)
+        assert (a.origin, a.seq, a.command) == (b.origin, b.seq, b.command)
+        np.testing.assert_array_equal(b.params, a.params)
     elif isinstance(a, FleetMission):
         assert isinstance(b, FleetMission)
         assert (a.origin, a.version, a.current, a.start) == (b.origin, b.version, b.current, b.start)
@@ -228,7 +234,7 @@ def test_wrong_version(version: int) -> None:
         decode(bytes(buf))
 
 
-@pytest.mark.parametrize("kind", [0, 9, 200, 255])
+@pytest.mark.parametrize("kind", [0, 10, 200, 255])
 def test_unknown_kind(kind: int) -> None:
     buf = bytearray(encode(Clock(1, 0.1)))
     buf[3] = kind

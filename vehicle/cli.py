@@ -18,6 +18,14 @@ from common.zenoh_config import (
     add_zenoh_args,
     zenoh_settings_from_args,
 )
+from vehicle.mavlink_link import (
+    DEFAULT_TARGETS,
+    PORT_BASE,
+    LinkBindError,
+    MavlinkSettings,
+    SigningKeyError,
+    key_from_passphrase_file,
+)
 
 
 class UsageError(Exception):
@@ -40,6 +48,14 @@ def _seconds(text: str) -> float:
     if not math.isfinite(val) or val < 0:
         raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
     return val
+
+
+def _host_port(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` as a pair."""
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise argparse.ArgumentTypeError(f"must be HOST:PORT, got {text!r}")
+    return host, int(port)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -70,6 +86,23 @@ def build_parser() -> argparse.ArgumentParser:
                    help="s of wall time to wait for the first sensor bundle before giving up with exit "
                         "status 1 (default: %(default)s)")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    m = p.add_argument_group("mavlink")
+    m.add_argument("--mavlink-port-base", type=int, default=PORT_BASE, metavar="N",
+                   help="the MAVLink UDP port is N + id (default: %(default)s)")
+    m.add_argument("--mavlink-port", type=int, default=None, metavar="PORT",
+                   help="the MAVLink UDP port itself, 0 for any free one (default: from --mavlink-port-base)")
+    m.add_argument("--mavlink-bind", default="127.0.0.1", metavar="HOST",
+                   help="address the MAVLink port listens on (default: %(default)s)")
+    m.add_argument("--mavlink-out", action="append", type=_host_port, default=None, metavar="HOST:PORT",
+                   help="also send telemetry here, repeatable (default: 127.0.0.1:14550, where "
+                        "QGroundControl listens)")
+    m.add_argument("--no-mavlink-out", action="store_true", help="send only to clients that spoke to us")
+    m.add_argument("--signing-key-file", type=Path, default=None, metavar="FILE",
+                   help="MAVLink 2 signing: FILE holds a passphrase, the key is its SHA-256 (as MAVProxy's "
+                        "'signing setup'); unsigned commands and writes are then refused")
+    m.add_argument("--arm-on-start", action="store_true",
+                   help="arm and fly the scenario's mission (AUTO) from the first tick, without a ground "
+                        "station (the arming checks apply)")
     add_zenoh_args(p, listen=[DEFAULT_PEER_LISTEN], connect=[DEFAULT_SIM_ENDPOINT])
     return p
 
@@ -96,7 +129,14 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--id {args.id} out of range: {scenario.source} has "
                              f"{scenario.n_vehicles} vehicles (ids 1..{scenario.n_vehicles})")
         settings = zenoh_settings_from_args(args)
-    except (ScenarioError, ValueError) as exc:
+        key = key_from_passphrase_file(args.signing_key_file) if args.signing_key_file else None
+        port = args.mavlink_port if args.mavlink_port is not None else args.mavlink_port_base + args.id
+        if not 0 <= port < 65536:
+            raise ValueError(f"MAVLink port {port} out of range")
+        targets = () if args.no_mavlink_out else tuple(args.mavlink_out or DEFAULT_TARGETS)
+        tlog = args.run_dir / f"vehicle-{args.id}.tlog" if args.run_dir is not None else None
+        mavlink = MavlinkSettings(args.mavlink_bind, port, targets, key, tlog)
+    except (ScenarioError, SigningKeyError, ValueError) as exc:
         print(f"shoal-vehicle: error: {exc}", file=sys.stderr)
         return 2
     # Imported late so that --help and argument errors stay fast.
@@ -110,15 +150,20 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     log = logging.getLogger("shoal.vehicle")
     try:
-        node = VehicleNode(scenario, args.id, session, settings.prefix, run_dir=args.run_dir,
-                           neighbour_timeout=args.neighbour_timeout, start_timeout=args.peer_timeout,
-                           sim_timeout=args.sim_timeout)
+        try:
+            node = VehicleNode(scenario, args.id, session, settings.prefix, run_dir=args.run_dir,
+                               neighbour_timeout=args.neighbour_timeout, start_timeout=args.peer_timeout,
+                               sim_timeout=args.sim_timeout, mavlink=mavlink, arm_on_start=args.arm_on_start,
+                               express=settings.express, direct_callbacks=settings.direct_callbacks)
+        except LinkBindError as exc:
+            print(f"shoal-vehicle: error: {exc}", file=sys.stderr)
+            return 2
         stats = node.run(stop, first_bundle_timeout=args.first_bundle_timeout)
     finally:
         session.close()
-    log.info("ended (%s): %d steps, %d payloads dropped, %d comms losses, %d neighbour timeouts",
-             stats.ended_by, stats.steps, stats.dropped_payloads, stats.comms_dropped,
-             stats.neighbour_timeouts)
+    log.info("ended (%s): %d steps, %d payloads dropped, %d comms losses, %d neighbour timeouts, "
+             "%.2f s CPU", stats.ended_by, stats.steps, stats.dropped_payloads, stats.comms_dropped,
+             stats.neighbour_timeouts, stats.cpu_time_s)
     return 1 if stats.ended_by == "no sensor bundle" else 0
 
 

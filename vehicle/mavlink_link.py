@@ -99,6 +99,17 @@ _MAX_DATAGRAM = 65535
 _TLOG_STAMP = struct.Struct(">Q")
 
 
+@dataclass(frozen=True)
+class MavlinkSettings:
+    """Where a vehicle's MAVLink endpoint listens and sends (``shoal-vehicle --mavlink-*``)."""
+
+    host: str = "127.0.0.1"
+    port: int | None = None  # None: default_port(sysid); 0: any free port
+    targets: tuple[Address, ...] = DEFAULT_TARGETS
+    signing_key: bytes | None = None
+    tlog: Path | None = None
+
+
 def default_port(sysid: int) -> int:
     """The UDP port of vehicle ``sysid``'s MAVLink endpoint unless told otherwise: 14560 + sysid."""
     return PORT_BASE + sysid

@@ -35,8 +35,9 @@ run is still reproducible and the receiver knows not to wait for a message it is
 
 from __future__ import annotations
 
+import json
 import logging
-import queue
+import os
 import struct
 import threading
 import time
@@ -49,11 +50,16 @@ import zenoh
 
 from common import wire
 from common.auv_model import FloatArray, VehicleParams
-from common.inbox import drain
+from common.inbox import Inbox
 from common.scenario import Scenario
 from vehicle.autopilot import FleetView, FormationAutopilot
+from vehicle.commander import NavSnapshot
 from vehicle.comms import message_lost
-from vehicle.navigation import VehicleNav
+from vehicle.mavlink_link import MavlinkSettings
+from vehicle.mission import MissionItem
+from vehicle.modes import FlightMode
+from vehicle.navigation import NavOutput, VehicleNav
+from vehicle.operations import MAVLINK_TAG, Operations
 
 log = logging.getLogger("shoal.vehicle")
 
@@ -62,10 +68,14 @@ _NAV = "nav"
 _CLOCK = "clock"
 _ALIVE = "alive"
 _SIM_ALIVE = "sim_alive"
+_MISSION = "mission"
+_COMMAND = "command"
+_MISSION_QUERY = "mission_query"
 
 FLAG_ARRIVED = 1 << 0
 FLAG_OBSTACLE = 1 << 1
 FLAG_NO_FIX = 1 << 2  # the sender has no position estimate yet: its position is not to be used
+FLAG_IN_FORMATION = 1 << 3  # the sender flies the formation (armed, AUTO or GUIDED)
 WAYPOINT_SHIFT = 8  # bits 8..15 of NavState.flags: index of the waypoint the vehicle heads for
 
 _MAX_GAP_S = 2.0  # s of sim time: a longer gap between bundles restarts the estimator from a fix
@@ -86,6 +96,7 @@ class NodeStats:
     sim_lost: int = 0  # times the simulator was lost
     reinitialised: int = 0  # times the estimator restarted from a fix
     ended_by: str = ""
+    cpu_time_s: float = 0.0  # CPU time of the process (every thread) during run()
 
 
 class VehicleNode:
@@ -114,6 +125,15 @@ class VehicleNode:
         peer-to-peer links are set up by gossip, after the connection to the simulator).
     sim_timeout : float
         s of wall time without a bundle or a Clock after which the simulator is taken as lost.
+    mavlink : MavlinkSettings, optional
+        The vehicle's MAVLink endpoint (default: port 14560 + id, telemetry to 127.0.0.1:14550).
+    arm_on_start : bool
+        Arm and fly the scenario's mission (AUTO) from the first tick, with no ground station (the
+        arming checks still apply).
+    express : bool
+        Publish the NavState and the command as Zenoh express messages (each on its own, no batching).
+    direct_callbacks : bool
+        Run the Zenoh callbacks in Zenoh's receiving thread (:class:`common.inbox.Inbox`).
     """
 
     def __init__(
@@ -129,6 +149,10 @@ class VehicleNode:
         start_timeout: float = 10.0,
         sim_timeout: float = 1.0,
         flush_interval: float = 1.0,
+        mavlink: MavlinkSettings | None = None,
+        arm_on_start: bool = False,
+        express: bool = False,
+        direct_callbacks: bool = True,
     ) -> None:
         n = scenario.n_vehicles
         if not 1 <= vehicle_id <= n:
@@ -157,7 +181,7 @@ class VehicleNode:
         self._default_pos = np.array([v.start for v in scenario.vehicles], dtype=float)
         self._default_off = self.autopilot.slots[0].copy()
 
-        self._inbox: queue.Queue[tuple[str, str, Any]] = queue.Queue()
+        self._inbox: Inbox[tuple[str, Any, Any]] = Inbox(direct=direct_callbacks)
         self._alive: set[int] = set()  # other vehicles whose liveliness token is up
         self._nav: dict[int, dict[int, wire.NavState]] = {}  # sender -> step -> message
         self._pending: list[wire.SensorBundle] = []
@@ -172,6 +196,18 @@ class VehicleNode:
         self._status_sent = (self.state, 0.0)
         self._done = ""
         self._closed = False
+        self._arm_on_start = arm_on_start
+        self._mission_version = (0, 0)  # (version, -origin) of the formation mission flown
+        self._mission_start = np.zeros(3)  # its start, NED m
+        self._saved_armed = False
+        self._command_seq = 0
+        self._asked_mission = False
+        self._state_path = None if run_dir is None else Path(run_dir) / f"state-{vehicle_id}.json"
+        params_path = None if run_dir is None else Path(run_dir) / f"params-{vehicle_id}.json"
+        self.ops = Operations(scenario, vehicle_id, mavlink or MavlinkSettings(), self._inbox,
+                              params_path=params_path, on_mission=self._share_mission,
+                              on_formation_command=self._share_command)
+        self._restore = _read_state(self._state_path)
 
         self._nav_file: IO[bytes] | None = None
         self._nav_rows: list[bytes] = []
@@ -181,18 +217,28 @@ class VehicleNode:
             Path(run_dir).mkdir(parents=True, exist_ok=True)
             self._nav_file = open(Path(run_dir) / f"nav_{vehicle_id}.bin", "wb")  # noqa: SIM115
 
-        self._nav_pub = session.declare_publisher(wire.key_nav(vehicle_id, prefix))
-        self._act_pub = session.declare_publisher(wire.key_actuators(vehicle_id, prefix))
+        # Our own NavState is not delivered back to this session (the nav/* subscription below).
+        self._nav_pub = session.declare_publisher(wire.key_nav(vehicle_id, prefix), express=express,
+                                                  allowed_destination=zenoh.Locality.REMOTE)
+        self._act_pub = session.declare_publisher(wire.key_actuators(vehicle_id, prefix), express=express)
         self._status_pub = session.declare_publisher(wire.key_vehicle_status(vehicle_id, prefix))
+        self._mission_pub = session.declare_publisher(wire.key_fleet_mission(prefix))
+        self._command_pub = session.declare_publisher(wire.key_fleet_command(prefix))
+        self._session = session
         # Subscribers first, token last: whoever sees the token can rely on the subscriptions.
-        self._subs = [
-            session.declare_subscriber(wire.key_sensors(vehicle_id, prefix), self._on_sensors),
-            session.declare_subscriber(wire.key_nav("*", prefix), self._on_nav),
-            session.declare_subscriber(wire.key_clock(prefix), self._on_clock),
+        self._subs: list[Any] = [
+            session.declare_subscriber(wire.key_sensors(vehicle_id, prefix),
+                                       self._inbox.handler(self._on_sensors)),
+            session.declare_subscriber(wire.key_nav("*", prefix), self._inbox.handler(self._on_nav)),
+            session.declare_subscriber(wire.key_clock(prefix), self._inbox.handler(self._on_clock)),
             session.liveliness().declare_subscriber(wire.key_vehicle_alive("*", prefix),
-                                                    self._on_alive, history=True),
-            session.liveliness().declare_subscriber(wire.key_sim_alive(prefix), self._on_sim_alive,
-                                                    history=True),
+                                                    self._inbox.handler(self._on_alive), history=True),
+            session.liveliness().declare_subscriber(wire.key_sim_alive(prefix),
+                                                    self._inbox.handler(self._on_sim_alive), history=True),
+            session.declare_subscriber(wire.key_fleet_mission(prefix), self._inbox.handler(self._on_mission)),
+            session.declare_subscriber(wire.key_fleet_command(prefix), self._inbox.handler(self._on_command)),
+            session.declare_queryable(wire.key_fleet_mission(prefix),
+                                      self._inbox.handler(self._on_query)),  # type: ignore[arg-type]
         ]
         warm_up(scenario, vehicle_id, params)  # before the token: the sim times out a slow answer
         self._token = session.liveliness().declare_token(wire.key_vehicle_alive(vehicle_id, prefix))
@@ -214,14 +260,32 @@ class VehicleNode:
     def _on_sim_alive(self, sample: zenoh.Sample) -> None:
         self._inbox.put((_SIM_ALIVE, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
 
+    def _on_mission(self, sample: zenoh.Sample) -> None:
+        self._inbox.put((_MISSION, str(sample.key_expr), sample.payload.to_bytes()))
+
+    def _on_command(self, sample: zenoh.Sample) -> None:
+        self._inbox.put((_COMMAND, str(sample.key_expr), sample.payload.to_bytes()))
+
+    def _on_query(self, query: Any) -> None:
+        self._inbox.put((_MISSION_QUERY, "", query))  # answered by the loop: no Zenoh call here
+
     # ---- inbox handling ----------------------------------------------------------------------------
 
     def _drop(self, key: str, why: object) -> None:
         self.stats.dropped_payloads += 1
         log.debug("dropped payload on %s: %s", key, why)
 
-    def _handle(self, item: tuple[str, str, Any]) -> None:
+    def _handle(self, item: tuple[str, Any, Any]) -> None:
         kind, key, value = item
+        if kind == MAVLINK_TAG:
+            self.ops.receive(key, value, time.monotonic())
+            return
+        if kind == _MISSION_QUERY:
+            self._answer_mission_query(value)
+            return
+        if kind in (_MISSION, _COMMAND):
+            self._formation_message(key, value)
+            return
         if kind == _SIM_ALIVE:
             if value:
                 if self._sim_gone:
@@ -287,6 +351,8 @@ class VehicleNode:
         if msg.flags & FLAG_NO_FIX:
             self._nav.pop(sender, None)  # restarted: what it said before no longer holds
             return
+        if self.stats.steps == 0 and msg.step > 0 and not self._asked_mission:
+            self._ask_for_mission()  # a formation under way: fly its mission, not the scenario's
         if message_lost(self._seed, sender, msg.step, self._loss):
             self.stats.comms_dropped += 1
             return
@@ -297,7 +363,103 @@ class VehicleNode:
             del by_step[s]
 
     def _drain(self, timeout: float) -> None:
-        drain(self._inbox, self._handle, timeout)
+        self._inbox.drain(self._handle, timeout)
+
+    # ---- the formation's mission and commands ----------------------------------------------------
+
+    def _formation_centre(self) -> FloatArray:
+        """Where the formation centre is now, as this vehicle knows it: the launch centroid before
+        the run, else the mean of the known positions minus their slots."""
+        if self.stats.steps == 0 or self.ops.snapshot() is None:
+            return self.ops.commander.formation_home
+        view = self._fleet_view(self._last_step + 1)
+        pos, off = view.position.copy(), view.offset.copy()
+        pos[self.row] = self.ops.snapshot().position  # type: ignore[union-attr]
+        known = view.known.copy()
+        known[self.row] = True
+        return (pos[known] - off[known]).mean(axis=0)
+
+    def _mission_message(self) -> wire.FleetMission:
+        """The formation mission this vehicle flies, as the wire carries it."""
+        version, neg_origin = self._mission_version
+        mission = self.ops.commander.mission
+        items = np.array([[getattr(it, f) for f in wire.MISSION_COLUMNS] for it in mission],
+                         dtype=float).reshape(-1, len(wire.MISSION_COLUMNS))
+        return wire.FleetMission(-neg_origin, version, self.ops.endpoint.missions.current,
+                                 _vec3(self._mission_start), items)
+
+    def _share_mission(self, items: tuple[MissionItem, ...]) -> None:
+        """A ground station uploaded ``items`` here: the formation's mission from now on."""
+        self._mission_version = (self._mission_version[0] + 1, -self.id)
+        self._mission_start = np.array(self._formation_centre(), dtype=float)
+        self.ops.commander.set_mission(items, self._mission_start)
+        self._mission_pub.put(wire.encode(self._mission_message()))
+        log.info("mission of %d items uploaded here: shared with the formation (version %d)", len(items),
+                 self._mission_version[0])
+
+    def _share_command(self, command: int, params: tuple[float, ...]) -> None:
+        self._command_seq += 1
+        p = tuple(float(x) for x in params[:7])
+        msg = wire.FleetCommand(self.id, self._command_seq, command, p)  # type: ignore[arg-type]
+        self._command_pub.put(wire.encode(msg))
+        self._save_state()
+
+    def _formation_message(self, key: str, value: bytes) -> None:
+        try:
+            msg = wire.decode(value)
+        except wire.WireError as exc:
+            self._drop(key, exc)
+            return
+        if isinstance(msg, wire.FleetMission):
+            self._adopt(msg)
+        elif isinstance(msg, wire.FleetCommand):
+            if msg.origin != self.id:
+                log.info("formation command %d from vehicle %d", msg.command, msg.origin)
+                self.ops.formation_command(msg.command, msg.params)
+                self._save_state()
+        else:
+            self._drop(key, "not a formation message")
+
+    def _adopt(self, msg: wire.FleetMission) -> None:
+        """Fly ``msg`` if it is newer than the mission flown (latest version wins, then lower origin)."""
+        if msg.origin == self.id or (msg.version, -msg.origin) <= self._mission_version:
+            return
+        try:
+            items = tuple(_mission_item(row) for row in msg.items)
+            self.ops.adopt_mission(items, np.array(msg.start))
+        except ValueError as exc:
+            log.warning("formation mission version %d from vehicle %d refused: %s", msg.version,
+                        msg.origin, exc)
+            return
+        self._mission_version = (msg.version, -msg.origin)
+        self._mission_start = np.array(msg.start, dtype=float)
+        log.info("formation mission version %d from vehicle %d: %d items", msg.version, msg.origin,
+                 len(items))
+
+    def _ask_for_mission(self) -> None:
+        """A vehicle that starts late asks its neighbours for the formation's mission."""
+        self._asked_mission = True
+        try:
+            replies = self._session.get(wire.key_fleet_mission(self.prefix), timeout=2.0)
+        except Exception as exc:  # zenoh's own ZError
+            log.warning("could not ask for the formation's mission: %s", exc)
+            return
+        for reply in replies:
+            ok = getattr(reply, "ok", None)
+            if ok is not None:
+                self._formation_message(str(ok.key_expr), ok.payload.to_bytes())
+
+    def _answer_mission_query(self, query: zenoh.Query) -> None:
+        if self._mission_version[0] > 0:
+            query.reply(wire.key_fleet_mission(self.prefix), wire.encode(self._mission_message()))
+        query.drop()
+
+    def _save_state(self) -> None:
+        """Arming and mode, kept for a vehicle restarted in the same run (see :func:`_read_state`)."""
+        if self._state_path is None:
+            return
+        c = self.ops.commander
+        _write_state(self._state_path, c.armed, c.mode.value)
 
     # ---- faults ------------------------------------------------------------------------------------
 
@@ -330,6 +492,7 @@ class VehicleNode:
         self.autopilot = FormationAutopilot(self.scenario, np.array([self.row]),
                                             self._params or VehicleParams.from_toml())
         self.autopilot.wp[:] = wp
+        self.ops.reset_plan()
 
     def _watch_sim(self, now: float) -> None:
         """``SIM_LOST`` after ``sim_timeout`` s of silence; the state of the vehicle on its return."""
@@ -345,7 +508,8 @@ class VehicleNode:
         state, sent = self._status_sent
         if state is not self.state or now - sent >= _STATUS_PERIOD_S:
             self._status_sent = (self.state, now)
-            self._status_pub.put(wire.encode(wire.VehicleStatus(self.id, self.state, self._last_step)))
+            self._status_pub.put(wire.encode(wire.VehicleStatus(self.id, self.state, self._last_step,
+                                                                self.ops.port)))
 
     # ---- control tick ------------------------------------------------------------------------------
 
@@ -429,15 +593,43 @@ class VehicleNode:
             log.info("estimating and flying from step %d", bundle.step)
         self.state = wire.VehicleState.ACTIVE
         nav = self.nav.update(bundle)
-        out = self.autopilot.step(nav.eta[None, :], nav.nu[None, :], nav.velocity_ned[None, :],
-                                  self._fleet_view(bundle.step), [nav.reference_points])
-        flags = (FLAG_ARRIVED if bool(out.arrived[0]) else 0) | (
-            FLAG_OBSTACLE if bool(out.obstacle_in_view[0]) else 0) | (
-            (int(out.waypoint[0]) & 0xFF) << WAYPOINT_SHIFT)
+        assert self.nav.estimator is not None  # seek_fix succeeded
+        position_std = float(np.sqrt(np.max(np.diag(self.nav.estimator.state.covariance)[:3])))
+        self._operator_start(position_std, nav)
+        self.ops.retune(self.autopilot)
+        tau, out = self.ops.control(bundle, nav, position_std, self.autopilot,
+                                    self._fleet_view(bundle.step), self.state is wire.VehicleState.SIM_LOST)
+        wp = int(self.autopilot.wp[0])
+        if out is None:  # not flying: the nominal slot, for the neighbours
+            flags, offset = 0, self.autopilot.slots[wp, self.row]
+        else:
+            flags = (FLAG_ARRIVED if bool(out.arrived[0]) else 0) | (
+                FLAG_OBSTACLE if bool(out.obstacle_in_view[0]) else 0)
+            offset = out.offset[0]
+        if self.ops.in_formation:
+            flags |= FLAG_IN_FORMATION
+        flags |= (wp & 0xFF) << WAYPOINT_SHIFT
         state = wire.NavState(self.id, bundle.step, bundle.t, _vec3(nav.eta[:3]),
-                              _vec3(nav.velocity_ned), _vec3(out.offset[0]), flags)
-        self._answer(state, tuple(float(x) for x in out.tau[0]))  # type: ignore[arg-type]
+                              _vec3(nav.velocity_ned), _vec3(offset), flags)
+        self._answer(state, tuple(float(x) for x in tau))  # type: ignore[arg-type]
         self._record(bundle.t, nav.eta[:3])
+
+    def _operator_start(self, position_std: float, nav: NavOutput) -> None:
+        """Once the estimate runs: ``arm_on_start``, or the arming and mode a restarted vehicle had."""
+        if self._restore is None and not self._arm_on_start:
+            return
+        c = self.ops.commander
+        snap = self.ops.snapshot() or NavSnapshot(0.0, nav.eta[:3], nav.velocity_ned, position_std, True)
+        armed, mode = (True, FlightMode.AUTO) if self._restore is None else self._restore
+        self._restore, self._arm_on_start = None, False
+        why = c.arm(True, snap) if armed else None
+        if why is None and mode is not c.mode:
+            why = c.set_mode(mode, snap)
+        if why:
+            log.warning("could not resume flying: %s", why)
+        else:
+            log.info("armed, %s", c.mode.name)
+        self._save_state()
 
     def _answer(self, state: wire.NavState, tau: tuple[float, float, float, float, float]) -> None:
         """Publish the tick's NavState, then its command (see the module docstring for the order)."""
@@ -477,11 +669,18 @@ class VehicleNode:
         """
         stop = stop or threading.Event()
         started = time.monotonic()
+        cpu0 = time.process_time()
         try:
             while not stop.is_set() and not self._done:
-                self._drain(0.02 if self._pending else 0.1)
+                now = time.monotonic()
+                due = self.ops.poll(now)
+                self._drain(min(0.02 if self._pending else 0.1, due))
                 now = time.monotonic()
                 self._watch_sim(now)
+                self.ops.check(now, self.state is wire.VehicleState.SIM_LOST)
+                if self.ops.commander.armed != self._saved_armed:
+                    self._saved_armed = self.ops.commander.armed
+                    self._save_state()
                 while self._pending and not self._done:
                     if self._pending_since == 0.0:
                         self._pending_since = now
@@ -495,6 +694,7 @@ class VehicleNode:
                 self._publish_status(now)
             self.stats.ended_by = self._done or "stopped"
         finally:
+            self.stats.cpu_time_s = time.process_time() - cpu0
             self.close()
         return self.stats
 
@@ -510,6 +710,33 @@ class VehicleNode:
             s.undeclare()
         self._subs = []
         self._token.undeclare()
+        self.ops.close()
+
+
+_FLOAT_COLUMNS = {"param1", "param2", "param3", "param4", "z"}
+
+
+def _mission_item(row: FloatArray) -> MissionItem:
+    """A FleetMission row (MISSION_COLUMNS) as a mission item."""
+    v = dict(zip(wire.MISSION_COLUMNS, row.tolist(), strict=True))
+    return MissionItem(**{k: (float(x) if k in _FLOAT_COLUMNS else int(x)) for k, x in v.items()})  # type: ignore[arg-type]
+
+
+def _read_state(path: Path | None) -> tuple[bool, FlightMode] | None:
+    """Arming and mode saved by an earlier process of this vehicle in the same run, if any."""
+    if path is None or not path.exists():
+        return None
+    try:
+        data = json.loads(path.read_text())
+        return bool(data["armed"]), FlightMode(data["mode"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _write_state(path: Path, armed: bool, mode: str) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"armed": armed, "mode": mode}))
+    os.replace(tmp, path)
 
 
 def _vec3(x: FloatArray) -> tuple[float, float, float]:

@@ -11,11 +11,9 @@ the thrust channels. Mission progress goes out as MISSION_ITEM_REACHED / MISSION
 
 from __future__ import annotations
 
-import queue
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -26,24 +24,13 @@ from vehicle.autopilot import AutopilotOutput, FleetView, FormationAutopilot
 from vehicle.battery import Battery
 from vehicle.commander import Commander, NavSnapshot
 from vehicle.mavlink_endpoint import MavlinkEndpoint, Telemetry
-from vehicle.mavlink_link import Address, MavlinkLink, default_port
+from vehicle.mavlink_link import Address, Inbox, MavlinkLink, MavlinkSettings, default_port
 from vehicle.mission import MissionItem
 from vehicle.modes import FlightMode
 from vehicle.navigation import NavOutput
 from vehicle.params import SHAPES, ParamTable, vehicle_params
 
 MAVLINK_TAG = "mavlink"  # inbox tag of the MAVLink socket's datagrams
-
-
-@dataclass(frozen=True)
-class MavlinkSettings:
-    """Where a vehicle's MAVLink endpoint listens and sends (``shoal-vehicle --mavlink-*``)."""
-
-    host: str = "127.0.0.1"
-    port: int | None = None  # None: 14560 + sysid; 0: any free port
-    targets: tuple[Address, ...] = (("127.0.0.1", 14550),)  # QGroundControl's port
-    signing_key: bytes | None = None
-    tlog: Path | None = None
 
 
 #: Which sensor record of a bundle feeds which SYS_STATUS health bit.
@@ -58,7 +45,7 @@ class Operations:
     scenario : Scenario
     vehicle_id : int
     settings : MavlinkSettings
-    inbox : queue.Queue
+    inbox : Inbox
         The vehicle loop's inbox: the MAVLink socket's datagrams go there, tagged :data:`MAVLINK_TAG`.
     params_path : Path, optional
         Where changed parameters are kept (a restarted vehicle reads them back).
@@ -69,7 +56,7 @@ class Operations:
     """
 
     def __init__(self, scenario: Scenario, vehicle_id: int, settings: MavlinkSettings,
-                 inbox: queue.Queue[Any], *, params_path: Path | None = None,
+                 inbox: Inbox, *, params_path: Path | None = None,
                  on_mission: Callable[[tuple[MissionItem, ...]], None] | None = None,
                  on_formation_command: Callable[[int, tuple[float, ...]], None] | None = None) -> None:
         self.scenario = scenario
@@ -124,8 +111,9 @@ class Operations:
         """This tick's thrust (5,) and the autopilot's output (None when it did not fly)."""
         plan = self.commander.plan()
         if plan.version != self._plan_version:
+            waypoint = int(autopilot.wp[0]) if self._plan_version == _REAPPLY else plan.waypoint
             self._plan_version = plan.version
-            autopilot.set_route(plan.route, plan.waypoint)
+            autopilot.set_route(plan.route, waypoint)
             autopilot.formation = plan.formation
         out: AutopilotOutput | None = None
         tau = np.zeros(5)
@@ -140,6 +128,12 @@ class Operations:
         self.battery.drain(tau, nav.nu, self._dt)
         self._telemetry(bundle, nav, position_std, autopilot, tau, sim_lost)
         return tau, out
+
+    def reset_plan(self) -> None:
+        """A new autopilot (the vehicle restarted its navigation): give it the plan and the
+        parameters again, from the waypoint it was given."""
+        self._plan_version = _REAPPLY
+        self.law_changed = True
 
     def check(self, now: float, sim_lost: bool) -> None:
         """Failsafes at wall time ``now`` (also between ticks: a lost simulator sends none)."""
@@ -236,5 +230,6 @@ class Operations:
 
 
 _COMPLETE = 5  # MISSION_STATE_COMPLETE
+_REAPPLY = -2  # _plan_version: apply the current plan to a new autopilot, keeping its waypoint
 _LAW_PARAMS = frozenset({"APF_KAPPA", "APF_LAMBDA", "APF_GAMMA", "APF_REP_K", "APF_INFL_RAD", "APF_AUX_K",
                          "CNS_KP", "CNS_KV", "CTL_SPEED", "CTL_SPEED_MAX", "CTL_SEP_RAD"})
