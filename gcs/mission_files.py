@@ -1,0 +1,563 @@
+"""Missions as the ground station holds them, and the three file formats it reads and writes.
+
+:class:`MissionItem` is one MISSION_ITEM_INT: x/y are integers (degE7 in global frames), z metres
+up (negative below the sea surface: depth = -z), parameters 1-4 float32 as they travel. Values are
+rounded to what the wire carries when an item is made (float32 parameters and z, integer x/y), so
+an item read from a file equals the item downloaded after uploading it; NaN (a parameter the
+vehicle should leave unchanged) equals NaN.
+
+:class:`MissionPlan` is a mission plus an optional planned home position. The items are numbered
+as a non-ArduPilot vehicle stores them: item 0 is the first waypoint. An ArduPilot vehicle keeps
+its home position at seq 0, so :meth:`MissionPlan.for_vehicle` puts the home in front for it
+(QGroundControl's rule) and :meth:`MissionPlan.from_vehicle` takes it off again.
+
+Formats (:func:`read_mission`, :func:`write_mission`; by content, then by extension):
+
+``.plan``  QGroundControl's JSON: ``fileType: "Plan"``, ``mission.items`` of ``SimpleItem``
+           (``command``, ``frame``, seven ``params`` with null for NaN, ``autoContinue``,
+           ``doJumpId``) and ``mission.plannedHomePosition`` ``[lat, lon, alt]``. DO_JUMP's
+           param 1 names a ``doJumpId``, as QGroundControl writes it; ``ComplexItem`` (surveys)
+           is refused with its index.
+``.waypoints`` (or ``.txt``, ``.wpl``: any file starting ``QGC WPL 110``)  tab-separated
+           ``seq current frame command p1 p2 p3 p4 lat lon alt autocontinue``. Line 0 is the
+           home position, as QGroundControl reads a 110 file (ArduPilot writes its home there,
+           and MAVProxy writes what the vehicle holds); ``keep_seq0=True`` reads it as the first
+           item instead (a file written by a tool that numbers the first waypoint 0).
+``.csv``   ``lat,lon,depth[,speed]`` per waypoint (an optional header line, ``#`` comments): a
+           NAV_WAYPOINT in MAV_FRAME_GLOBAL_INT at ``z = -depth``, preceded by a DO_CHANGE_SPEED
+           when the speed column changes. Only missions of those two commands can be written as
+           CSV.
+
+Every reading error is a :class:`MissionFileError` naming the file and the line (text formats) or
+the JSON field (``mission.items[3].params``).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import struct
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+WPL_HEADER = "QGC WPL 110"
+FORMATS = ("plan", "wpl", "csv")
+
+#: Frames whose x/y are latitude/longitude (degE7 in MISSION_ITEM_INT, degrees in files).
+GLOBAL_FRAMES = frozenset({
+    mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_INT,
+    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+    mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+})
+#: Frames whose x/y are metres (scaled by 1e4 in MISSION_ITEM_INT).
+LOCAL_FRAMES = frozenset({
+    mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_ENU, mavlink.MAV_FRAME_LOCAL_OFFSET_NED,
+    mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED, mavlink.MAV_FRAME_LOCAL_FRD,
+    mavlink.MAV_FRAME_LOCAL_FLU,
+})
+CSV_FRAME = mavlink.MAV_FRAME_GLOBAL_INT
+_WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT
+_SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED
+_JUMP = mavlink.MAV_CMD_DO_JUMP
+_INT32 = 2**31 - 1
+_F32 = struct.Struct("<f")
+
+
+class MissionFileError(ValueError):
+    """A mission file that cannot be read or written; ``str()`` is one line with the file and where."""
+
+
+def f32(value: float) -> float:
+    """``value`` as the float32 a MAVLink float field carries (inf beyond the float32 range)."""
+    if math.isnan(value) or math.isinf(value):
+        return float(value)
+    try:
+        return float(_F32.unpack(_F32.pack(value))[0])
+    except OverflowError:
+        return math.copysign(math.inf, value)
+
+
+def f32_text(value: float) -> str:
+    """The shortest decimal text that reads back as the same float32 (``nan`` for NaN)."""
+    if math.isnan(value):
+        return "nan"
+    if math.isinf(value):
+        return "inf" if value > 0 else "-inf"
+    for digits in range(6, 10):
+        text = f"{value:.{digits}g}"
+        if f32(float(text)) == value:
+            return text
+    return repr(value)
+
+
+def _same(a: float, b: float) -> bool:
+    return a == b or (math.isnan(a) and math.isnan(b))
+
+
+def _scale(frame: int) -> float | None:
+    """Factor from a file's x/y to MISSION_ITEM_INT's integer x/y (None: integer as is)."""
+    if frame in GLOBAL_FRAMES:
+        return 1e7
+    if frame in LOCAL_FRAMES:
+        return 1e4
+    return None
+
+
+def _to_int(value: float, frame: int) -> int:
+    scale = _scale(frame)
+    scaled = value * scale if scale is not None else value
+    if not math.isfinite(scaled) or abs(scaled) > _INT32:
+        raise ValueError(f"{value} does not fit MISSION_ITEM_INT's int32 x/y")
+    return int(math.copysign(math.floor(abs(scaled) + 0.5), scaled))
+
+
+def _from_int(value: int, frame: int) -> float:
+    scale = _scale(frame)
+    return value / scale if scale is not None else float(value)
+
+
+@dataclass(frozen=True, eq=False)
+class MissionItem:
+    """One mission item: the fields of MISSION_ITEM_INT (see the module docstring for units)."""
+
+    seq: int
+    frame: int
+    command: int
+    current: int = 0
+    autocontinue: int = 1
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+    x: int = 0
+    y: int = 0
+    z: float = 0.0
+    mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION
+
+    def __post_init__(self) -> None:
+        for name in ("param1", "param2", "param3", "param4", "z"):
+            object.__setattr__(self, name, f32(float(getattr(self, name))))
+        for name in ("seq", "frame", "command", "current", "autocontinue", "x", "y", "mission_type"):
+            object.__setattr__(self, name, int(getattr(self, name)))
+
+    def _key(self) -> tuple[Any, ...]:
+        return tuple(getattr(self, f.name) for f in fields(self))
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, MissionItem):
+            return NotImplemented
+        return all(_same(a, b) if isinstance(a, float) else a == b
+                   for a, b in zip(self._key(), other._key(), strict=True))
+
+    def __hash__(self) -> int:
+        return hash(tuple("nan" if isinstance(v, float) and math.isnan(v) else v for v in self._key()))
+
+    @property
+    def is_global(self) -> bool:
+        return self.frame in GLOBAL_FRAMES
+
+    @property
+    def lat(self) -> float:
+        return _from_int(self.x, self.frame)
+
+    @property
+    def lon(self) -> float:
+        return _from_int(self.y, self.frame)
+
+    @property
+    def has_location(self) -> bool:
+        entry = mavlink.enums["MAV_CMD"].get(self.command)
+        return bool(entry is not None and entry.has_location)
+
+    @classmethod
+    def from_degrees(cls, seq: int, frame: int, command: int, params: Sequence[float], *, current: int = 0,
+                     autocontinue: int = 1, mission_type: int = 0) -> MissionItem:
+        """An item from the seven parameters of a file (5 and 6 in degrees for global frames)."""
+        p = [float(v) for v in params]
+        return cls(seq, frame, command, current, autocontinue, p[0], p[1], p[2], p[3],
+                   _to_int(p[4], frame), _to_int(p[5], frame), p[6], mission_type)
+
+    def params7(self) -> list[float]:
+        """The seven parameters as a file writes them (5 and 6 in degrees for global frames)."""
+        return [self.param1, self.param2, self.param3, self.param4, _from_int(self.x, self.frame),
+                _from_int(self.y, self.frame), self.z]
+
+    @classmethod
+    def from_message(cls, msg: Any) -> MissionItem:
+        """The item of a MISSION_ITEM_INT, or of a float MISSION_ITEM (x/y degrees -> degE7)."""
+        if msg.get_type() == "MISSION_ITEM":
+            x, y = _to_int(msg.x, msg.frame), _to_int(msg.y, msg.frame)
+        else:
+            x, y = int(msg.x), int(msg.y)
+        return cls(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1, msg.param2,
+                   msg.param3, msg.param4, x, y, msg.z, getattr(msg, "mission_type", 0))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready fields (NaN as None)."""
+        return {f.name: (None if isinstance(v, float) and math.isnan(v) else v)
+                for f, v in zip(fields(self), self._key(), strict=True)}
+
+
+def waypoint(seq: int, lat: float, lon: float, depth: float, *, frame: int = CSV_FRAME) -> MissionItem:
+    """A NAV_WAYPOINT at ``depth`` m below the surface (hold 0 s, the vehicle's acceptance radius,
+    heading unchanged)."""
+    return MissionItem.from_degrees(seq, frame, _WAYPOINT, [0.0, 0.0, 0.0, math.nan, lat, lon, -depth])
+
+
+def change_speed(seq: int, speed: float) -> MissionItem:
+    """A DO_CHANGE_SPEED to ``speed`` m/s through the water (throttle unchanged)."""
+    return MissionItem(seq, mavlink.MAV_FRAME_MISSION, _SPEED, 0, 1, mavlink.SPEED_TYPE_AIRSPEED, speed, -1.0,
+                       0.0)
+
+
+def renumber(items: Iterable[MissionItem]) -> list[MissionItem]:
+    """The items with seq 0..n-1 and exactly one ``current`` (the first marked one, else item 0):
+    MAVSDK's vehicles refuse an upload without exactly one current item."""
+    out = [replace(it, seq=i) for i, it in enumerate(items)]
+    marked = next((i for i, it in enumerate(out) if it.current == 1), 0)
+    return [replace(it, current=int(i == marked)) for i, it in enumerate(out)]
+
+
+def _shift_jumps(items: Sequence[MissionItem], delta: int) -> list[MissionItem]:
+    return [replace(it, param1=it.param1 + delta) if it.command == _JUMP else it for it in items]
+
+
+@dataclass
+class MissionPlan:
+    """A mission (item 0 = first waypoint) and the planned home position, if known.
+
+    Attributes
+    ----------
+    items : list of MissionItem
+    home : MissionItem or None
+        The home position as a NAV_WAYPOINT in MAV_FRAME_GLOBAL (what ArduPilot stores at seq 0).
+    """
+
+    items: list[MissionItem] = field(default_factory=list)
+    home: MissionItem | None = None
+
+    def for_vehicle(self, autopilot: int) -> list[MissionItem]:
+        """The items to upload to a vehicle whose HEARTBEAT says ``autopilot``: with the home at
+        seq 0 for ArduPilot (DO_JUMP targets shifted by one), as they are for any other."""
+        if autopilot != mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
+            return renumber(self.items)
+        home = self.home or MissionItem(0, mavlink.MAV_FRAME_GLOBAL, _WAYPOINT)
+        return renumber([replace(home, current=0), *_shift_jumps(self.items, 1)])
+
+    @classmethod
+    def from_vehicle(cls, items: Sequence[MissionItem], autopilot: int,
+                     home: MissionItem | None = None) -> MissionPlan:
+        """The plan of a downloaded mission: ArduPilot's seq 0 is its home; for any other vehicle
+        ``home`` is what it reported (HOME_POSITION), if anything."""
+        if autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA and items:
+            rest = [replace(it, seq=i) for i, it in enumerate(items[1:])]
+            return cls(_shift_jumps(rest, -1), replace(items[0], seq=0))
+        return cls(list(items), home)
+
+
+def home_item(lat: float, lon: float, alt: float) -> MissionItem:
+    """The home position as ArduPilot stores it at seq 0."""
+    return MissionItem.from_degrees(0, mavlink.MAV_FRAME_GLOBAL, _WAYPOINT, [0, 0, 0, 0, lat, lon, alt])
+
+
+# ---- format detection -------------------------------------------------------------------------------
+
+_EXTENSIONS = {".plan": "plan", ".json": "plan", ".waypoints": "wpl", ".wpl": "wpl", ".txt": "wpl",
+               ".mission": "wpl", ".csv": "csv"}
+
+
+def format_of(path: Path, text: str | None = None) -> str:
+    """``plan``, ``wpl`` or ``csv``: from the content when given (a WPL header or a JSON object),
+    else from the extension; raises MissionFileError for neither."""
+    if text is not None:
+        head = text.lstrip()
+        if head.startswith("QGC WPL"):
+            return "wpl"
+        if head.startswith("{"):
+            return "plan"
+    fmt = _EXTENSIONS.get(path.suffix.lower())
+    if fmt is None:
+        raise MissionFileError(f"{path}: unknown mission format {path.suffix!r} "
+                               "(use .plan, .waypoints or .csv)")
+    return fmt
+
+
+def read_mission(path: str | Path, *, keep_seq0: bool = False) -> MissionPlan:
+    """The mission in ``path`` (format from its content, then its extension)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise MissionFileError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise MissionFileError(f"{path}: cannot read: {getattr(e, 'strerror', None) or e}") from None
+    fmt = format_of(path, text)
+    if fmt == "plan":
+        return parse_plan(text, str(path))
+    if fmt == "wpl":
+        return parse_wpl(text, str(path), keep_seq0=keep_seq0)
+    return parse_csv(text, str(path))
+
+
+def write_mission(path: str | Path, plan: MissionPlan, *, vehicle_type: int = mavlink.MAV_TYPE_SUBMARINE,
+                  autopilot: int = mavlink.MAV_AUTOPILOT_GENERIC) -> str:
+    """Write ``plan`` to ``path`` in the format of its extension; returns the format."""
+    path = Path(path)
+    fmt = format_of(path)
+    if fmt == "plan":
+        text = format_plan(plan, vehicle_type=vehicle_type, autopilot=autopilot)
+    elif fmt == "wpl":
+        text = format_wpl(plan)
+    else:
+        text = format_csv(plan, str(path))
+    try:
+        path.write_text(text)
+    except OSError as e:
+        raise MissionFileError(f"{path}: cannot write: {e.strerror}") from None
+    return fmt
+
+
+# ---- QGroundControl .plan -------------------------------------------------------------------------------
+
+
+def _number(value: Any, where: str, *, integer: bool = False, nullable: bool = False) -> float:
+    if value is None and nullable:
+        return math.nan
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        kind = "an integer" if integer else "a number"
+        raise MissionFileError(f"{where}: expected {kind}, got {json.dumps(value)}")
+    if integer and value != int(value):
+        raise MissionFileError(f"{where}: expected an integer, got {value}")
+    return float(value)
+
+
+def parse_plan(text: str, name: str = "<plan>") -> MissionPlan:
+    """A QGroundControl ``.plan`` document."""
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise MissionFileError(f"{name}: line {e.lineno}: not JSON: {e.msg}") from None
+    if not isinstance(doc, dict) or doc.get("fileType") != "Plan":
+        raise MissionFileError(f"{name}: fileType: expected \"Plan\" (a QGroundControl plan)")
+    mission = doc.get("mission")
+    if not isinstance(mission, dict):
+        raise MissionFileError(f"{name}: mission: missing or not an object")
+    raw_items = mission.get("items")
+    if not isinstance(raw_items, list):
+        raise MissionFileError(f"{name}: mission.items: missing or not a list")
+    entries: list[tuple[int, int, int, list[float], int, int | None]] = []
+    for i, raw in enumerate(raw_items):
+        where = f"{name}: mission.items[{i}]"
+        if not isinstance(raw, dict):
+            raise MissionFileError(f"{where}: not an object")
+        kind = raw.get("type")
+        if kind == "ComplexItem":
+            raise MissionFileError(f"{where}: a ComplexItem ({raw.get('complexItemType', '?')}) cannot be "
+                                   "flown as is: convert it to waypoints in QGroundControl")
+        if kind != "SimpleItem":
+            raise MissionFileError(f"{where}.type: expected \"SimpleItem\", got {json.dumps(kind)}")
+        command = int(_number(raw.get("command"), f"{where}.command", integer=True))
+        frame = int(_number(raw.get("frame"), f"{where}.frame", integer=True))
+        params = raw.get("params")
+        if not isinstance(params, list) or len(params) != 7:
+            raise MissionFileError(f"{where}.params: expected a list of 7 numbers (null for none)")
+        p = [_number(v, f"{where}.params[{k}]", nullable=True) for k, v in enumerate(params)]
+        auto = raw.get("autoContinue", True)
+        if not isinstance(auto, bool):
+            raise MissionFileError(f"{where}.autoContinue: expected true or false")
+        jump_id = raw.get("doJumpId")
+        jid = None if jump_id is None else int(_number(jump_id, f"{where}.doJumpId", integer=True))
+        entries.append((i, frame, command, p, int(auto), jid))
+    by_jump_id = {jid: i for i, _f, _c, _p, _a, jid in entries if jid is not None}
+    items = []
+    for i, frame, command, raw_params, auto, _jid in entries:
+        p = raw_params
+        if command == _JUMP:
+            target = by_jump_id.get(int(p[0]))
+            if target is None:
+                raise MissionFileError(f"{name}: mission.items[{i}].params[0]: DO_JUMP to doJumpId "
+                                       f"{p[0]:g}, which no item has")
+            p = [float(target), *p[1:]]
+        try:
+            items.append(MissionItem.from_degrees(i, frame, command, p, autocontinue=auto))
+        except ValueError as e:
+            raise MissionFileError(f"{name}: mission.items[{i}].params: {e}") from None
+    home = None
+    hp = mission.get("plannedHomePosition")
+    if hp is not None:
+        if not isinstance(hp, list) or len(hp) != 3:
+            raise MissionFileError(f"{name}: mission.plannedHomePosition: expected [lat, lon, alt]")
+        lat, lon, alt = (_number(v, f"{name}: mission.plannedHomePosition[{k}]") for k, v in enumerate(hp))
+        home = home_item(lat, lon, alt)
+    return MissionPlan(items, home)
+
+
+def _json_number(v: float) -> float | int | None:
+    """A float32 value for JSON: null for NaN, an int when integral, else its shortest text."""
+    if math.isnan(v):
+        return None
+    if math.isinf(v):
+        return v
+    if v == int(v) and abs(v) < 2**53:
+        return int(v)
+    return float(f32_text(v))
+
+
+def format_plan(plan: MissionPlan, *, vehicle_type: int = mavlink.MAV_TYPE_SUBMARINE,
+                autopilot: int = mavlink.MAV_AUTOPILOT_GENERIC) -> str:
+    """``plan`` as a QGroundControl ``.plan`` document (doJumpId = index + 1, as QGroundControl)."""
+    out = []
+    for i, it in enumerate(plan.items):
+        p = it.params7()
+        if it.command == _JUMP:
+            p[0] = p[0] + 1  # a seq -> that item's doJumpId
+        params = [_json_number(v) if k not in (4, 5) or not it.is_global else
+                  (None if math.isnan(v) else round(v, 7)) for k, v in enumerate(p)]
+        out.append({"autoContinue": bool(it.autocontinue), "command": it.command, "doJumpId": i + 1,
+                    "frame": it.frame, "params": params, "type": "SimpleItem"})
+    if plan.home is not None:
+        home = [round(plan.home.lat, 7), round(plan.home.lon, 7), _json_number(plan.home.z)]
+    else:
+        first = next((it for it in plan.items if it.is_global and it.has_location), None)
+        home = [round(first.lat, 7), round(first.lon, 7), 0] if first else [0, 0, 0]
+    doc = {
+        "fileType": "Plan",
+        "geoFence": {"circles": [], "polygons": [], "version": 2},
+        "groundStation": "shoal-gcs",
+        "mission": {"cruiseSpeed": 1.5, "firmwareType": autopilot, "globalPlanAltitudeMode": 1,
+                    "hoverSpeed": 1.0, "items": out, "plannedHomePosition": home,
+                    "vehicleType": vehicle_type, "version": 2},
+        "rallyPoints": {"points": [], "version": 2},
+        "version": 1,
+    }
+    return json.dumps(doc, indent=4) + "\n"
+
+
+# ---- QGC WPL 110 ------------------------------------------------------------------------------------------
+
+
+def parse_wpl(text: str, name: str = "<wpl>", *, keep_seq0: bool = False) -> MissionPlan:
+    """A ``QGC WPL 110`` file; line 0 is the home position unless ``keep_seq0``."""
+    lines = text.splitlines()
+    if not lines or lines[0].strip() != WPL_HEADER:
+        raise MissionFileError(f"{name}: line 1: expected the header {WPL_HEADER!r}")
+    items: list[MissionItem] = []
+    for lineno, line in enumerate(lines[1:], start=2):
+        if not line.strip():
+            continue
+        cols = line.split("\t") if "\t" in line else line.split()
+        cols = [c.strip() for c in cols]
+        if len(cols) != 12:
+            raise MissionFileError(f"{name}: line {lineno}: expected 12 tab-separated columns "
+                                   f"(seq current frame command p1 p2 p3 p4 lat lon alt autocontinue), "
+                                   f"got {len(cols)}")
+        try:
+            seq, current, frame, command = (int(c) for c in cols[:4])
+        except ValueError:
+            raise MissionFileError(f"{name}: line {lineno}: seq, current, frame and command must be "
+                                   "integers") from None
+        try:
+            p = [float(c) for c in cols[4:11]]
+        except ValueError as e:
+            raise MissionFileError(f"{name}: line {lineno}: {e}") from None
+        try:
+            auto = int(float(cols[11]))
+        except ValueError:
+            raise MissionFileError(f"{name}: line {lineno}: autocontinue must be 0 or 1") from None
+        if seq != len(items):
+            raise MissionFileError(f"{name}: line {lineno}: seq {seq}, expected {len(items)}")
+        try:
+            items.append(MissionItem.from_degrees(seq, frame, command, p, current=current, autocontinue=auto))
+        except ValueError as e:
+            raise MissionFileError(f"{name}: line {lineno}: {e}") from None
+    if keep_seq0 or not items:
+        return MissionPlan(items)
+    rest = [replace(it, seq=i) for i, it in enumerate(items[1:])]
+    if any(it.command == _JUMP and it.param1 < 1 for it in rest):
+        raise MissionFileError(f"{name}: a DO_JUMP targets seq 0, the home position")
+    return MissionPlan(_shift_jumps(rest, -1), items[0])
+
+
+def _wpl_line(it: MissionItem) -> str:
+    p = it.params7()
+    xy = [f"{v:.8f}" if it.is_global else f32_text(v) for v in p[4:6]]
+    cols = [str(it.seq), str(it.current), str(it.frame), str(it.command), *(f32_text(v) for v in p[:4]), *xy,
+            f32_text(p[6]), str(it.autocontinue)]
+    return "\t".join(cols)
+
+
+def format_wpl(plan: MissionPlan) -> str:
+    """``plan`` as ``QGC WPL 110`` (home at line 0: the plan's, else zeros; the items from seq 1)."""
+    home = plan.home or MissionItem(0, mavlink.MAV_FRAME_GLOBAL, _WAYPOINT)
+    items = [replace(home, seq=0, current=0), *(replace(it, seq=i + 1) for i, it in
+                                                enumerate(_shift_jumps(plan.items, 1)))]
+    return "\n".join([WPL_HEADER, *(_wpl_line(it) for it in items)]) + "\n"
+
+
+# ---- CSV lat,lon,depth[,speed] ----------------------------------------------------------------------------
+
+
+def parse_csv(text: str, name: str = "<csv>") -> MissionPlan:
+    """Waypoints from ``lat,lon,depth[,speed]`` rows (see the module docstring)."""
+    items: list[MissionItem] = []
+    speed: float | None = None
+    rows = csv.reader(io.StringIO(text))
+    first_data = True
+    for lineno, row in enumerate(rows, start=1):
+        cells = [c.strip() for c in row]
+        if not cells or not any(cells) or cells[0].startswith("#"):
+            continue
+        if first_data and cells[0].lower() in ("lat", "latitude"):
+            first_data = False
+            continue  # header
+        first_data = False
+        while cells and cells[-1] == "" and len(cells) > 3:
+            cells.pop()
+        if len(cells) not in (3, 4):
+            raise MissionFileError(f"{name}: line {lineno}: expected lat,lon,depth[,speed], got {len(cells)} "
+                                   "fields")
+        try:
+            lat, lon, depth = (float(c) for c in cells[:3])
+            row_speed = float(cells[3]) if len(cells) == 4 else None
+        except ValueError as e:
+            raise MissionFileError(f"{name}: line {lineno}: {e}") from None
+        if not -90.0 <= lat <= 90.0:
+            raise MissionFileError(f"{name}: line {lineno}: latitude {lat} outside [-90, 90]")
+        if not -180.0 <= lon <= 180.0:
+            raise MissionFileError(f"{name}: line {lineno}: longitude {lon} outside [-180, 180]")
+        if not (math.isfinite(depth) and depth >= 0.0):
+            raise MissionFileError(f"{name}: line {lineno}: depth {depth} must be >= 0 m (below the surface)")
+        if row_speed is not None:
+            if not (math.isfinite(row_speed) and row_speed > 0.0):
+                raise MissionFileError(f"{name}: line {lineno}: speed {row_speed} must be > 0 m/s")
+            if speed is None or f32(row_speed) != f32(speed):
+                items.append(change_speed(len(items), row_speed))
+                speed = row_speed
+        items.append(waypoint(len(items), lat, lon, depth))
+    return MissionPlan(items)
+
+
+def format_csv(plan: MissionPlan, name: str = "<csv>") -> str:
+    """``plan`` as ``lat,lon,depth,speed`` rows (speed empty until a DO_CHANGE_SPEED sets one)."""
+    lines = ["lat,lon,depth,speed"]
+    speed = ""
+    for it in plan.items:
+        if it.command == _SPEED:
+            speed = f32_text(it.param2) if it.param2 > 0 else speed
+            continue
+        defaults = (it.param1 == it.param2 == it.param3 == 0.0
+                    and (math.isnan(it.param4) or it.param4 == 0.0))
+        if it.command != _WAYPOINT or not it.is_global or not defaults:
+            entry = mavlink.enums["MAV_CMD"].get(it.command)
+            what = entry.name if entry is not None else f"command {it.command}"
+            raise MissionFileError(f"{name}: item {it.seq} ({what}, frame {it.frame}, params "
+                                   f"{it.param1:g} {it.param2:g} {it.param3:g} {it.param4:g}) has no CSV "
+                                   "form: write .plan or .waypoints")
+        lines.append(f"{it.lat:.7f},{it.lon:.7f},{f32_text(-it.z if it.z else 0.0)},{speed}")
+    return "\n".join(lines) + "\n"
