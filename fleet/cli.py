@@ -31,6 +31,7 @@ from fleet.launcher import (
     serve_fleet,
     summary_table,
 )
+from fleet.operator import PreparationError
 
 
 class UsageError(Exception):
@@ -150,6 +151,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ScenarioError, ValueError) as exc:
         print(f"shoal-fleet: error: {exc}", file=sys.stderr)
         return 2
+    except PreparationError as exc:
+        print(f"shoal-fleet: error: the fleet could not be readied through MAVLink: {exc}", file=sys.stderr)
+        return 1
     Console().print(summary_table(result.summary, f"{opts.scenario} -> {result.run_dir}"))
     if result.crashed:
         console.print(f"[red]crashed: {', '.join(result.crashed)} (see {result.run_dir / 'logs'})[/red]")

@@ -16,6 +16,7 @@ from rich.console import Console
 from common.scenario import ClockMode, ScenarioError
 from common.shutdown import stop_on_signals
 from fleet.launcher import FleetOptions, FleetResult, run_fleet, summary_table
+from fleet.operator import PreparationError
 
 _FIGURES = [
     ("paths.png", "Formation paths over the threat map (Fig. 5)"),
@@ -72,6 +73,9 @@ def main(argv: list[str] | None = None) -> int:
     except ScenarioError as exc:
         print(f"fleet.demo: error: {exc}", file=sys.stderr)
         return 2
+    except PreparationError as exc:
+        print(f"fleet.demo: error: the fleet could not be readied through MAVLink: {exc}", file=sys.stderr)
+        return 1
     console.print()
     console.print(summary_table(result.summary, args.scenario))
     report = write_report(result, args.scenario)

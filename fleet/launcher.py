@@ -37,12 +37,14 @@ from rich.table import Table
 from common import wire
 from common.scenario import ClockMode, ControllerKind, Scenario, load_scenario, resolve_scenario_path
 from fleet.manifest import Manifest, ProcessEntry, ProcessState, VehicleEntry
+from fleet.operator import PreparationError, prepare_fleet
 from fleet.process import Child, describe_exit, stop_all
 from fleet.watch import FleetEvent, FleetWatch
 from lab.metrics import nav_error_rms, summarize
 from lab.report import write_figures
 from sim.engine import warm_up as warm_sim
 from sim.truthlog import read_contacts, read_truth, read_world
+from vehicle.mavlink_link import key_from_passphrase_file
 from vehicle.node import read_nav
 from vehicle.node import warm_up as warm_vehicle
 
@@ -146,9 +148,10 @@ def sim_command(opts: FleetOptions, endpoint: str, *, serve: bool = False) -> li
     return cmd + list(opts.extra_sim_args)
 
 
-def vehicle_command(opts: FleetOptions, vid: int, endpoint: str) -> list[str]:
-    cmd = [sys.executable, "-m", "vehicle.cli", *_common_args(opts), "--id", str(vid),
-           "--connect", endpoint]
+def vehicle_command(opts: FleetOptions, vid: int, endpoints: list[str]) -> list[str]:
+    cmd = [sys.executable, "-m", "vehicle.cli", *_common_args(opts), "--id", str(vid)]
+    for endpoint in endpoints:
+        cmd += ["--connect", endpoint]
     if opts.mavlink_port_base == 0:
         cmd += ["--mavlink-port", "0"]
     else:
@@ -198,13 +201,17 @@ class Fleet:
         self.run_dir = Path(opts.run_dir)
         self._report = report or (lambda line: log.info("%s", line))
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        # The launcher's own session listens too: the vehicles meet there (and form their mesh)
+        # before the simulator is up, so that they can be readied through MAVLink first.
+        self.meeting = f"tcp/127.0.0.1:{free_port()}"
         clear_run_dir(self.run_dir)
-        logs = self.run_dir / "logs"
-        logs.mkdir(parents=True, exist_ok=True)
-        self.sim = Child("sim", sim_command(opts, self.endpoint, serve=serve), logs / "sim.log")
-        self.vehicles = [Child(f"vehicle{i}", vehicle_command(opts, i, self.endpoint),
-                               logs / f"vehicle{i}.log") for i in range(1, scenario.n_vehicles + 1)]
-        self.watch = FleetWatch(self.endpoint, opts.prefix, scenario.n_vehicles)
+        self._logs = self.run_dir / "logs"
+        self._logs.mkdir(parents=True, exist_ok=True)
+        self.watch = FleetWatch(self.endpoint, opts.prefix, scenario.n_vehicles, listen=self.meeting)
+        self.sim = Child("sim", sim_command(opts, self.endpoint, serve=serve), self._logs / "sim.log",
+                         start=False)
+        self.vehicles = [Child(f"vehicle{i}", vehicle_command(opts, i, [self.endpoint, self.meeting]),
+                               self._logs / f"vehicle{i}.log") for i in range(1, scenario.n_vehicles + 1)]
         self.stopping = False
         self._state = {c.name: ProcessState.RUNNING for c in self.children}
         self._exit: dict[str, int] = {}  # exit code of a child that died and was not restarted
@@ -236,21 +243,27 @@ class Fleet:
         self.manifest().write(self.run_dir)
         self._manifest_written = True
 
-    def wait_up(self, stop: threading.Event, timeout: float) -> bool:
-        """Wait until the simulator and every vehicle have announced themselves (their liveliness
-        tokens), then write the manifest; False if ``timeout`` s passed first (written anyway)."""
+    def start_sim(self) -> None:
+        self.sim.start()
+
+    def wait_up(self, stop: threading.Event, timeout: float, *, sim: bool = True) -> bool:
+        """Wait until every vehicle (and, with ``sim``, the simulator) has announced itself (its
+        liveliness token, and the vehicles their MAVLink port); then, with ``sim``, write the
+        manifest. False if ``timeout`` s passed first (the manifest is written anyway)."""
         deadline = time.monotonic() + timeout
         up = False
+        n = len(self.vehicles)
         while not stop.is_set() and time.monotonic() < deadline:
             self.supervise()
-            if (self.watch.sim_up and len(self.watch.tokens) == len(self.vehicles)
-                    and len(self.watch.mavlink_ports) == len(self.vehicles)):
+            if ((self.watch.sim_up or not sim) and len(self.watch.tokens) == n
+                    and len(self.watch.mavlink_ports) == n):
                 up = True
                 break
-            if self.sim.poll() is not None and not self.opts.restart:
+            if sim and self.sim.poll() is not None and not self.opts.restart:
                 break
             stop.wait(0.05)
-        self.write_manifest()
+        if sim:
+            self.write_manifest()
         return up
 
     # ---- supervision -------------------------------------------------------------------------------
@@ -357,13 +370,15 @@ def run_fleet(opts: FleetOptions, *, stop: threading.Event | None = None,
         If the scenario does not load (checked before anything is started).
     """
     stop = stop or threading.Event()
-    opts = replace(opts, arm_on_start=True)
     scenario = effective_scenario(opts)
     _prepare(scenario, status)
     wall0 = time.monotonic()
     fleet = Fleet(opts, scenario, report=report)
     interrupted = False
     try:
+        if not opts.arm_on_start:
+            _ready_by_mavlink(fleet, stop, status)
+        fleet.start_sim()
         fleet.wait_up(stop, opts.start_timeout)
         last = 0.0
         while not fleet.sim_finished() and not fleet.sim_failed():
@@ -407,6 +422,7 @@ def serve_fleet(opts: FleetOptions, *, stop: threading.Event | None = None,
     wall0 = time.monotonic()
     fleet = Fleet(opts, scenario, serve=True, report=report)
     try:
+        fleet.start_sim()
         fleet.wait_up(stop, opts.start_timeout)
         if ready is not None:
             ready(fleet)
@@ -416,6 +432,19 @@ def serve_fleet(opts: FleetOptions, *, stop: threading.Event | None = None,
     finally:
         codes = fleet.stop()
     return _finish(scenario, fleet, codes, time.monotonic() - wall0, False, plots)
+
+
+def _ready_by_mavlink(fleet: Fleet, stop: threading.Event, status: Callable[[str], None] | None) -> None:
+    """Before the clock starts: the launcher, as a ground station, uploads the mission, arms every
+    vehicle and starts the mission (:mod:`fleet.operator`). Raises PreparationError."""
+    opts = fleet.opts
+    if not fleet.wait_up(stop, opts.start_timeout, sim=False):
+        missing = sorted(set(range(1, len(fleet.vehicles) + 1)) - set(fleet.watch.mavlink_ports))
+        raise PreparationError(f"vehicles {missing} not up after {opts.start_timeout:.0f} s")
+    key = key_from_passphrase_file(opts.signing_key_file) if opts.signing_key_file else None
+    took = prepare_fleet(fleet.scenario, dict(fleet.watch.mavlink_ports), timeout=opts.start_timeout,
+                         signing_key=key, report=status)
+    log.info("fleet readied through MAVLink in %.1f s", took)
 
 
 def _finish(scenario: Scenario, fleet: Fleet, codes: dict[str, int | None], wall: float,

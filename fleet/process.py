@@ -33,14 +33,15 @@ def describe_exit(code: int) -> str:
 class Child:
     """One subprocess and its log (appended to, so a restarted child keeps its predecessor's lines)."""
 
-    def __init__(self, name: str, cmd: list[str], log_path: Path) -> None:
+    def __init__(self, name: str, cmd: list[str], log_path: Path, *, start: bool = True) -> None:
         self.name = name
         self.cmd = cmd
         self.log_path = log_path
         self.starts = 0
         self.proc: subprocess.Popen[bytes] | None = None
         self._log: IO[bytes] | None = None
-        self.start()
+        if start:
+            self.start()
 
     def start(self) -> None:
         """Start (or start again) the command."""

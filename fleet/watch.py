@@ -28,9 +28,10 @@ class FleetEvent:
 
 
 class FleetWatch:
-    """Latest clock, live set, vehicle states and tokens of the fleet under ``prefix``."""
+    """Latest clock, live set, vehicle states and tokens of the fleet under ``prefix``, from a
+    session connected to ``endpoint`` (the simulator's) and, if given, listening on ``listen``."""
 
-    def __init__(self, endpoint: str, prefix: str, n_vehicles: int) -> None:
+    def __init__(self, endpoint: str, prefix: str, n_vehicles: int, *, listen: str | None = None) -> None:
         self.n = n_vehicles
         self.t = 0.0
         self.step = 0
@@ -40,7 +41,7 @@ class FleetWatch:
         self.mavlink_ports: dict[int, int] = {}
         self.declared_dead: set[int] = set()
         self._q: queue.Queue[tuple[str, str, Any]] = queue.Queue()
-        self._session = ZenohSettings(connect=(endpoint,)).open()
+        self._session = ZenohSettings(connect=(endpoint,), listen=(listen,) if listen else ()).open()
         s = self._session
         self._subs = [
             s.declare_subscriber(wire.key_clock(prefix), self._on("data")),

@@ -152,7 +152,8 @@ def mission_route(items: tuple[MissionItem, ...] | list[MissionItem], start: Flo
 
 
 def scenario_mission(scenario: Scenario) -> list[MissionItem]:
-    """The scenario's ``[mission]`` as MAVLink mission items (NAV_WAYPOINT, GLOBAL_INT)."""
+    """The scenario's ``[mission]`` as MAVLink mission items (NAV_WAYPOINT, GLOBAL_INT), exactly as
+    they would come back from a MAVLink round trip."""
     w = scenario.world
     items = []
     for seq, (n, e, d) in enumerate(scenario.mission.waypoints):
@@ -160,7 +161,8 @@ def scenario_mission(scenario: Scenario) -> list[MissionItem]:
         items.append(MissionItem(
             seq=seq, frame=mavlink.MAV_FRAME_GLOBAL_INT, command=mavlink.MAV_CMD_NAV_WAYPOINT,
             current=int(seq == 0), autocontinue=1, param1=0.0, param2=0.0, param3=0.0, param4=float("nan"),
-            x=round(float(lat) * 1e7), y=round(float(lon) * 1e7), z=float(alt)))
+            # z as MAVLink carries it (float32): the same items uploaded again compare equal
+            x=round(float(lat) * 1e7), y=round(float(lon) * 1e7), z=float(np.float32(alt))))
     return items
 
 

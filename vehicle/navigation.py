@@ -23,6 +23,9 @@ from common.wire import SensorBundle
 from vehicle.estimator import NavigationEstimator, to_eta_nu
 from vehicle.perception import ObstacleMemory
 
+#: m, 1-sigma of a vehicle's planned launch point, where its estimator starts a run
+LAUNCH_POSITION_STD = 1.0
+
 
 @dataclass(frozen=True)
 class NavOutput:
@@ -44,7 +47,7 @@ class VehicleNav:
         self._scenario = scenario
         self.estimator = None if ideal else NavigationEstimator(
             scenario.sensors, scenario.world.origin_lat, scenario.world.origin_lon,
-            np.asarray(start.start, dtype=float), start.heading)
+            np.asarray(start.start, dtype=float), start.heading, initial_position_std=LAUNCH_POSITION_STD)
         self._ideal = ideal
         self.memory = ObstacleMemory(scenario.sensors.sonar)
         self.radius = scenario.controller.influence_radius

@@ -58,7 +58,7 @@ from vehicle.comms import message_lost
 from vehicle.mavlink_link import MavlinkSettings
 from vehicle.mission import MissionItem
 from vehicle.modes import FlightMode
-from vehicle.navigation import NavOutput, VehicleNav
+from vehicle.navigation import LAUNCH_POSITION_STD, NavOutput, VehicleNav
 from vehicle.operations import MAVLINK_TAG, Operations
 
 log = logging.getLogger("shoal.vehicle")
@@ -208,6 +208,8 @@ class VehicleNode:
                               params_path=params_path, on_mission=self._share_mission,
                               on_formation_command=self._share_command)
         self._restore = _read_state(self._state_path)
+        start = scenario.vehicles[self.row]
+        self.ops.at_launch(np.asarray(start.start, dtype=float), start.heading, LAUNCH_POSITION_STD)
 
         self._nav_file: IO[bytes] | None = None
         self._nav_rows: list[bytes] = []

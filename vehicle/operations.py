@@ -129,6 +129,12 @@ class Operations:
         self._telemetry(bundle, nav, position_std, autopilot, tau, sim_lost)
         return tau, out
 
+    def at_launch(self, position: FloatArray, heading: float, position_std: float) -> None:
+        """Before the first sensor bundle: the vehicle knows its planned launch point (with the
+        estimator's initial sigma), so it can report it and be armed before the run starts."""
+        eta = np.array([*position, 0.0, heading], dtype=float)
+        self.endpoint.update(Telemetry(t=0.0, eta=eta, position_std=position_std, has_fix=True))
+
     def reset_plan(self) -> None:
         """A new autopilot (the vehicle restarted its navigation): give it the plan and the
         parameters again, from the waypoint it was given."""
