@@ -29,6 +29,12 @@ class ZenohSettings:
     multicast_scouting: bool = False
     prefix: str = DEFAULT_PREFIX
     extra: tuple[tuple[str, str], ...] = field(default=())
+    #: Publish the per-tick messages (sensor bundles, clock, NavState, commands) as express messages:
+    #: each sent on its own at once instead of batched with what follows it on the same link.
+    express: bool = False
+    #: Run subscriber callbacks in Zenoh's receiving thread, not in a Python thread of zenoh-python's
+    #: (see :mod:`common.inbox`).
+    direct_callbacks: bool = True
 
     def config(self) -> zenoh.Config:
         cfg = zenoh.Config()
@@ -61,6 +67,11 @@ def add_zenoh_args(parser: argparse.ArgumentParser, *, listen: list[str], connec
                    help="key-expression prefix of this fleet (default: %(default)s)")
     g.add_argument("--zenoh-config", action="append", metavar="KEY=JSON5", default=[],
                    help="extra Zenoh configuration entry, e.g. 'transport/shared_memory/enabled=false'")
+    g.add_argument("--zenoh-express", action="store_true",
+                   help="publish the per-tick messages as Zenoh express messages, unbatched (default: off)")
+    g.add_argument("--zenoh-indirect-callbacks", dest="zenoh_direct_callbacks", action="store_false",
+                   help="run Zenoh callbacks in zenoh-python's own Python threads instead of Zenoh's "
+                        "receiving threads (default: receiving threads)")
     parser.set_defaults(_zenoh_listen_default=listen, _zenoh_connect_default=connect)
 
 
@@ -79,4 +90,6 @@ def zenoh_settings_from_args(args: argparse.Namespace) -> ZenohSettings:
         multicast_scouting=args.multicast_scouting,
         prefix=args.prefix,
         extra=tuple(extra),
+        express=args.zenoh_express,
+        direct_callbacks=args.zenoh_direct_callbacks,
     )

@@ -79,7 +79,8 @@ def main(argv: list[str] | None = None) -> int:
             SimEngine(scenario), session, prefix=settings.prefix, run_dir=args.run_dir,
             clock=ClockMode(args.clock) if args.clock else None, speed=args.speed,
             start_timeout=args.start_timeout, stop_when_arrived=args.stop_when_arrived,
-            serve=args.serve, resume=args.resume,
+            serve=args.serve, resume=args.resume, express=settings.express,
+            direct_callbacks=settings.direct_callbacks,
         )
         stats = server.run(stop)
     finally:

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import json
 import logging
-import queue
 import threading
 import time
 from dataclasses import asdict, dataclass, field, replace
@@ -38,7 +37,7 @@ import numpy as np
 import zenoh
 
 from common import wire
-from common.inbox import drain
+from common.inbox import Inbox
 from common.scenario import ClockMode
 from sim.engine import SimEngine, TickResult
 from sim.truthlog import TruthLog, last_state, write_world
@@ -52,6 +51,11 @@ HEARTBEAT_S = 0.25  # s wall between Clock repeats while the clock waits
 _RESEND_S = 1.0  # s wall between repeats of a bundle nobody has answered
 _STATUS_PERIOD_S = 1.0  # s wall between SimStatus repeats
 _LATENESS_SAMPLES = 1 << 16  # realtime tick lateness kept for the percentiles (a ring)
+#: s wall: the Clock goes out with a tick at most this often (plus the heartbeats while the clock
+#: waits, and the final one). Every vehicle receives it; at hundreds of lockstep ticks a second a
+#: Clock per tick was a fifth of all the messages of a tick, and nobody needs it per step.
+CLOCK_PERIOD_S = 0.05
+_TRUTH = "truth"
 
 
 @dataclass
@@ -67,6 +71,8 @@ class SimStats:
     # realtime clock: how late the ticks were against the wall-clock schedule, s
     tick_lateness_p50_s: float | None = None
     tick_lateness_p99_s: float | None = None
+    start_wait_s: float = 0.0  # of wall_time_s, waiting for the vehicles before the first tick
+    cpu_time_s: float = 0.0  # CPU time of the simulator process over wall_time_s (every thread)
 
 
 class SimServer:
@@ -85,6 +91,9 @@ class SimServer:
         stop_when_arrived: bool = True,
         serve: bool = False,
         resume: bool = False,
+        express: bool = False,
+        direct_callbacks: bool = True,
+        clock_period: float = CLOCK_PERIOD_S,
     ) -> None:
         sc = engine.scenario
         self.engine = engine
@@ -100,7 +109,7 @@ class SimServer:
         self.run_dir = run_dir
         self.stats = SimStats()
         self._resume_from = last_state(Path(run_dir), engine.n) if resume and run_dir is not None else None
-        self._inbox: queue.Queue[tuple[str, str, Any]] = queue.Queue()
+        self._inbox: Inbox[tuple[str, str, Any]] = Inbox(direct=direct_callbacks)
         self._ids = set(range(1, engine.n + 1))
         self._alive: set[int] = set()
         self._dead: set[int] = set()
@@ -110,6 +119,9 @@ class SimServer:
         self._closed = False
         self._log = None
         self._last_heartbeat = 0.0
+        self._clock_period = clock_period
+        self._truth_wanted = True
+        self._vid_of: dict[str, int] = {}  # key expression -> vehicle id
         self._last_status = 0.0
         self._status_sent: tuple[int, int] | None = None
         self._silent_since: float | None = None  # wall time since which no vehicle has been live
@@ -118,17 +130,26 @@ class SimServer:
         if run_dir is not None:
             self._log = TruthLog(run_dir, engine.n, append=self._resume_from is not None)
             write_world(Path(run_dir), engine)
-        self._pubs = {i: session.declare_publisher(wire.key_sensors(i, prefix)) for i in self._ids}
-        self._clock_pub = session.declare_publisher(wire.key_clock(prefix))
+        self._pubs = {i: session.declare_publisher(wire.key_sensors(i, prefix), express=express)
+                      for i in self._ids}
+        self._clock_pub = session.declare_publisher(wire.key_clock(prefix), express=express)
         self._status_pub = session.declare_publisher(wire.key_sim_status(prefix))
         self._truth_pub = session.declare_publisher(wire.key_truth(prefix))
         self._token = session.liveliness().declare_token(wire.key_sim_alive(prefix))
-        self._subs = [
-            session.declare_subscriber(wire.key_actuators("*", prefix), self._on_data),
-            session.declare_subscriber(wire.key_nav("*", prefix), self._on_data),
+        self._subs: list[Any] = [
+            session.declare_subscriber(wire.key_actuators("*", prefix), self._inbox.handler(self._on_data)),
             session.liveliness().declare_subscriber(wire.key_vehicle_alive("*", prefix),
-                                                    self._on_alive, history=True),
+                                                    self._inbox.handler(self._on_alive), history=True),
+            # Nobody listening to the truth (the usual case: it is logged here): not even encoded.
+            self._truth_pub.declare_matching_listener(self._inbox.handler(self._on_truth_matching)),
         ]
+        if self.stop_when_arrived:
+            # The NavStates only for their arrival flag: a service (serve) never ends on arrival, and
+            # then need not receive every vehicle's NavState every tick.
+            self._subs.append(session.declare_subscriber(wire.key_nav("*", prefix),
+                                                         self._inbox.handler(self._on_data)))
+        # then the listener's word (zenoh-python's stub calls matching_status a bool: it is a MatchingStatus)
+        self._truth_wanted = bool(getattr(self._truth_pub.matching_status, "matching", True))
 
     # ---- Zenoh callbacks: enqueue only ------------------------------------------------------------
 
@@ -138,15 +159,25 @@ class SimServer:
     def _on_alive(self, sample: zenoh.Sample) -> None:
         self._inbox.put((_ALIVE, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
 
+    def _on_truth_matching(self, status: zenoh.MatchingStatus) -> None:
+        self._inbox.put((_TRUTH, "", status.matching))
+
     # ---- inbox handling ----------------------------------------------------------------------------
 
     def _handle(self, item: tuple[str, str, Any]) -> None:
         kind, key, value = item
-        try:
-            vid = wire.vehicle_from_key(key)
-        except wire.WireError:
-            self.stats.dropped_payloads += 1
+        if kind == _TRUTH:
+            self._truth_wanted = bool(value)
             return
+        vid = self._vid_of.get(key)
+        if vid is None:
+            try:
+                vid = wire.vehicle_from_key(key)
+            except wire.WireError:
+                self.stats.dropped_payloads += 1
+                return
+            if len(self._vid_of) < 4 * len(self._ids) + 64:  # bounded: keys come from the network
+                self._vid_of[key] = vid
         if vid not in self._ids:
             self.stats.dropped_payloads += 1
             return
@@ -190,7 +221,7 @@ class SimServer:
             self.stats.dead_vehicles = sorted(set(self.stats.dead_vehicles) | {vid})
 
     def _drain(self, timeout: float) -> None:
-        drain(self._inbox, self._handle, timeout)
+        self._inbox.drain(self._handle, timeout)
 
     def _wait(self, timeout: float) -> None:
         """Drain for up to ``timeout`` s while the clock waits, repeating the Clock as a heartbeat."""
@@ -215,9 +246,12 @@ class SimServer:
     def _publish(self, result: TickResult, answered: int, *, log_truth: bool = True) -> None:
         for b in result.bundles:
             self._pubs[b.vehicle].put(wire.encode(replace(b, answered=answered)))
-        self._clock_pub.put(wire.encode(wire.Clock(result.truth.step, result.truth.t)))
-        self._last_heartbeat = time.monotonic()
-        self._truth_pub.put(wire.encode(result.truth))
+        now = time.monotonic()
+        if now - self._last_heartbeat >= self._clock_period:
+            self._clock_pub.put(wire.encode(wire.Clock(result.truth.step, result.truth.t)))
+            self._last_heartbeat = now
+        if self._truth_wanted:
+            self._truth_pub.put(wire.encode(result.truth))
         self._publish_status()
         if self._log is not None and log_truth:
             tr = result.truth
@@ -332,7 +366,9 @@ class SimServer:
         """Run until ``duration``, until every live vehicle reports arrival, or until ``stop`` is set."""
         stop = stop or threading.Event()
         wall0 = time.monotonic()
+        cpu0 = time.process_time()
         self._wait_for_vehicles(stop)
+        self.stats.start_wait_s = time.monotonic() - wall0
         if self._resume_from is not None:
             step, eta, nu = self._resume_from
             log.info("resuming the run of %s at step %d", self.run_dir, step)
@@ -395,6 +431,7 @@ class SimServer:
             self.stats.steps = self.engine.step
             self.stats.sim_time_s = self.engine.t
             self.stats.wall_time_s = time.monotonic() - wall0
+            self.stats.cpu_time_s = time.process_time() - cpu0
             self.stats.ended_by = ended_by
             self._lateness_percentiles()
             self.close()
