@@ -83,9 +83,11 @@ def table(rows: Sequence[dict[str, Any]], *, watch: bool = False, title: str | N
         numeric = h in ("sysid", "lat", "lon", "depth", "speed", "heading", "battery", "link", "obstacle")
         t.add_column(h, justify="right" if numeric else "left", no_wrap=True)
     for r in rows:
+        depth = None if r["depth"] is None else (0.0 if abs(r["depth"]) < 0.05 else r["depth"])  # no "-0.0"
+        heading = None if r["heading"] is None else round(r["heading"]) % 360
         cells = [str(r["sysid"]), r["type"], r["mode"], "yes" if r["armed"] else "no", _fmt(r["lat"], ".6f"),
-                 _fmt(r["lon"], ".6f"), _fmt(r["depth"], ".1f", " m"), _fmt(r["speed"], ".2f", " m/s"),
-                 _fmt(r["heading"], ".0f", "°"), _fmt(r["battery"], "d", " %"), _mission(r), _status(r),
+                 _fmt(r["lon"], ".6f"), _fmt(depth, ".1f", " m"), _fmt(r["speed"], ".2f", " m/s"),
+                 _fmt(heading, "d", "°"), _fmt(r["battery"], "d", " %"), _mission(r), _status(r),
                  f"{r['link_age']:.1f} s"]
         if watch:
             obstacle = "none" if r["nearest_obstacle"] is None else f"{r['nearest_obstacle']:.1f} m"
