@@ -283,7 +283,8 @@ class Fleet:
                 self._exit[child.name] = code
                 self._event(FleetEvent(i, f"process {child.pid} ended: {describe_exit(code)}"))
                 changed = True
-                if self.opts.restart and not (child is self.sim and code == 0):
+                # A clean exit (0) is a process that was done (the clock stopped): not restarted.
+                if self.opts.restart and code != 0 and not self.sim_finished():
                     wait = self._backoff.get(child.name, 0.0)
                     self._restart_at[child.name] = now + wait
                     self._backoff[child.name] = min(max(2.0 * wait, _RESTART_BACKOFF_S[0]),
