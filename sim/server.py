@@ -295,6 +295,10 @@ class SimServer:
             if not pending:
                 return
             now = time.monotonic()
+            if len(pending) == len(live) and waiting_logged:
+                # Nobody has answered yet: the time a silent vehicle is given runs from the first
+                # answer (a restored link delivers the answers one by one, not all at once).
+                started = now
             waited = now - started
             if waited >= self.vehicle_timeout:
                 if len(pending) < len(live):

@@ -1,0 +1,75 @@
+"""Two hosts that lose each other: the simulator in one network namespace, the vehicles in another,
+joined by a veth pair (tests/netns.py). The link is cut silently for 5 s mid-run and restored: the
+vehicles go to ``sim_lost`` and back, the lockstep clock waits for them, the run completes, and the
+simulator's truth log has every step. Needs root (``ip netns``); skips with the reason otherwise."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import IO
+
+import numpy as np
+import pytest
+
+from sim.truthlog import read_truth
+from tests.netns import NetnsPair, can_create, wait_for
+
+CUT_S = 5.0
+
+
+def _rows(run_dir: Path) -> int:
+    try:
+        return int(read_truth(run_dir)["step"].shape[0])
+    except (OSError, ValueError, KeyError):
+        return 0
+
+
+@pytest.mark.slow
+def test_a_five_second_cut_between_simulator_and_vehicles(tmp_path: Path,
+                                                          pair_scenario: Callable[..., Path]) -> None:
+    reason = can_create()
+    if reason:
+        pytest.skip(reason)
+    scenario = str(pair_scenario(duration=40.0))
+    run_dir = tmp_path / "run"
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    files: list[IO[bytes]] = []
+
+    def log(name: str) -> IO[bytes]:
+        files.append(open(logs / f"{name}.log", "wb"))  # noqa: SIM115 -- closed below
+        return files[-1]
+
+    common = ["--scenario", scenario, "--run-dir", str(run_dir)]
+    try:
+        with NetnsPair() as net:
+            sim_ep = net.endpoint("a", 7447)
+            sim = net.run("a", [sys.executable, "-m", "sim.cli", *common, "--listen", sim_ep,
+                                "--start-timeout", "60"], stdout=log("sim"), stderr=subprocess.STDOUT)
+            wait_for(lambda: net.listening("a", 7447), 60.0, "the simulator to listen")
+            vehicles = [net.run("b", [sys.executable, "-m", "vehicle.cli", *common, "--id", str(i),
+                                      "--connect", sim_ep, "--listen", net.endpoint("b", 0),
+                                      "--mavlink-port", "0", "--no-mavlink-out", "--arm-on-start"],
+                                stdout=log(f"vehicle{i}"), stderr=subprocess.STDOUT) for i in (1, 2)]
+            wait_for(lambda: _rows(run_dir) > 100, 120.0, "10 s of the run")
+            net.cut()
+            cut_at = time.monotonic()
+            wait_for(lambda: time.monotonic() - cut_at >= CUT_S, CUT_S + 5.0, "the cut to last 5 s")
+            net.restore()
+            assert sim.wait(timeout=180) == 0
+            assert [v.wait(timeout=60) for v in vehicles] == [0, 0]
+    finally:
+        for f in files:
+            f.close()
+    text = {p.stem: p.read_text(errors="replace") for p in logs.glob("*.log")}
+    for i in (1, 2):
+        assert "simulator lost" in text[f"vehicle{i}"] and "simulator back" in text[f"vehicle{i}"], text
+    stats = json.loads((run_dir / "sim_stats.json").read_text())
+    assert stats["ended_by"] == "duration" and stats["dead_vehicles"] == [], stats
+    steps = read_truth(run_dir)["step"]
+    np.testing.assert_array_equal(steps, np.arange(401))  # every tick of the 40 s, once, in order
