@@ -180,7 +180,9 @@ def test_up_serves_until_stopped_and_leaves_no_process(tmp_path: Path, pair_scen
         m = fl.wait_manifest()
         assert m["clock"] == "realtime"
         assert [v["sysid"] for v in m["vehicles"]] == [1, 2, 3]
-        assert all(v["state"] == "running" and v["mavlink_port"] is None for v in m["vehicles"])
+        assert all(v["state"] == "running" for v in m["vehicles"])
+        ports = [v["mavlink_port"] for v in m["vehicles"]]  # any free ones (--mavlink-port-base 0)
+        assert all(isinstance(p, int) and p > 0 for p in ports) and len(set(ports)) == 3
         assert m["zenoh"]["prefix"] == "shoal" and m["zenoh"]["endpoints"][0].startswith("tcp/127.0.0.1:")
         pids = [m["sim"]["pid"], *(v["pid"] for v in m["vehicles"])]
         assert all(alive(p) for p in pids)
