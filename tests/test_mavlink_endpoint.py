@@ -7,6 +7,7 @@ The endpoint is driven as the vehicle loop drives it (a thread draining the link
 from __future__ import annotations
 
 import queue
+import struct
 import threading
 import time
 from collections.abc import Iterator
@@ -129,7 +130,37 @@ def test_parameter_list_set_and_refusal(vehicle: Vehicle, gcs: mavutil.mavudp) -
     assert "CTL_SPEED must be" in recv(gcs, "STATUSTEXT").text
     gcs.mav.param_request_read_send(SYSID, 1, b"FS_GCS_ENABLE", -1)
     pv = recv(gcs, "PARAM_VALUE", lambda m: m.param_id == "FS_GCS_ENABLE")
-    assert pv.param_type == mavlink.MAV_PARAM_TYPE_INT32 and pv.param_value == 0.0
+    assert pv.param_type == mavlink.MAV_PARAM_TYPE_REAL32 and pv.param_value == 0.0  # see below
+
+
+def test_integer_parameters_read_the_same_in_either_encoding(vehicle: Vehicle, gcs: mavutil.mavudp) -> None:
+    """Regression (tests/test_interop.py): an INT32 PARAM_VALUE of 2 C-cast read as 1073741824 by
+    MAVSDK, which decodes bytewise for any autopilot but ArduPilot, while MAVProxy C-casts for any
+    but PX4. On the wire every parameter is REAL32, and a PARAM_SET is taken in either encoding."""
+    gcs.mav.param_request_read_send(SYSID, 1, b"FS_BATT_ENABLE", -1)
+    pv = recv(gcs, "PARAM_VALUE", lambda m: m.param_id == "FS_BATT_ENABLE")
+    assert (pv.param_type, pv.param_value) == (mavlink.MAV_PARAM_TYPE_REAL32, 2.0)
+    bytewise_3 = struct.unpack("<f", struct.pack("<i", 3))[0]  # a subnormal float
+    for value, ptype, want in [(bytewise_3, mavlink.MAV_PARAM_TYPE_INT32, 3.0),  # PX4-style
+                               (1.0, mavlink.MAV_PARAM_TYPE_INT32, 1.0),  # C-cast
+                               (0.0, mavlink.MAV_PARAM_TYPE_REAL32, 0.0)]:
+        gcs.mav.param_set_send(SYSID, 1, b"FS_BATT_ENABLE", value, ptype)
+        pv = recv(gcs, "PARAM_VALUE", lambda m: m.param_id == "FS_BATT_ENABLE")
+        assert (pv.param_type, pv.param_value) == (mavlink.MAV_PARAM_TYPE_REAL32, want)
+        assert vehicle.endpoint.params.get("FS_BATT_ENABLE") == want
+    gcs.mav.param_set_send(SYSID, 1, b"FS_BATT_ENABLE", 1.5, mavlink.MAV_PARAM_TYPE_REAL32)
+    assert recv(gcs, "PARAM_VALUE", lambda m: m.param_id == "FS_BATT_ENABLE").param_value == 0.0
+    assert "FS_BATT_ENABLE must be an integer" in recv(gcs, "STATUSTEXT").text
+
+
+def test_no_fence_reads_as_no_breach(vehicle: Vehicle, gcs: mavutil.mavudp) -> None:
+    """Regression (tests/test_interop.py): with the GEOFENCE health bit clear MAVProxy announced
+    "fence breach" on connecting. As ArduPilot does for a fence it does not have: healthy, neither
+    present nor enabled."""
+    st = recv(gcs, "SYS_STATUS")
+    fence = mavlink.MAV_SYS_STATUS_GEOFENCE
+    assert st.onboard_control_sensors_health & fence
+    assert not st.onboard_control_sensors_present & fence and not st.onboard_control_sensors_enabled & fence
 
 
 def test_arming_is_refused_until_the_estimate_converges(vehicle: Vehicle, gcs: mavutil.mavudp) -> None:

@@ -27,7 +27,15 @@ HOME_POSITION                                         0.2   (and on request)
 SYS_STATUS sensor bits: IMU as 3D_GYRO and 3D_ACCEL, AHRS as AHRS, the depth sensor as
 ABSOLUTE_PRESSURE, GPS as GPS, the DVL as OPTICAL_FLOW (the nearest common bit: a velocity over
 ground sensor), the sonar as PROXIMITY; present and enabled always, healthy when that sensor's
-samples arrived in the last second (GPS: while at the surface).
+samples arrived in the last second (GPS: while at the surface). GEOFENCE is healthy (there is no
+fence to breach) but neither present nor enabled.
+
+Parameters travel as MAV_PARAM_TYPE_REAL32 on the wire, the integer ones too (their values are
+small whole numbers, exact in a float; the table still refuses a fraction): the encoding of an
+integer type in PARAM_VALUE's float is read differently by each client for a GENERIC autopilot --
+MAVProxy C-casts (bytewise only for PX4), MAVSDK reads bytewise (C-cast only for ArduPilot) -- and
+a REAL32 value reads the same to both. A PARAM_SET of an integer type is taken in either encoding
+(a NaN or subnormal float is an integer packed bytewise).
 
 With signing required (``--signing-key-file``), unsigned commands, parameter writes and mission
 writes are refused: COMMAND_ACK DENIED, PARAM_VALUE with the old value, MISSION_ACK DENIED.
@@ -36,6 +44,7 @@ writes are refused: COMMAND_ACK DENIED, PARAM_VALUE with the old value, MISSION_
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -375,8 +384,10 @@ class MavlinkEndpoint:
 
     def _param_value(self, index: int, address: Address | None = None) -> None:
         spec = self.params.specs[index]
-        self.link.send(self.mav.param_value_encode(spec.name.encode(), self.params.values[index], spec.kind,
-                                                   len(self.params), index), address)
+        # REAL32 for every parameter: see the module docstring (the clients disagree on integers).
+        self.link.send(self.mav.param_value_encode(spec.name.encode(), self.params.values[index],
+                                                   mavlink.MAV_PARAM_TYPE_REAL32, len(self.params), index),
+                       address)
 
     def _on_param_list(self, msg: Any, address: Address, now: float) -> None:
         for i in range(len(self.params)):
@@ -396,7 +407,7 @@ class MavlinkEndpoint:
         if self.signing_required and not is_signed(msg):
             why: str | None = f"{name} not set: unsigned"
         else:
-            value = float(msg.param_value)
+            value = _set_value(msg.param_value, msg.param_type)
             if index is not None and self.params.specs[index].kind == INT32 and math.isfinite(value):
                 value = float(round(value)) if abs(value - round(value)) < 1e-6 else value
             why = self.params.set(name, value)
@@ -490,7 +501,9 @@ class MavlinkEndpoint:
                 healthy |= bits
         if self.battery.remaining > 0.0:
             healthy |= _BATTERY_BIT
-        return healthy
+        # No fence, so never breached: healthy, as ArduPilot reports a fence it does not have.
+        # Without the bit MAVProxy announces "fence breach" on connecting.
+        return healthy | _S.MAV_SYS_STATUS_GEOFENCE
 
     def _sys_status(self) -> Any:
         present = _BATTERY_BIT
@@ -532,6 +545,23 @@ _THRUST_FULL_SCALE_N = 40.0  # N, surge thrust reported as 100 % throttle in VFR
 
 def _cm(v: float) -> int:
     return round(float(v) * 100.0)
+
+
+_INT_TYPES = {mavlink.MAV_PARAM_TYPE_INT8: "<b", mavlink.MAV_PARAM_TYPE_UINT8: "<B",
+              mavlink.MAV_PARAM_TYPE_INT16: "<h", mavlink.MAV_PARAM_TYPE_UINT16: "<H",
+              mavlink.MAV_PARAM_TYPE_INT32: "<i", mavlink.MAV_PARAM_TYPE_UINT32: "<I"}
+_FLT_MIN = 1.1754943508222875e-38  # smallest normal float32
+
+
+def _set_value(raw: float, param_type: int) -> float:
+    """The value of a PARAM_SET: C-cast as a rule; an integer type whose float is NaN or subnormal
+    (never a C-cast whole number) was packed bytewise, PX4-style, and is unpacked."""
+    value = float(raw)
+    fmt = _INT_TYPES.get(param_type)
+    if fmt is None or not (math.isnan(value) or 0.0 < abs(value) < _FLT_MIN):
+        return value
+    size = struct.calcsize(fmt)
+    return float(struct.unpack(fmt, struct.pack("<f", value)[:size])[0])
 
 
 def _param_name(raw: Any) -> str:
