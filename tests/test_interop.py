@@ -30,6 +30,10 @@ What the clients do with Shoal (the findings the tests pin down):
   in tests/test_mavlink_endpoint.py). MAVSDK users read and set them with ``*_param_float``.
 * MAVProxy announced "fence breach" on connecting (the GEOFENCE health bit was clear; ArduPilot
   sets it for a fence it does not have). Fixed; regression in tests/test_mavlink_endpoint.py.
+* MAVSDK flies a one-vehicle fleet here, so that the progress is the vehicle's own: in a formation a
+  mission uploaded while the vehicles fly another one starts at the old one's waypoint index (a
+  NavState's waypoint carries no mission identity and the law follows the most advanced
+  neighbour), skipping its first items -- a vehicle/node.py matter, not the clients'.
 
 Every wait is on a condition with a timeout; polling intervals are not waits for an outcome.
 """
@@ -418,7 +422,7 @@ def test_mavsdk_connects_uploads_arms_and_flies_the_mission(tmp_path: Path) -> N
     ``MAV_MODE_ENC`` 0 (ArduSub numbers) ``telemetry.flight_mode()`` is UNKNOWN in MANUAL and in AUTO;
     with ``MAV_MODE_ENC`` 1 (PX4 numbers, set through MAVSDK's ``set_param_float``) AUTO reads as
     MISSION and ``action.hold()``'s POSHOLD as HOLD. One vehicle: its formation is itself, so the
-    progress is its own (see the module docstring for a two-vehicle fleet's)."""
+    progress is its own (the module docstring says why)."""
     mavsdk = _mavsdk()
     from mavsdk import Autopilot, ComponentType, Configuration, Mavsdk, Vehicle  # noqa: PLC0415
     from mavsdk.plugins.action import Action, ActionError, ActionResult  # noqa: PLC0415
