@@ -35,7 +35,9 @@ def test_a_five_second_cut_between_simulator_and_vehicles(tmp_path: Path,
     reason = can_create()
     if reason:
         pytest.skip(reason)
-    scenario = str(pair_scenario(duration=40.0))
+    # Long in sim time, and not ended by arrival: the clock is still running when the link is cut,
+    # however fast the lockstep goes.
+    scenario = str(pair_scenario(duration=600.0))
     run_dir = tmp_path / "run"
     logs = tmp_path / "logs"
     logs.mkdir()
@@ -50,13 +52,14 @@ def test_a_five_second_cut_between_simulator_and_vehicles(tmp_path: Path,
         with NetnsPair() as net:
             sim_ep = net.endpoint("a", 7447)
             sim = net.run("a", [sys.executable, "-m", "sim.cli", *common, "--listen", sim_ep,
-                                "--start-timeout", "60"], stdout=log("sim"), stderr=subprocess.STDOUT)
+                                "--start-timeout", "60", "--no-stop-when-arrived"], stdout=log("sim"),
+                               stderr=subprocess.STDOUT)
             wait_for(lambda: net.listening("a", 7447), 60.0, "the simulator to listen")
             vehicles = [net.run("b", [sys.executable, "-m", "vehicle.cli", *common, "--id", str(i),
                                       "--connect", sim_ep, "--listen", net.endpoint("b", 0),
                                       "--mavlink-port", "0", "--no-mavlink-out", "--arm-on-start"],
                                 stdout=log(f"vehicle{i}"), stderr=subprocess.STDOUT) for i in (1, 2)]
-            wait_for(lambda: _rows(run_dir) > 100, 120.0, "10 s of the run")
+            wait_for(lambda: _rows(run_dir) > 0, 120.0, "the run under way (its first truth rows)")
             net.cut()
             cut_at = time.monotonic()
             wait_for(lambda: time.monotonic() - cut_at >= CUT_S, CUT_S + 5.0, "the cut to last 5 s")
@@ -72,4 +75,4 @@ def test_a_five_second_cut_between_simulator_and_vehicles(tmp_path: Path,
     stats = json.loads((run_dir / "sim_stats.json").read_text())
     assert stats["ended_by"] == "duration" and stats["dead_vehicles"] == [], stats
     steps = read_truth(run_dir)["step"]
-    np.testing.assert_array_equal(steps, np.arange(401))  # every tick of the 40 s, once, in order
+    np.testing.assert_array_equal(steps, np.arange(6001))  # every tick of the 600 s, once, in order

@@ -77,6 +77,8 @@ FLAG_OBSTACLE = 1 << 1
 FLAG_NO_FIX = 1 << 2  # the sender has no position estimate yet: its position is not to be used
 FLAG_IN_FORMATION = 1 << 3  # the sender flies the formation (armed, AUTO or GUIDED)
 WAYPOINT_SHIFT = 8  # bits 8..15 of NavState.flags: index of the waypoint the vehicle heads for
+MISSION_SHIFT = 16  # bits 16..31: the formation mission's version (mod 2^16) that waypoint is of
+_MISSION_MASK = 0xFFFF
 
 _MAX_GAP_S = 2.0  # s of sim time: a longer gap between bundles restarts the estimator from a fix
 _STATUS_PERIOD_S = 1.0  # s wall between VehicleStatus repeats
@@ -562,6 +564,8 @@ class VehicleNode:
         off = self._default_off.copy()
         wp = np.zeros(self.n, dtype=int)
         known = np.zeros(self.n, dtype=bool)
+        member = np.zeros(self.n, dtype=bool)
+        mission = self._mission_version[0] & _MISSION_MASK
         for sender, by_step in self._nav.items():
             # Lockstep waited for step - 1 exactly. A lost message leaves the neighbour unknown, as in
             # the lab runner; on the realtime clock a neighbour may have skipped step - 1 instead, and
@@ -574,9 +578,13 @@ class VehicleNode:
                 msg = by_step[max(older)]
             j = sender - 1
             pos[j], vel[j], off[j] = msg.position, msg.velocity, msg.offset
-            wp[j] = (msg.flags >> WAYPOINT_SHIFT) & 0xFF
             known[j] = True
-        return FleetView(pos, vel, off, wp, known)
+            # A neighbour's waypoint moves this vehicle on only if it flies the same mission with the
+            # formation: one still on an older mission, or holding, would skip the new one's items.
+            member[j] = bool(msg.flags & FLAG_IN_FORMATION)
+            if member[j] and (msg.flags >> MISSION_SHIFT) & _MISSION_MASK == mission:
+                wp[j] = (msg.flags >> WAYPOINT_SHIFT) & 0xFF
+        return FleetView(pos, vel, off, wp, known, member)
 
     def _tick(self, bundle: wire.SensorBundle) -> None:
         if self.stats.steps == 0 and bundle.step > 0:
@@ -610,7 +618,7 @@ class VehicleNode:
             offset = out.offset[0]
         if self.ops.in_formation:
             flags |= FLAG_IN_FORMATION
-        flags |= (wp & 0xFF) << WAYPOINT_SHIFT
+        flags |= (wp & 0xFF) << WAYPOINT_SHIFT | (self._mission_version[0] & _MISSION_MASK) << MISSION_SHIFT
         state = wire.NavState(self.id, bundle.step, bundle.t, _vec3(nav.eta[:3]),
                               _vec3(nav.velocity_ned), _vec3(offset), flags)
         self._answer(state, tuple(float(x) for x in tau))  # type: ignore[arg-type]
