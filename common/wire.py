@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 MAGIC = b"SH"
-VERSION = 1
+VERSION = 2
 DEFAULT_PREFIX = "shoal"
 
 _HEADER = struct.Struct("<2sBBHH")
@@ -198,6 +198,9 @@ class ActuatorCommand:
     vehicle: int
     step: int  # the sensor step this answers
     tau: tuple[float, float, float, float, float]  # body X, Y, Z (N), M, N (N m)
+    # The vehicle holds its slot at the last waypoint: with the command, so that the simulator ends a
+    # lockstep run on the same tick every time (a NavState may arrive after the command it precedes).
+    arrived: bool = False
 
 
 @dataclass(frozen=True)
@@ -261,7 +264,7 @@ _CLOCK = struct.Struct("<IdB")
 _BUNDLE = struct.Struct("<IdQ")
 _REC = struct.Struct("<BH")  # record type, row count
 _SONAR = struct.Struct("<dHH")
-_ACT = struct.Struct("<I5d")
+_ACT = struct.Struct("<I5dB")
 _NAV = struct.Struct("<Id9dI")
 _TRUTH = struct.Struct("<IdH")
 _STATUS = struct.Struct("<IdQQ")
@@ -299,7 +302,7 @@ def encode(msg: Message) -> bytes:
         return _header(Kind.VEHICLE_STATUS, msg.vehicle) + _VEHICLE_STATUS.pack(msg.state, msg.step,
                                                                                  msg.mavlink_port)
     if isinstance(msg, ActuatorCommand):
-        return _header(Kind.ACTUATORS, msg.vehicle) + _ACT.pack(msg.step, *msg.tau)
+        return _header(Kind.ACTUATORS, msg.vehicle) + _ACT.pack(msg.step, *msg.tau, msg.arrived)
     if isinstance(msg, NavState):
         return _header(Kind.NAV, msg.vehicle) + _NAV.pack(
             msg.step, msg.t, *msg.position, *msg.velocity, *msg.offset, msg.flags
@@ -370,11 +373,11 @@ def decode(buf: bytes) -> Message:
         except ValueError:
             raise WireError(f"unknown vehicle state {state}") from None
     if kind is Kind.ACTUATORS:
-        step, *tau = _unpack(_ACT, buf, off)
+        step, *tau, arrived = _unpack(_ACT, buf, off)
         _expect_end(buf, off + _ACT.size)
         if not all(np.isfinite(tau)):
             raise WireError("non-finite actuator command")
-        return ActuatorCommand(vehicle, step, tuple(tau))  # type: ignore[arg-type]
+        return ActuatorCommand(vehicle, step, tuple(tau), bool(arrived))  # type: ignore[arg-type]
     if kind is Kind.NAV:
         step, t, *vals, flags = _unpack(_NAV, buf, off)
         _expect_end(buf, off + _NAV.size)

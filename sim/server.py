@@ -110,6 +110,8 @@ class SimServer:
         self.stats = SimStats()
         self._resume_from = last_state(Path(run_dir), engine.n) if resume and run_dir is not None else None
         self._inbox: Inbox[tuple[str, str, Any]] = Inbox(direct=direct_callbacks)
+        # The realtime clock takes the latest command at each tick: no need to be woken by each one.
+        self._put = self._inbox.put if self.clock is ClockMode.LOCKSTEP else self._inbox.put_quiet
         self._ids = set(range(1, engine.n + 1))
         self._alive: set[int] = set()
         self._dead: set[int] = set()
@@ -143,18 +145,13 @@ class SimServer:
             # Nobody listening to the truth (the usual case: it is logged here): not even encoded.
             self._truth_pub.declare_matching_listener(self._inbox.handler(self._on_truth_matching)),
         ]
-        if self.stop_when_arrived:
-            # The NavStates only for their arrival flag: a service (serve) never ends on arrival, and
-            # then need not receive every vehicle's NavState every tick.
-            self._subs.append(session.declare_subscriber(wire.key_nav("*", prefix),
-                                                         self._inbox.handler(self._on_data)))
         # then the listener's word (zenoh-python's stub calls matching_status a bool: it is a MatchingStatus)
         self._truth_wanted = bool(getattr(self._truth_pub.matching_status, "matching", True))
 
     # ---- Zenoh callbacks: enqueue only ------------------------------------------------------------
 
     def _on_data(self, sample: zenoh.Sample) -> None:
-        self._inbox.put((_DATA, str(sample.key_expr), sample.payload.to_bytes()))
+        self._put((_DATA, str(sample.key_expr), sample.payload.to_bytes()))
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         self._inbox.put((_ALIVE, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
@@ -206,11 +203,10 @@ class SimServer:
             if prev is None or msg.step >= prev.step:
                 self._commands[vid] = msg
                 self._heard[vid] = time.monotonic()
+                self._arrived[vid] = msg.arrived
             if vid in self._dead and msg.step >= self.engine.step:
                 log.info("vehicle %d answered again: revived", vid)
                 self._dead.discard(vid)
-        elif isinstance(msg, wire.NavState):
-            self._arrived[vid] = bool(msg.flags & 1)
         else:
             self.stats.dropped_payloads += 1
 
@@ -397,13 +393,6 @@ class SimServer:
                     break
                 if result.truth.t >= self.duration - 1e-9:
                     break
-                if self.stop_when_arrived and self._all_arrived():
-                    arrived_since = result.truth.t if arrived_since is None else arrived_since
-                    if result.truth.t - arrived_since >= self.engine.scenario.mission.settle_time:
-                        ended_by = "arrived"
-                        break
-                else:
-                    arrived_since = None
                 if not self._live():
                     if not self._await_any(result, answered, stop):
                         ended_by = "no live vehicles"
@@ -422,6 +411,15 @@ class SimServer:
                     if late > 1.0:  # far behind (a stall): catch up with the wall clock, do not race
                         next_tick = time.monotonic()
                     self._expire_silent()
+                # Arrival as the answers to this tick report it (the lab runner's rule: the run ends
+                # on the tick whose commands all say "arrived" for settle_time).
+                if self.stop_when_arrived and self._all_arrived():
+                    arrived_since = result.truth.t if arrived_since is None else arrived_since
+                    if result.truth.t - arrived_since >= self.engine.scenario.mission.settle_time:
+                        ended_by = "arrived"
+                        break
+                else:
+                    arrived_since = None
                 tau, answered = self._thrust(step)
                 result = self.engine.tick(tau)
                 now = time.monotonic()

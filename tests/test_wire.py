@@ -85,6 +85,7 @@ def _all_messages() -> list[Message]:
         Clock(step=42, t=4.2, running=True),
         Clock(step=0, t=0.0, running=False),
         ActuatorCommand(vehicle=2, step=41, tau=(15.0, -20.0, 0.5, -1e-3, 10.0)),
+        ActuatorCommand(vehicle=5, step=7, tau=(0.0, 0.0, 0.0, 0.0, 0.0), arrived=True),
         NavState(vehicle=4, step=9, t=0.9, position=(1.0, -2.0, 5.0), velocity=(1.5, 0.1, -0.01),
                  offset=(0.0, 15.0, 0.0), flags=3),
         _bundle(rng),
@@ -159,26 +160,27 @@ def test_bundle_answered_mask_round_trips() -> None:
         assert out.answered == mask
 
 
-#: Golden payloads of wire VERSION 1. If a layout changes, these fail: bump VERSION with it, so that a
-#: peer of the other layout gets WireError("wire version ...") instead of a silently misparsed message.
-GOLDEN_V1 = {
-    "clock": "534801010000000007000000000000000000e03f01",
-    "actuators": "534801030200000009000000000000000000f03f00000000000000c0000000000000e03f"
-                 "00000000000000000000000000002440",
-    "sensors": "534801020300000005000000000000000000e03f0600000000000000",
+#: Golden payloads of wire VERSION 2 (2: the ActuatorCommand carries the arrival flag). If a layout
+#: changes, these fail: bump VERSION with it, so that a peer of the other layout gets
+#: WireError("wire version ...") instead of a silently misparsed message.
+GOLDEN_V2 = {
+    "clock": "534802010000000007000000000000000000e03f01",
+    "actuators": "534802030200000009000000000000000000f03f00000000000000c0000000000000e03f"
+                 "0000000000000000000000000000244000",
+    "sensors": "534802020300000005000000000000000000e03f0600000000000000",
 }
 
 
 def test_layout_matches_the_golden_payloads_of_this_version() -> None:
-    assert VERSION == 1, "new wire version: replace GOLDEN_V1 with the new layout's payloads"
+    assert VERSION == 2, "new wire version: replace GOLDEN_V2 with the new layout's payloads"
     bundle = replace(_empty_bundle(), vehicle=3, step=5, t=0.5, answered=6)
     got = {
         "clock": encode(Clock(7, 0.5, True)).hex(),
         "actuators": encode(ActuatorCommand(2, 9, (1.0, -2.0, 0.5, 0.0, 10.0))).hex(),
         "sensors": encode(bundle).hex(),
     }
-    assert got == GOLDEN_V1
-    for hexed in GOLDEN_V1.values():
+    assert got == GOLDEN_V2
+    for hexed in GOLDEN_V2.values():
         assert encode(decode(bytes.fromhex(hexed))).hex() == hexed
 
 

@@ -252,11 +252,13 @@ class VehicleNode:
     def _on_sensors(self, sample: zenoh.Sample) -> None:
         self._inbox.put((_SENSORS, str(sample.key_expr), sample.payload.to_bytes()))
 
+    # A neighbour's NavState is needed with the next bundle, the Clock only within sim_timeout: both
+    # queue quietly, waking the loop only while a pending bundle waits for NavStates (run()).
     def _on_nav(self, sample: zenoh.Sample) -> None:
-        self._inbox.put((_NAV, str(sample.key_expr), sample.payload.to_bytes()))
+        self._inbox.put_quiet((_NAV, str(sample.key_expr), sample.payload.to_bytes()))
 
     def _on_clock(self, sample: zenoh.Sample) -> None:
-        self._inbox.put((_CLOCK, str(sample.key_expr), sample.payload.to_bytes()))
+        self._inbox.put_quiet((_CLOCK, str(sample.key_expr), sample.payload.to_bytes()))
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         self._inbox.put((_ALIVE, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
@@ -643,7 +645,8 @@ class VehicleNode:
 
     def _answer(self, state: wire.NavState, tau: tuple[float, float, float, float, float]) -> None:
         """Publish the tick's NavState, then its command (see the module docstring for the order)."""
-        answer = (wire.encode(state), wire.encode(wire.ActuatorCommand(self.id, state.step, tau)))
+        arrived = bool(state.flags & FLAG_ARRIVED)
+        answer = (wire.encode(state), wire.encode(wire.ActuatorCommand(self.id, state.step, tau, arrived)))
         self._nav_pub.put(answer[0])
         self._act_pub.put(answer[1])
         self._last_answer = answer
@@ -684,6 +687,7 @@ class VehicleNode:
             while not stop.is_set() and not self._done:
                 now = time.monotonic()
                 due = self.ops.poll(now)
+                self._inbox.wake_on_quiet = bool(self._pending)
                 self._drain(min(0.02 if self._pending else 0.1, due))
                 now = time.monotonic()
                 self._watch_sim(now)
