@@ -30,6 +30,8 @@ from sim import cli as sim_cli
 from sim.truthlog import read_truth
 from vehicle import cli as vehicle_cli
 
+#: Summary keys that differ between any two runs: wall time, and what is made of it.
+_WALL = {"wall_time_s", "real_time_factor", "sim", "fleet"}
 RUN_TIMEOUT_S = 40.0  # wall s for one short run, generous for a loaded 2-core machine
 
 
@@ -287,15 +289,20 @@ def test_fleet_runs_with_a_cold_kernel_cache(tmp_path: Path, pair_scenario: Call
 def test_lab_runner_flies_the_process_stack_bit_for_bit(tmp_path: Path,
                                                         pair_scenario: Callable[..., Path]) -> None:
     # The lab runner claims to be the process stack minus Zenoh: same engine, estimators, autopilot,
-    # one-tick-old neighbour messages and message loss. Then the truth must be identical, not close.
-    path = pair_scenario(duration=20.0)
+    # one-tick-old neighbour messages and message loss. Then the truth must be identical, not close --
+    # to the tick the run ends on (the mission flown to arrival, readied through MAVLink).
+    path = pair_scenario(duration=200.0)
     result = run_fleet(FleetOptions(scenario=str(path), run_dir=tmp_path / "run", mavlink_port_base=0,
                                     mavlink_out=()), plots=False)
     assert result.ok, result.exit_codes
     truth = read_truth(tmp_path / "run")
-    lab = run_lab(load_scenario(path)).record
-    rows = min(truth["t"].shape[0], lab.t.shape[0])
-    assert rows >= 200  # the whole 20 s at 10 Hz
+    lab_run = run_lab(load_scenario(path))
+    lab = lab_run.record
+    assert result.summary["sim"]["ended_by"] == "arrived"  # type: ignore[index]
+    assert truth["t"].shape[0] == lab.t.shape[0]
+    assert {k: v for k, v in result.summary.items() if k not in _WALL} == \
+        {k: v for k, v in lab_run.summary.items() if k not in _WALL}
+    rows = truth["t"].shape[0]
     np.testing.assert_array_equal(truth["t"][:rows], lab.t[:rows])
     np.testing.assert_array_equal(truth["eta"][:rows], lab.eta[:rows])
     # the truth logs the thrust applied over the tick that ended at t, the lab the command given at t
