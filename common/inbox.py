@@ -3,19 +3,31 @@
 A process owns one :class:`Inbox`. Its Zenoh callbacks put ``(kind, key, value)`` items into it and
 return; the process's loop takes them out with :meth:`Inbox.drain` and owns all state.
 
-Two choices keep a message's trip from the socket to the loop short, which is most of a tick's wall
-time on a loaded machine (see the README's fleet benchmarks):
+What a message costs on its way from the socket to the loop is most of a tick's CPU time (the
+README's fleet benchmarks), so the inbox keeps that way short:
 
 * the queue is a :class:`queue.SimpleQueue` (C, lock-free put, never blocks the callback);
 * :meth:`Inbox.handler` runs the callback *directly* in the Zenoh thread that received the sample
   (``zenoh.handlers.Callback(..., indirect=False)``) instead of zenoh-python's default, which hands
   every sample to a Python thread of its own first: one thread wake-up (and GIL hand-over) less per
-  message. The callback only copies the payload and enqueues, so holding the GIL there is brief.
+  message. The callback only copies the payload and enqueues, so it holds the GIL briefly;
+* such a Zenoh thread gets a Python thread state the first time it runs a callback and keeps it
+  (:func:`keep_thread_state`). Without that, CPython creates and destroys one around every callback
+  of a thread it does not know, an ``mmap`` and a ``munmap`` per message -- and a ``munmap`` of a
+  multi-threaded process is a TLB shoot-down on every core: a quarter of a message's CPU time;
+* a message the loop does not need at once is put "quietly" (:meth:`Inbox.put_quiet`): queued in
+  order with the rest, but it does not wake the loop unless the loop asked for that
+  (:attr:`Inbox.wake_on_quiet`). A vehicle hears every neighbour's NavState every tick and needs
+  them only with its next sensor bundle: at 32 vehicles that is 31 wake-ups of its loop a tick saved.
 """
 
 from __future__ import annotations
 
+import collections
+import contextlib
+import ctypes
 import queue
+import threading
 from collections.abc import Callable
 from typing import Any, Generic, Protocol, TypeVar
 
@@ -45,38 +57,97 @@ def drain(inbox: _Queue[T], handle: Callable[[T], None], timeout: float) -> None
         handle(item)
 
 
+_kept: set[int] = set()  # threads whose Python thread state is kept
+_kept_lock = threading.Lock()
+
+
+def keep_thread_state() -> None:
+    """Keep the calling thread's Python thread state for the life of the thread.
+
+    Call it from a callback running in a thread Python did not start (it holds the GIL there): it
+    takes one more reference on the thread state (``PyGILState_Ensure``, never released), so the
+    state outlives the callback. Once per thread; cheap after that.
+    """
+    ident = threading.get_ident()
+    if ident in _kept:
+        return
+    with _kept_lock:
+        if ident not in _kept:
+            ctypes.pythonapi.PyGILState_Ensure()
+            _kept.add(ident)
+
+
 def direct_callback(fn: Callable[[Any], None], *, direct: bool = True) -> Any:
     """A Zenoh subscriber handler calling ``fn`` in the receiving Zenoh thread (``direct``), or in
     zenoh-python's own Python thread (``direct=False``, its default). ``fn`` must only enqueue."""
-    if direct:
-        try:
-            return zenoh.handlers.Callback(fn, indirect=False)
-        except TypeError:  # a zenoh-python without the (unstable) option: its default then
-            pass
-    return fn
+    if not direct:
+        return fn
+    kept = _kept
+
+    def callback(arg: Any) -> None:
+        if threading.get_ident() not in kept:
+            keep_thread_state()
+        fn(arg)
+
+    try:
+        return zenoh.handlers.Callback(callback, indirect=False)
+    except TypeError:  # a zenoh-python without the (unstable) option: its default then
+        return fn
 
 
 class Inbox(Generic[T]):
-    """What a process's Zenoh callbacks enqueued, for its loop to handle.
+    """What a process's Zenoh callbacks enqueued, for its loop to handle, in arrival order.
+
+    Items wait in a deque; the loop sleeps on a doorbell (a :class:`queue.SimpleQueue` of tokens)
+    that :meth:`put` rings and :meth:`put_quiet` rings only while :attr:`wake_on_quiet` is set.
+    Either way no item overtakes another. Any thread may put (a Zenoh callback, a socket reader).
 
     Parameters
     ----------
     direct : bool
-        Run the callbacks in the Zenoh thread (see the module docstring); default on.
+        Run the Zenoh callbacks in the Zenoh thread (see the module docstring); default on.
     """
 
     def __init__(self, *, direct: bool = True) -> None:
         self.direct = direct
-        self._q: queue.SimpleQueue[T] = queue.SimpleQueue()
-        self.put: Callable[[T], None] = self._q.put
+        #: Set by the loop while it waits for something that comes quietly (a vehicle for the
+        #: NavStates its pending bundle needs): quiet items then wake it too.
+        self.wake_on_quiet = False
+        self._items: collections.deque[T] = collections.deque()
+        self._bell: queue.SimpleQueue[None] = queue.SimpleQueue()
+
+    def put(self, item: T) -> None:
+        """Queue ``item`` and wake the loop."""
+        self._items.append(item)
+        self._bell.put(None)
+
+    def put_quiet(self, item: T) -> None:
+        """Queue ``item``; wake the loop only if it set :attr:`wake_on_quiet`."""
+        self._items.append(item)
+        if self.wake_on_quiet:
+            self._bell.put(None)
 
     def handler(self, fn: Callable[[Any], None]) -> Any:
         """The Zenoh handler for a subscriber whose callback ``fn`` enqueues into this inbox."""
         return direct_callback(fn, direct=self.direct)
 
     def drain(self, handle: Callable[[T], None], timeout: float) -> None:
-        """:func:`drain` this inbox."""
-        drain(self._q, handle, timeout)
+        """Handle every queued item; if there is none, wait up to ``timeout`` s for a wake-up first.
+
+        (Set :attr:`wake_on_quiet` *before* calling: an item put quietly before it was set is
+        already queued and handled here without a wait.)"""
+        items, bell = self._items, self._bell
+        if not items and timeout > 0.0:
+            with contextlib.suppress(queue.Empty):
+                bell.get(timeout=timeout)
+        while True:  # the tokens of what is handled below, and of anything older
+            try:
+                bell.get_nowait()
+            except queue.Empty:
+                break
+        pop = items.popleft
+        while items:
+            handle(pop())
 
     def qsize(self) -> int:
-        return self._q.qsize()
+        return len(self._items)

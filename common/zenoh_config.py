@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from dataclasses import dataclass, field
 
 import zenoh
@@ -19,6 +20,12 @@ from common.wire import DEFAULT_PREFIX
 DEFAULT_SIM_ENDPOINT = "tcp/127.0.0.1:7447"
 #: Peers listen on loopback with an OS-chosen port unless told otherwise: never on every interface.
 DEFAULT_PEER_LISTEN = "tcp/127.0.0.1:0"
+#: Zenoh's thread pools (``ZENOH_RUNTIME``, RON) folded into one runtime with one worker thread: the
+#: thread that is woken by a socket reads it, runs the callback and writes what is sent. Zenoh's
+#: default (rx with 2 workers, and tx, net, acceptor and app runtimes of their own) wakes two to
+#: three threads per received message, and on a 2-core VM a wake-up costs more than the message.
+SINGLE_THREAD_RUNTIME = ("(rx: (worker_threads: 1), acc: (handover: rx), net: (handover: rx), "
+                         "tx: (handover: rx), app: (handover: rx))")
 
 
 @dataclass(frozen=True)
@@ -35,6 +42,9 @@ class ZenohSettings:
     #: Run subscriber callbacks in Zenoh's receiving thread, not in a Python thread of zenoh-python's
     #: (see :mod:`common.inbox`).
     direct_callbacks: bool = True
+    #: ``ZENOH_RUNTIME`` for this process (see :data:`SINGLE_THREAD_RUNTIME`); None: Zenoh's default.
+    #: Process-wide and read when the first session opens; a ZENOH_RUNTIME in the environment wins.
+    runtime: str | None = None
 
     def config(self) -> zenoh.Config:
         cfg = zenoh.Config()
@@ -49,11 +59,15 @@ class ZenohSettings:
         return cfg
 
     def open(self) -> zenoh.Session:
+        if self.runtime and "ZENOH_RUNTIME" not in os.environ:
+            os.environ["ZENOH_RUNTIME"] = self.runtime
         return zenoh.open(self.config())
 
 
-def add_zenoh_args(parser: argparse.ArgumentParser, *, listen: list[str], connect: list[str]) -> None:
-    """Add the Zenoh flags, with this process's default endpoints shown in ``--help``."""
+def add_zenoh_args(parser: argparse.ArgumentParser, *, listen: list[str], connect: list[str],
+                   runtime: str = "default") -> None:
+    """Add the Zenoh flags, with this process's default endpoints and Zenoh runtime (``one`` or
+    ``default``, see ``--zenoh-runtime``) shown in ``--help``."""
     g = parser.add_argument_group("zenoh")
     g.add_argument("--zenoh-mode", choices=["peer", "client"], default="peer",
                    help="Zenoh session mode (default: %(default)s)")
@@ -72,6 +86,10 @@ def add_zenoh_args(parser: argparse.ArgumentParser, *, listen: list[str], connec
     g.add_argument("--zenoh-indirect-callbacks", dest="zenoh_direct_callbacks", action="store_false",
                    help="run Zenoh callbacks in zenoh-python's own Python threads instead of Zenoh's "
                         "receiving threads (default: receiving threads)")
+    g.add_argument("--zenoh-runtime", metavar="one|default|RON", default=runtime,
+                   help="Zenoh's thread pools: 'one' worker thread for all, Zenoh's 'default', or a "
+                        "ZENOH_RUNTIME value (default: %(default)s; a ZENOH_RUNTIME environment "
+                        "variable wins)")
     parser.set_defaults(_zenoh_listen_default=listen, _zenoh_connect_default=connect)
 
 
@@ -92,4 +110,5 @@ def zenoh_settings_from_args(args: argparse.Namespace) -> ZenohSettings:
         extra=tuple(extra),
         express=args.zenoh_express,
         direct_callbacks=args.zenoh_direct_callbacks,
+        runtime={"one": SINGLE_THREAD_RUNTIME, "default": None}.get(args.zenoh_runtime, args.zenoh_runtime),
     )

@@ -45,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="continue the run whose truth log is in --run-dir from its last row, if there "
                         "is one (a restarted simulator); otherwise start afresh")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
-    add_zenoh_args(p, listen=[DEFAULT_SIM_ENDPOINT], connect=[])
+    add_zenoh_args(p, listen=[DEFAULT_SIM_ENDPOINT], connect=[], runtime="one")
     return p
 
 

@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import importlib
+import importlib.machinery
+import importlib.util
 import logging
 import math
 import sys
+import types
 from dataclasses import replace
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from common.scenario import ControllerKind, ScenarioError, load_scenario
 from common.shutdown import stop_on_signals
@@ -58,6 +62,69 @@ def _host_port(text: str) -> tuple[str, int]:
     return host, int(port)
 
 
+#: Where the names this process takes from ``filterpy.kalman`` live (``vehicle.estimator``'s imports).
+_FILTERPY_KALMAN = {"ExtendedKalmanFilter": "EKF", "UnscentedKalmanFilter": "UKF",
+                    "MerweScaledSigmaPoints": "sigma_points", "unscented_transform": "unscented_transform"}
+
+
+def lean_filterpy() -> None:
+    """Let this process import filterpy's EKF and UKF without the rest of filterpy.
+
+    ``filterpy/__init__.py`` imports every subpackage, and ``filterpy.stats`` imports ``scipy.stats``
+    (a second to import, ~30 MiB of private memory in every vehicle process), all for the
+    ``logpdf`` behind the filters' ``log_likelihood`` property, which a vehicle never reads. So
+    ``filterpy``, ``filterpy.kalman`` and ``filterpy.stats`` are put in ``sys.modules`` as bare
+    packages over filterpy's own directories: their submodules import as usual (the same code,
+    the same numbers), ``filterpy.kalman``'s names load from their submodules on first use, and
+    anything else (``filterpy.stats.logpdf`` included) from the real module when first asked for.
+    A no-op if filterpy is imported already or not installed.
+    """
+    if "filterpy" in sys.modules:
+        return
+    spec = importlib.util.find_spec("filterpy")
+    if spec is None or not spec.submodule_search_locations:
+        return
+    root_path = list(spec.submodule_search_locations)
+
+    def package(name: str, path: list[str], attr: Any) -> types.ModuleType:
+        mod = types.ModuleType(name)
+        mod.__path__ = path
+        mod.__package__ = name
+        mod.__spec__ = importlib.machinery.ModuleSpec(name, None, is_package=True)
+        mod.__spec__.submodule_search_locations = path
+        mod.__getattr__ = attr  # type: ignore[method-assign]  # PEP 562
+        sys.modules[name] = mod
+        return mod
+
+    def root_attr(name: str) -> Any:
+        if name.startswith("__"):
+            raise AttributeError(name)
+        return importlib.import_module(f"filterpy.{name}")
+
+    def stats_attr(name: str) -> Any:
+        if name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(importlib.import_module("filterpy.stats.stats"), name)
+
+    def kalman_attr(name: str) -> Any:
+        sub = _FILTERPY_KALMAN.get(name)
+        if sub is None:
+            raise AttributeError(f"module 'filterpy.kalman' (lean) has no attribute {name!r}")
+        value = getattr(importlib.import_module(f"filterpy.kalman.{sub}"), name)
+        setattr(kalman, name, value)  # over the submodule of the same name the import bound
+        return value
+
+    def logpdf(*args: Any, **kwargs: Any) -> Any:  # what the filters import at their import
+        return stats_attr("logpdf")(*args, **kwargs)
+
+    root = package("filterpy", root_path, root_attr)
+    stats = package("filterpy.stats", [f"{p}/stats" for p in root_path], stats_attr)
+    stats.logpdf = logpdf  # type: ignore[attr-defined]
+    root.stats = stats  # type: ignore[attr-defined]
+    kalman = package("filterpy.kalman", [f"{p}/kalman" for p in root_path], kalman_attr)
+    root.kalman = kalman  # type: ignore[attr-defined]
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="shoal-vehicle", description=__doc__)
     p.add_argument("--scenario", required=True, metavar="NAME|PATH",
@@ -103,7 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--arm-on-start", action="store_true",
                    help="arm and fly the scenario's mission (AUTO) from the first tick, without a ground "
                         "station (the arming checks apply)")
-    add_zenoh_args(p, listen=[DEFAULT_PEER_LISTEN], connect=[DEFAULT_SIM_ENDPOINT])
+    add_zenoh_args(p, listen=[DEFAULT_PEER_LISTEN], connect=[DEFAULT_SIM_ENDPOINT], runtime="one")
     return p
 
 
@@ -140,6 +207,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"shoal-vehicle: error: {exc}", file=sys.stderr)
         return 2
     # Imported late so that --help and argument errors stay fast.
+    lean_filterpy()
     from vehicle.node import VehicleNode  # noqa: PLC0415
 
     stop = stop_on_signals()
