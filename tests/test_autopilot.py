@@ -84,7 +84,7 @@ def _fly_alone(route_changes: dict[str, object], seconds: float
     pilot = FormationAutopilot(scenario, np.array([0]), P)
     start = np.array(scenario.vehicles[0].start, dtype=float)
     wps = start + np.array([[60.0, 0.0, 0.0], [160.0, 0.0, 0.0]])
-    route = Route(start, wps, np.full(2, 5.0), np.zeros(2), np.full(2, 1.5))
+    route = Route(start, wps, np.full(2, 5.0), np.zeros(2), np.full(2, np.nan))
     pilot.set_route(replace(route, **route_changes))  # type: ignore[arg-type]
     pilot.slots[:] = 0.0  # alone: its slot is the centre
     state = PlantState.at_rest(start[None, :], np.zeros(1))

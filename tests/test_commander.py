@@ -102,7 +102,7 @@ def test_mission_items_become_the_route() -> None:
     np.testing.assert_array_equal(r.hold, [20.0, 30.0, 0.0])
     radius = SC.mission.acceptance_radius
     np.testing.assert_array_equal(r.acceptance, [3.0, radius, radius])
-    np.testing.assert_array_equal(r.speed, [SC.controller.cruise_speed, 0.9, 0.9])
+    np.testing.assert_array_equal(r.speed, [np.nan, 0.9, 0.9])  # NaN: the controller's cruise speed
     c = commander()
     c.set_mission(items, np.zeros(3))
     assert c.waypoint_of(1) == 1 and c.seq_of(1) == 2 and c.waypoint_of(3) == 2

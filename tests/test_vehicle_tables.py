@@ -110,3 +110,29 @@ def test_battery_drains_by_power() -> None:
     for _ in range(10000):
         b.drain(tau, nu, 1.0)
     assert b.energy_wh == 0.0 and b.remaining == 0.0 and b.voltage == pytest.approx(25.6)
+
+
+def test_a_parameter_set_retunes_the_autopilot_at_once(tmp_path: Path) -> None:
+    import queue  # noqa: PLC0415 -- this test only
+
+    from common.auv_model import VehicleParams  # noqa: PLC0415
+    from vehicle.autopilot import FormationAutopilot  # noqa: PLC0415
+    from vehicle.mavlink_link import MavlinkSettings  # noqa: PLC0415
+    from vehicle.operations import Operations  # noqa: PLC0415
+
+    sc = load_scenario("paper")
+    ops = Operations(sc, 1, MavlinkSettings(port=0, targets=()), queue.Queue(),
+                     params_path=tmp_path / "params-1.json")
+    try:
+        pilot = FormationAutopilot(sc, np.array([0]), VehicleParams.from_toml())
+        wp_before = pilot.waypoints.copy()
+        assert ops.params.set("CTL_SPEED", 1.1) is None and ops.params.set("FORM_SPACING", 20.0) is None
+        ops.retune(pilot)
+        assert pilot.gains.cruise_speed == 1.1
+        assert np.isnan(pilot.route.speed).all()  # legs without DO_CHANGE_SPEED fly CTL_SPEED
+        # the slots follow the new spacing: 20 m between neighbours on a line abreast
+        gaps = np.linalg.norm(np.diff(pilot.slots[0], axis=0), axis=1)
+        np.testing.assert_allclose(gaps, 20.0)
+        np.testing.assert_array_equal(pilot.waypoints, wp_before)  # the route stays
+    finally:
+        ops.close()

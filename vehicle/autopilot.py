@@ -108,7 +108,7 @@ class Route:
     waypoints: FloatArray  # (W, 3) NED m
     acceptance: FloatArray  # (W,) m: a vehicle within it of its slot at waypoint w has reached it
     hold: FloatArray  # (W,) s to stay there before the formation moves on
-    speed: FloatArray  # (W,) m/s, cruise speed on the leg that ends at waypoint w
+    speed: FloatArray  # (W,) m/s, cruise speed on the leg that ends at waypoint w; NaN: the controller's
 
     @classmethod
     def from_scenario(cls, scenario: Scenario) -> Route:
@@ -117,7 +117,7 @@ class Route:
         waypoints = np.array(scenario.mission.waypoints, dtype=float)
         w = waypoints.shape[0]
         return cls(starts.mean(axis=0), waypoints, np.full(w, float(scenario.mission.acceptance_radius)),
-                   np.zeros(w), np.full(w, float(scenario.controller.cruise_speed)))
+                   np.zeros(w), np.full(w, np.nan))
 
 
 def formation_slots(route: Route, scenario: Scenario) -> FloatArray:
@@ -242,7 +242,7 @@ def _control_law(
         else:
             held[i] = 0.0
         # The leg's cruise speed scales the field gain (V in G = omega V lambda^2 / kappa).
-        cruise = leg_speed[wp[i]]
+        cruise = leg_speed[wp[i]] if leg_speed[wp[i]] > 0.0 else g.cruise_speed
         gain = g.gain * (cruise / g.cruise_speed)
 
         # 1. field forces: attraction, obstacle repulsion, auxiliary field (iapf). The obstacle

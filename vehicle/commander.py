@@ -121,7 +121,7 @@ def mission_route(items: tuple[MissionItem, ...] | list[MissionItem], start: Flo
     """
     w = scenario.world
     default_radius = scenario.mission.acceptance_radius
-    speed = scenario.controller.cruise_speed
+    speed = math.nan  # the controller's cruise speed (CTL_SPEED) until a DO_CHANGE_SPEED
     points, acceptance, hold, speeds, seqs = [], [], [], [], []
     for it in items:
         if it.command == mavlink.MAV_CMD_DO_CHANGE_SPEED:
@@ -313,10 +313,9 @@ class Commander:
         if nav is None or not nav.has_fix:
             return "refused: no position estimate yet"
         start = formation_centre if formation_centre is not None else nav.position
-        c = self.scenario.controller
         self._guided = Route(np.asarray(start, dtype=float), np.array([[north, east, down]]),
                              np.array([self.scenario.mission.acceptance_radius]), np.zeros(1),
-                             np.array([c.cruise_speed]))
+                             np.array([math.nan]))
         self.mode = FlightMode.GUIDED
         self._say(Severity.INFO, f"going to N {north:.1f} E {east:.1f} D {down:.1f} m")
         self._new_plan()
@@ -400,7 +399,7 @@ class Commander:
         slot = formation_offsets(self.scenario.n_vehicles, f.shape, f.spacing, 0.0)[self.row]
         waypoint = point - slot
         return Route(waypoint, waypoint[None, :], np.array([radius]), np.zeros(1),
-                     np.array([self.scenario.controller.cruise_speed]))
+                     np.array([math.nan]))
 
     def _say(self, severity: Severity, text: str) -> None:
         self.messages.append((severity, text))
