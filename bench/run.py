@@ -7,6 +7,23 @@
 * ``sweep_runs_per_minute``: paper-scenario sweep throughput with ``os.cpu_count()`` worker processes
   (goal: 500 runs < 10 min)
 * ``sonar_ms_per_scan_paper_4_vehicles``: the sonar of the paper scenario's four vehicles, one scan each
+
+Fleet benchmarks (:mod:`bench.bench_fleet`, real processes, about 10 of the 15 minutes):
+
+* ``stack_paper_rtf``: ``shoal-fleet run --scenario paper`` in lockstep, sim time over the simulator's
+  wall time (goal >= 100), with what a tick costs in wall and CPU time
+* ``fleet_realtime_max_vehicles``: the largest realtime fleet (open water, flying) that holds real time
+  with a p99 tick lateness under 20 ms over 60 s (goal >= 32), with lateness, answer latency and CPU
+  per vehicle of every fleet flown
+* ``vehicle_pss_mib``: proportional set size of a vehicle process in the running 32-vehicle fleet
+  (goal <= 100 MiB)
+* ``fleet_up_ready_s_n4`` / ``_n32``: ``shoal-fleet up`` until ``fleet.json`` lists every vehicle up
+  (goals < 5 s / < 30 s)
+* ``zenoh_neighbour_latency_ms_p50`` / ``_p99``: a NavState from one vehicle process to another's loop,
+  beside the plain zenoh-python round trip ``zenoh_raw_rtt_ms_*`` of the same run
+
+``python -m bench.run --only stack`` (or ``up``, ``latency``, ``realtime``, ``fleet``, ``plant``,
+``sonar``, ``lab``, ``sweep``, comma-separated) runs a subset and updates those figures in the file.
 """
 
 from __future__ import annotations
@@ -21,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench import bench_fleet
 from bench.bench_sonar import bench_sonar
 from common.auv_model import VehicleParams
 from common.scenario import ControllerKind, load_scenario
@@ -67,34 +85,93 @@ def bench_sweep(runs: int = 60, jobs: int | None = None) -> float:
         return runs / (time.perf_counter() - t0) * 60.0
 
 
+GROUPS = ("plant", "sonar", "lab", "sweep", "stack", "up", "latency", "realtime")
+#: ``--only fleet``: every fleet benchmark (bench/bench_fleet.py).
+FLEET = ("stack", "up", "latency", "realtime")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.run", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, default=Path("bench/results.json"),
-                    help="where to write the figures (default: %(default)s)")
+                    help="where to write the figures (default: %(default)s); with --only, the figures "
+                         "run are updated in it and the others kept")
+    ap.add_argument("--only", default=None, metavar="GROUP[,GROUP...]",
+                    help=f"run only these: {', '.join(GROUPS)}, or fleet (= {', '.join(FLEET)}) "
+                         "(default: all)")
+    ap.add_argument("--quick", action="store_true",
+                    help="realtime: one fleet of 32 vehicles instead of the search for the largest (and "
+                         "no router run)")
     args = ap.parse_args(argv)
+    only = set(GROUPS)
+    if args.only is not None:
+        only = set()
+        for name in args.only.split(","):
+            g = name.strip()
+            if g == "fleet":
+                only |= set(FLEET)
+            elif g in GROUPS:
+                only.add(g)
+            else:
+                ap.error(f"--only: unknown group {g!r} (choose from {', '.join(GROUPS)}, fleet)")
     results: dict[str, object] = {}
-    for n in (1, 4, 16, 64):
-        results[f"plant_us_per_vehicle_step_n{n}"] = round(bench_plant(n), 2)
-        print(f"plant n={n}: {results[f'plant_us_per_vehicle_step_n{n}']} us/vehicle-step", flush=True)
-    for k, v in bench_sonar().items():
-        results[k] = round(v, 4)
-        print(f"{k}: {results[k]} ms", flush=True)
-    results["lab_paper_rtf"] = round(bench_lab(ideal_nav=False), 1)
-    print(f"lab_paper_rtf: {results['lab_paper_rtf']}", flush=True)
-    results["lab_paper_rtf_ideal_nav"] = round(bench_lab(ideal_nav=True), 1)
-    print(f"lab_paper_rtf_ideal_nav: {results['lab_paper_rtf_ideal_nav']}", flush=True)
-    results["sweep_runs_per_minute"] = round(bench_sweep(), 1)
-    results["sweep_500_runs_minutes"] = round(500 / float(results["sweep_runs_per_minute"]), 1)  # type: ignore[arg-type]
-    print(f"sweep_runs_per_minute: {results['sweep_runs_per_minute']} "
-          f"(500 runs in {results['sweep_500_runs_minutes']} min)", flush=True)
+    if args.only is not None and args.out.exists():
+        results = json.loads(args.out.read_text())
+    if "plant" in only:
+        for n in (1, 4, 16, 64):
+            results[f"plant_us_per_vehicle_step_n{n}"] = round(bench_plant(n), 2)
+            print(f"plant n={n}: {results[f'plant_us_per_vehicle_step_n{n}']} us/vehicle-step", flush=True)
+    if "sonar" in only:
+        for k, v in bench_sonar().items():
+            results[k] = round(v, 4)
+            print(f"{k}: {results[k]} ms", flush=True)
+    if "lab" in only:
+        results["lab_paper_rtf"] = round(bench_lab(ideal_nav=False), 1)
+        print(f"lab_paper_rtf: {results['lab_paper_rtf']}", flush=True)
+        results["lab_paper_rtf_ideal_nav"] = round(bench_lab(ideal_nav=True), 1)
+        print(f"lab_paper_rtf_ideal_nav: {results['lab_paper_rtf_ideal_nav']}", flush=True)
+    if "sweep" in only:
+        results["sweep_runs_per_minute"] = round(bench_sweep(), 1)
+        results["sweep_500_runs_minutes"] = round(500 / float(results["sweep_runs_per_minute"]), 1)  # type: ignore[arg-type]
+        print(f"sweep_runs_per_minute: {results['sweep_runs_per_minute']} "
+              f"(500 runs in {results['sweep_500_runs_minutes']} min)", flush=True)
+    if "stack" in only:
+        results.update(bench_fleet.bench_stack_paper())
+        print(f"stack_paper_rtf: {results['stack_paper_rtf']} (ticking "
+              f"{results.get('stack_paper_rtf_ticking')})", flush=True)
+    if "up" in only:
+        results["fleet_up_ready_s_n4"] = bench_fleet.bench_up_ready(4)
+        print(f"fleet_up_ready_s_n4: {results['fleet_up_ready_s_n4']}", flush=True)
+    if "latency" in only:
+        results.update(bench_fleet.bench_neighbour_latency())
+        print(f"zenoh_neighbour_latency_ms_p50/p99: {results['zenoh_neighbour_latency_ms_p50']} / "
+              f"{results['zenoh_neighbour_latency_ms_p99']} (raw round trip p50 "
+              f"{results['zenoh_raw_rtt_ms_p50']})", flush=True)
+    if "realtime" in only:
+        results.update(bench_fleet.bench_realtime_max_vehicles((32,) if args.quick else (32, 48, 64, 24, 16),
+                                                               router_at=None if args.quick else 32))
+        print(f"fleet_realtime_max_vehicles: {results['fleet_realtime_max_vehicles']}; vehicle_pss_mib: "
+              f"{results.get('vehicle_pss_mib')}; fleet_up_ready_s_n32: "
+              f"{results.get('fleet_up_ready_s_n32')}", flush=True)
     results["machine"] = {"cpu_count": os.cpu_count(),
                           "processor": platform.processor() or platform.machine(),
+                          "model": _cpu_model(),
                           "python": platform.python_version(), "numpy": np.__version__,
+                          "load_average_at_end": [round(x, 2) for x in os.getloadavg()],
                           "date": time.strftime("%Y-%m-%d")}
     args.out.write_text(json.dumps(results, indent=2))
     print(f"written {args.out}")
     return 0
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return ""
 
 
 if __name__ == "__main__":  # the sweep's worker processes import this module: keep main() guarded

@@ -69,8 +69,11 @@ def add_zenoh_args(parser: argparse.ArgumentParser, *, listen: list[str], connec
     """Add the Zenoh flags, with this process's default endpoints and Zenoh runtime (``one`` or
     ``default``, see ``--zenoh-runtime``) shown in ``--help``."""
     g = parser.add_argument_group("zenoh")
-    g.add_argument("--zenoh-mode", choices=["peer", "client"], default="peer",
-                   help="Zenoh session mode (default: %(default)s)")
+    g.add_argument("--zenoh-mode", choices=["peer", "client", "router"], default="peer",
+                   help="Zenoh session mode (default: %(default)s). A simulator in 'router' mode with "
+                        "its vehicles as 'client's carries every vehicle's traffic on one link per "
+                        "vehicle, batched: less CPU per message (README, fleet benchmarks), but the "
+                        "vehicles then need the simulator up to reach anyone")
     g.add_argument("--listen", action="append", metavar="ENDPOINT", default=None,
                    help=f"endpoint to listen on, repeatable (default: {' '.join(listen) or 'none'})")
     g.add_argument("--connect", action="append", metavar="ENDPOINT", default=None,

@@ -71,6 +71,12 @@ class SimStats:
     # realtime clock: how late the ticks were against the wall-clock schedule, s
     tick_lateness_p50_s: float | None = None
     tick_lateness_p99_s: float | None = None
+    # realtime clock: s wall from a bundle's publication to the arrival of the command answering it,
+    # and how many times a tick applied an older command because the answer to the last was not in
+    answer_latency_p50_s: float | None = None
+    answer_latency_p99_s: float | None = None
+    late_answers: int = 0
+    answers_due: int = 0
     start_wait_s: float = 0.0  # of wall_time_s, waiting for the vehicles before the first tick
     cpu_time_s: float = 0.0  # CPU time of the simulator process over wall_time_s (every thread)
 
@@ -129,6 +135,9 @@ class SimServer:
         self._silent_since: float | None = None  # wall time since which no vehicle has been live
         self._lateness = np.zeros(_LATENESS_SAMPLES)
         self._late_count = 0
+        self._sent_at: dict[int, float] = {}  # realtime: wall time each recent step's bundles went out
+        self._answer_latency = np.zeros(_LATENESS_SAMPLES)
+        self._answer_count = 0
         if run_dir is not None:
             self._log = TruthLog(run_dir, engine.n, append=self._resume_from is not None)
             write_world(Path(run_dir), engine)
@@ -151,7 +160,7 @@ class SimServer:
     # ---- Zenoh callbacks: enqueue only ------------------------------------------------------------
 
     def _on_data(self, sample: zenoh.Sample) -> None:
-        self._put((_DATA, str(sample.key_expr), sample.payload.to_bytes()))
+        self._put((_DATA, str(sample.key_expr), (sample.payload.to_bytes(), time.monotonic())))
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         self._inbox.put((_ALIVE, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
@@ -189,8 +198,9 @@ class SimServer:
                 self._alive.discard(vid)
                 self._declare_dead(vid, "liveliness token lost")
             return
+        payload, received = value
         try:
-            msg = wire.decode(value)
+            msg = wire.decode(payload)
         except wire.WireError as exc:
             self.stats.dropped_payloads += 1
             log.debug("dropped payload on %s: %s", key, exc)
@@ -202,8 +212,12 @@ class SimServer:
             prev = self._commands.get(vid)
             if prev is None or msg.step >= prev.step:
                 self._commands[vid] = msg
-                self._heard[vid] = time.monotonic()
+                self._heard[vid] = received
                 self._arrived[vid] = msg.arrived
+                sent = self._sent_at.get(msg.step)
+                if sent is not None and (prev is None or msg.step > prev.step):
+                    self._answer_latency[self._answer_count % _LATENESS_SAMPLES] = received - sent
+                    self._answer_count += 1
             if vid in self._dead and msg.step >= self.engine.step:
                 log.info("vehicle %d answered again: revived", vid)
                 self._dead.discard(vid)
@@ -243,6 +257,9 @@ class SimServer:
         for b in result.bundles:
             self._pubs[b.vehicle].put(wire.encode(replace(b, answered=answered)))
         now = time.monotonic()
+        if self.clock is ClockMode.REALTIME:
+            self._sent_at[result.truth.step] = now
+            self._sent_at.pop(result.truth.step - 8, None)
         if now - self._last_heartbeat >= self._clock_period:
             self._clock_pub.put(wire.encode(wire.Clock(result.truth.step, result.truth.t)))
             self._last_heartbeat = now
@@ -271,11 +288,15 @@ class SimServer:
         -- and the bit mask of the vehicles whose command was applied."""
         tau = np.zeros((self.engine.n, 5))
         mask = 0
+        realtime = self.clock is ClockMode.REALTIME
         for vid, cmd in self._commands.items():
             if vid in self._dead:
                 continue
-            if self.clock is ClockMode.LOCKSTEP and cmd.step != step:
+            if not realtime and cmd.step != step:
                 continue
+            if realtime:
+                self.stats.answers_due += 1
+                self.stats.late_answers += cmd.step < step
             tau[vid - 1] = cmd.tau
             mask |= 1 << (vid - 1)
         return tau, mask
@@ -357,6 +378,10 @@ class SimServer:
         if k:
             p50, p99 = np.percentile(self._lateness[:k], [50.0, 99.0])
             self.stats.tick_lateness_p50_s, self.stats.tick_lateness_p99_s = float(p50), float(p99)
+        k = min(self._answer_count, _LATENESS_SAMPLES)
+        if k:
+            p50, p99 = np.percentile(self._answer_latency[:k], [50.0, 99.0])
+            self.stats.answer_latency_p50_s, self.stats.answer_latency_p99_s = float(p50), float(p99)
 
     def _all_arrived(self) -> bool:
         live = self._live()
