@@ -77,7 +77,8 @@ def lean_filterpy() -> None:
     packages over filterpy's own directories: their submodules import as usual (the same code,
     the same numbers), ``filterpy.kalman``'s names load from their submodules on first use, and
     anything else (``filterpy.stats.logpdf`` included) from the real module when first asked for.
-    A no-op if filterpy is imported already or not installed.
+    A no-op if filterpy is imported already or not installed. ``vehicle.node`` calls it at its
+    import, so the launcher (which imports it for the warm-up) gets the lean filterpy too.
     """
     if "filterpy" in sys.modules:
         return
@@ -108,11 +109,17 @@ def lean_filterpy() -> None:
 
     def kalman_attr(name: str) -> Any:
         sub = _FILTERPY_KALMAN.get(name)
-        if sub is None:
-            raise AttributeError(f"module 'filterpy.kalman' (lean) has no attribute {name!r}")
-        value = getattr(importlib.import_module(f"filterpy.kalman.{sub}"), name)
-        setattr(kalman, name, value)  # over the submodule of the same name the import bound
-        return value
+        if sub is not None:
+            value = getattr(importlib.import_module(f"filterpy.kalman.{sub}"), name)
+            setattr(kalman, name, value)  # over the submodule of the same name the import bound
+            return value
+        if name.startswith("__") or kalman.__dict__.get("_lean_all_loaded"):
+            raise AttributeError(f"module 'filterpy.kalman' has no attribute {name!r}")
+        # Any other filter: filterpy.kalman's own __init__, run in this module once.
+        kalman.__dict__["_lean_all_loaded"] = True
+        init = Path(kalman.__path__[0]) / "__init__.py"
+        exec(compile(init.read_text(), str(init), "exec"), kalman.__dict__)
+        return kalman_attr(name)
 
     def logpdf(*args: Any, **kwargs: Any) -> Any:  # what the filters import at their import
         return stats_attr("logpdf")(*args, **kwargs)

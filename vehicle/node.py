@@ -52,14 +52,19 @@ from common import wire
 from common.auv_model import FloatArray, VehicleParams
 from common.inbox import Inbox
 from common.scenario import Scenario
-from vehicle.autopilot import FleetView, FormationAutopilot
-from vehicle.commander import NavSnapshot
-from vehicle.comms import message_lost
-from vehicle.mavlink_link import MavlinkSettings
-from vehicle.mission import MissionItem
-from vehicle.modes import FlightMode
-from vehicle.navigation import LAUNCH_POSITION_STD, NavOutput, VehicleNav
-from vehicle.operations import MAVLINK_TAG, Operations
+from vehicle.cli import lean_filterpy
+
+# Before anything imports filterpy (vehicle.navigation does): a process that imports this module --
+# a vehicle, the launcher -- gets filterpy's filters without scipy.stats (see lean_filterpy).
+lean_filterpy()
+from vehicle.autopilot import FleetView, FormationAutopilot  # noqa: E402
+from vehicle.commander import NavSnapshot  # noqa: E402
+from vehicle.comms import message_lost  # noqa: E402
+from vehicle.mavlink_link import MavlinkSettings  # noqa: E402
+from vehicle.mission import MissionItem  # noqa: E402
+from vehicle.modes import FlightMode  # noqa: E402
+from vehicle.navigation import LAUNCH_POSITION_STD, NavOutput, VehicleNav  # noqa: E402
+from vehicle.operations import MAVLINK_TAG, Operations  # noqa: E402
 
 log = logging.getLogger("shoal.vehicle")
 
