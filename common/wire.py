@@ -3,8 +3,10 @@ versioned binary encoding (little-endian ``struct``; no JSON on the hot path).
 
 Key expressions (``P`` is the fleet prefix, default ``shoal``; ``I`` the vehicle id, 1-based)::
 
-    P/sim/clock               sim -> all      Clock         every tick
-    P/sim/truth               sim -> logger   Truth         every tick (evaluation only, never a vehicle)
+    P/sim/clock               sim -> all      Clock         with a tick, at most every 50 ms of wall time;
+                                                            every 0.25 s while the clock waits
+    P/sim/truth               sim -> logger   Truth         every tick, when someone subscribes
+                                                            (evaluation only, never a vehicle)
     P/sim/status              sim -> all      SimStatus     on every change of the live set, and at 1 Hz
     P/sim/alive               liveliness token of the simulator
     P/vehicle/I/sensors       sim -> I        SensorBundle  every tick: every sample taken in the tick
