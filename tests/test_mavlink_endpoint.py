@@ -9,7 +9,6 @@ from __future__ import annotations
 import queue
 import struct
 import threading
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -19,6 +18,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from common.scenario import load_scenario
+from tests.endpoint_support import recv, serve
 from vehicle.battery import Battery
 from vehicle.commander import Commander
 from vehicle.mavlink_endpoint import CAPABILITIES, MavlinkEndpoint, Telemetry
@@ -43,18 +43,6 @@ class Vehicle:
                                        sensors_seen={"imu": 12.3, "depth": 12.3}))
 
 
-def _serve(ep: MavlinkEndpoint, inbox: queue.Queue[tuple[str, tuple[str, int], bytes]],
-           stop: threading.Event) -> None:
-    while not stop.is_set():
-        wait = ep.poll(time.monotonic())
-        try:
-            _tag, address, data = inbox.get(timeout=min(wait, 0.05))
-        except queue.Empty:
-            continue
-        for msg in ep.link.parse(address, data):
-            ep.handle(msg, address, time.monotonic())
-
-
 @pytest.fixture
 def vehicle(request: pytest.FixtureRequest) -> Iterator[Vehicle]:
     key = getattr(request, "param", None)
@@ -65,7 +53,7 @@ def vehicle(request: pytest.FixtureRequest) -> Iterator[Vehicle]:
     ep = MavlinkEndpoint(link, sc, Commander(sc, SYSID, params), params, Battery(1000.0, 15.0),
                          signing_required=key is not None)
     stop = threading.Event()
-    thread = threading.Thread(target=_serve, args=(ep, inbox, stop), daemon=True)
+    thread = threading.Thread(target=serve, args=(ep, inbox, stop), daemon=True)
     thread.start()
     try:
         yield Vehicle(ep, link.address[1], stop, thread)
@@ -84,16 +72,6 @@ def gcs(vehicle: Vehicle) -> Iterator[mavutil.mavudp]:
         yield conn
     finally:
         conn.close()
-
-
-def recv(conn: mavutil.mavudp, kind: str, cond: object = None,
-         timeout: float = WAIT) -> mavlink.MAVLink_message:
-    deadline = time.monotonic() + timeout
-    while (left := deadline - time.monotonic()) > 0:
-        msg = conn.recv_match(type=kind, blocking=True, timeout=left)
-        if msg is not None and (cond is None or cond(msg)):  # type: ignore[operator]
-            return msg
-    pytest.fail(f"no {kind} within {timeout} s")
 
 
 def command(conn: mavutil.mavudp, cmd: int, *p: float, target: int = SYSID) -> mavlink.MAVLink_message:

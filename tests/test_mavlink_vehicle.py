@@ -16,6 +16,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from common.scenario import load_scenario
+from tests.endpoint_support import recv, serve
 from vehicle.battery import Battery
 from vehicle.commander import Commander
 from vehicle.mavlink_endpoint import MavlinkEndpoint, Telemetry
@@ -32,21 +33,6 @@ class Vehicle:
     port: int
 
 
-def _serve(ep: MavlinkEndpoint, inbox: queue.Queue[tuple[str, tuple[str, int], bytes]],
-           stop: threading.Event) -> None:
-    """The vehicle loop's share of the work: messages, telemetry, failsafes."""
-    while not stop.is_set():
-        now = time.monotonic()
-        ep.commander.check(now, ep.nav_snapshot(), False, 1.0)
-        wait = ep.poll(now)
-        try:
-            _tag, address, data = inbox.get(timeout=min(wait, 0.05))
-        except queue.Empty:
-            continue
-        for msg in ep.link.parse(address, data):
-            ep.handle(msg, address, time.monotonic())
-
-
 @pytest.fixture
 def vehicle() -> Iterator[Vehicle]:
     sc = load_scenario("paper")
@@ -57,7 +43,7 @@ def vehicle() -> Iterator[Vehicle]:
     eta = np.array([*sc.vehicles[SYSID - 1].start, 0.0, 0.0])
     ep.update(Telemetry(t=1.0, eta=eta, position_std=0.5, has_fix=True))
     stop = threading.Event()
-    thread = threading.Thread(target=_serve, args=(ep, inbox, stop), daemon=True)
+    thread = threading.Thread(target=serve, args=(ep, inbox, stop), kwargs={"failsafes": True}, daemon=True)
     thread.start()
     try:
         yield Vehicle(ep, link.address[1])
@@ -80,16 +66,6 @@ def connect() -> Iterator[Callable[[int], mavutil.mavudp]]:
     yield open_
     for conn in opened:
         conn.close()
-
-
-def recv(conn: mavutil.mavudp, kind: str, cond: object = None,
-         timeout: float = WAIT) -> mavlink.MAVLink_message:
-    deadline = time.monotonic() + timeout
-    while (left := deadline - time.monotonic()) > 0:
-        msg = conn.recv_match(type=kind, blocking=True, timeout=left)
-        if msg is not None and (cond is None or cond(msg)):  # type: ignore[operator]
-            return msg
-    pytest.fail(f"no {kind} within {timeout} s")
 
 
 def test_ten_thousand_bad_frames_leave_the_vehicle_answering_with_its_mission(
