@@ -26,7 +26,6 @@ from vehicle.mavlink_link import MavlinkLink, key_from_passphrase
 from vehicle.params import ParamTable, vehicle_params
 
 SYSID = 3
-WAIT = 5.0
 
 
 @dataclass

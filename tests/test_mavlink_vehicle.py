@@ -24,7 +24,6 @@ from vehicle.mavlink_link import MavlinkLink
 from vehicle.params import ParamTable, vehicle_params
 
 SYSID = 2
-WAIT = 5.0
 
 
 @dataclass
