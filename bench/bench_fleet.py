@@ -417,10 +417,10 @@ if mode == "shoal":
             def drain(self, handle, timeout): drain(q, handle, timeout)
         inbox = _I()
         handler = lambda fn: fn
-    pub = session.declare_publisher(wire.key_nav(me))
+    pub = session.declare_publisher(f"bench/nav/{me}")
     def on_nav(sample):
         inbox.put(("nav", str(sample.key_expr), sample.payload.to_bytes()))
-    sub = session.declare_subscriber(wire.key_nav(peer), handler(on_nav))
+    sub = session.declare_subscriber(f"bench/nav/{peer}", handler(on_nav))
     got = []
     def handle(item):
         msg = wire.decode(item[2])

@@ -10,13 +10,19 @@ Key expressions (``P`` is the fleet prefix, default ``shoal``; ``I`` the vehicle
     P/sim/status              sim -> all      SimStatus     on every change of the live set, and at 1 Hz
     P/sim/alive               liveliness token of the simulator
     P/vehicle/I/sensors       sim -> I        SensorBundle  every tick: every sample taken in the tick
-    P/vehicle/I/actuators     I -> sim        ActuatorCommand, answers the bundle of the same step
-    P/vehicle/I/nav           I -> fleet      NavState      neighbour-state exchange (eq. 33)
+    P/vehicle/I/actuators     I -> sim        ActuatorCommand, answers the bundle of the same step,
+                                                            with the vehicle's NavState of that step
     P/vehicle/I/status        I -> all        VehicleStatus on every change of its state, and at 1 Hz
     P/vehicle/I/alive         liveliness token of vehicle I
     P/fleet/mission           I -> fleet      FleetMission  on every accepted upload; also a queryable
                                                             (a vehicle that starts late asks for it)
     P/fleet/command           I -> fleet      FleetCommand  a command the whole formation obeys
+
+The neighbour-state exchange (the paper's eq. 33) goes through the simulator, which plays the
+acoustic medium: each vehicle's answer carries its :class:`NavState`, and the next tick's bundle of
+every vehicle carries the NavStates the simulator received since the last tick (``neighbours``). A
+vehicle thus receives one message a tick whatever the fleet size, instead of one per neighbour, and
+a lockstep bundle holds exactly the answers of the previous step: nothing to wait for.
 
 Every payload starts with the 8-byte header ``magic(2s) version(B) kind(B) vehicle(H) reserved(H)``.
 :func:`decode` raises :class:`WireError` for anything malformed, truncated, of an unknown kind or of
@@ -33,7 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 MAGIC = b"SH"
-VERSION = 2
+VERSION = 3
 DEFAULT_PREFIX = "shoal"
 
 _HEADER = struct.Struct("<2sBBHH")
@@ -74,6 +80,7 @@ class Sample(IntEnum):
     GPS = 5  # t, lat deg, lon deg, horizontal sigma m
     USBL = 6  # t, north, east, down m, sigma m
     SONAR = 7  # t, layers, beams, ranges float32 (layers*beams) m, NaN = no return
+    NEIGHBOURS = 8  # NavStates relayed by the acoustic medium: vehicle (H) and a NavState body each
 
 
 # ------------------------------------------------------------------------------------------ keys
@@ -101,10 +108,6 @@ def key_sensors(vehicle: int, prefix: str = DEFAULT_PREFIX) -> str:
 
 def key_actuators(vehicle: int | str, prefix: str = DEFAULT_PREFIX) -> str:
     return f"{prefix}/vehicle/{vehicle}/actuators"
-
-
-def key_nav(vehicle: int | str, prefix: str = DEFAULT_PREFIX) -> str:
-    return f"{prefix}/vehicle/{vehicle}/nav"
 
 
 def key_fleet_mission(prefix: str = DEFAULT_PREFIX) -> str:
@@ -189,10 +192,12 @@ class SensorBundle:
     usbl: NDArray[np.float64]  # (k, 5): t, n, e, d, sigma
     sonar_t: float | None = None  # time of the sonar scan in this tick, if any
     sonar: NDArray[np.float32] | None = None  # (layers, beams) m, NaN = no return
-    # Bit ``j - 1`` set: vehicle j's command for step - 1 was applied. Each such vehicle published
-    # its NavState of step - 1 before that command, so a lockstep receiver knows exactly which
-    # neighbour messages are on their way (and that waiting for them cannot deadlock).
+    # Bit ``j - 1`` set: vehicle j's command for step - 1 was applied (it is flown).
     answered: int = 0
+    # The NavStates the acoustic medium delivers with this tick: every one the simulator received
+    # since the previous tick's bundles (lockstep: exactly the answers of step - 1), this vehicle's
+    # own included (one block serves every bundle of a tick).
+    neighbours: tuple[NavState, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -200,14 +205,16 @@ class ActuatorCommand:
     vehicle: int
     step: int  # the sensor step this answers
     tau: tuple[float, float, float, float, float]  # body X, Y, Z (N), M, N (N m)
-    # The vehicle holds its slot at the last waypoint: with the command, so that the simulator ends a
-    # lockstep run on the same tick every time (a NavState may arrive after the command it precedes).
+    # The vehicle holds its slot at the last waypoint: the simulator's rule for the end of a run.
     arrived: bool = False
+    # The vehicle's NavState of the same step, for the simulator to relay to the fleet.
+    state: NavState | None = None
 
 
 @dataclass(frozen=True)
 class NavState:
-    """A vehicle's own estimate, broadcast to its neighbours (the D_j - H_j of eq. 33)."""
+    """A vehicle's own estimate, broadcast to its neighbours (the D_j - H_j of eq. 33) through the
+    simulator's acoustic medium."""
 
     vehicle: int
     step: int
@@ -266,8 +273,9 @@ _CLOCK = struct.Struct("<IdB")
 _BUNDLE = struct.Struct("<IdQ")
 _REC = struct.Struct("<BH")  # record type, row count
 _SONAR = struct.Struct("<dHH")
-_ACT = struct.Struct("<I5dB")
+_ACT = struct.Struct("<I5dBB")  # step, tau, arrived, a NavState follows
 _NAV = struct.Struct("<Id9dI")
+_RELAYED = struct.Struct("<HId9dI")  # vehicle, then a NavState body
 _TRUTH = struct.Struct("<IdH")
 _STATUS = struct.Struct("<IdQQ")
 _VEHICLE_STATUS = struct.Struct("<BqH")
@@ -304,27 +312,54 @@ def encode(msg: Message) -> bytes:
         return _header(Kind.VEHICLE_STATUS, msg.vehicle) + _VEHICLE_STATUS.pack(msg.state, msg.step,
                                                                                  msg.mavlink_port)
     if isinstance(msg, ActuatorCommand):
-        return _header(Kind.ACTUATORS, msg.vehicle) + _ACT.pack(msg.step, *msg.tau, msg.arrived)
+        out = _header(Kind.ACTUATORS, msg.vehicle) + _ACT.pack(msg.step, *msg.tau, msg.arrived,
+                                                               msg.state is not None)
+        return out if msg.state is None else out + _nav_body(msg.state)
     if isinstance(msg, NavState):
-        return _header(Kind.NAV, msg.vehicle) + _NAV.pack(
-            msg.step, msg.t, *msg.position, *msg.velocity, *msg.offset, msg.flags
-        )
+        return _header(Kind.NAV, msg.vehicle) + _nav_body(msg)
     if isinstance(msg, SensorBundle):
-        parts = [_header(Kind.SENSORS, msg.vehicle), _BUNDLE.pack(msg.step, msg.t, msg.answered)]
-        for kind, name in _SAMPLE_FIELD.items():
-            rows = np.ascontiguousarray(getattr(msg, name), dtype="<f8")
-            if rows.shape[0]:
-                parts += [_REC.pack(kind, rows.shape[0]), rows.tobytes()]
-        if msg.sonar is not None and msg.sonar_t is not None:
-            ranges = np.ascontiguousarray(msg.sonar, dtype="<f4")
-            parts += [_REC.pack(Sample.SONAR, 1), _SONAR.pack(msg.sonar_t, *ranges.shape),
-                      ranges.tobytes()]
-        return b"".join(parts)
+        return encode_bundle(msg, encode_neighbours(msg.neighbours))
     if isinstance(msg, Truth):
         n = msg.eta.shape[0]
         block = np.concatenate([msg.eta, msg.nu, msg.tau], axis=1).astype("<f8")
         return _header(Kind.TRUTH, 0) + _TRUTH.pack(msg.step, msg.t, n) + block.tobytes()
     raise TypeError(f"cannot encode {type(msg).__name__}")
+
+
+def _nav_body(msg: NavState) -> bytes:
+    return _NAV.pack(msg.step, msg.t, *msg.position, *msg.velocity, *msg.offset, msg.flags)
+
+
+def encode_neighbours(states: tuple[NavState, ...] | list[NavState]) -> bytes:
+    """The ``neighbours`` record of a :class:`SensorBundle`, encoded once for every bundle of a tick."""
+    if not states:
+        return b""
+    return _REC.pack(Sample.NEIGHBOURS, len(states)) + b"".join(
+        _RELAYED.pack(m.vehicle, m.step, m.t, *m.position, *m.velocity, *m.offset, m.flags) for m in states)
+
+
+def encode_bundle(msg: SensorBundle, neighbours: bytes) -> bytes:
+    """:func:`encode` of ``msg`` with its ``neighbours`` record already encoded
+    (:func:`encode_neighbours`); ``msg.neighbours`` itself is ignored."""
+    parts = [_header(Kind.SENSORS, msg.vehicle), _BUNDLE.pack(msg.step, msg.t, msg.answered)]
+    for kind, name in _SAMPLE_FIELD.items():
+        rows = np.ascontiguousarray(getattr(msg, name), dtype="<f8")
+        if rows.shape[0]:
+            parts += [_REC.pack(kind, rows.shape[0]), rows.tobytes()]
+    if msg.sonar is not None and msg.sonar_t is not None:
+        ranges = np.ascontiguousarray(msg.sonar, dtype="<f4")
+        parts += [_REC.pack(Sample.SONAR, 1), _SONAR.pack(msg.sonar_t, *ranges.shape), ranges.tobytes()]
+    parts.append(neighbours)
+    return b"".join(parts)
+
+
+def _nav_state(vehicle: int, vals: tuple) -> NavState:  # type: ignore[type-arg]
+    """A NavState from the fields of a NavState body (step, t, 9 floats, flags)."""
+    step, t, *xs, flags = vals
+    if not all(np.isfinite(xs)):
+        raise WireError("non-finite navigation state")
+    return NavState(vehicle, step, t, tuple(xs[0:3]), tuple(xs[3:6]), tuple(xs[6:9]),  # type: ignore[arg-type]
+                    flags)
 
 
 def _unpack(s: struct.Struct, buf: bytes, offset: int) -> tuple:  # type: ignore[type-arg]
@@ -375,18 +410,17 @@ def decode(buf: bytes) -> Message:
         except ValueError:
             raise WireError(f"unknown vehicle state {state}") from None
     if kind is Kind.ACTUATORS:
-        step, *tau, arrived = _unpack(_ACT, buf, off)
-        _expect_end(buf, off + _ACT.size)
+        step, *tau, arrived, has_state = _unpack(_ACT, buf, off)
+        off += _ACT.size
+        _expect_end(buf, off + (_NAV.size if has_state else 0))
+        state = _nav_state(vehicle, _NAV.unpack_from(buf, off)) if has_state else None
         if not all(np.isfinite(tau)):
             raise WireError("non-finite actuator command")
-        return ActuatorCommand(vehicle, step, tuple(tau), bool(arrived))  # type: ignore[arg-type]
+        return ActuatorCommand(vehicle, step, tuple(tau), bool(arrived), state)  # type: ignore[arg-type]
     if kind is Kind.NAV:
-        step, t, *vals, flags = _unpack(_NAV, buf, off)
+        vals = _unpack(_NAV, buf, off)
         _expect_end(buf, off + _NAV.size)
-        if not all(np.isfinite(vals)):
-            raise WireError("non-finite navigation state")
-        return NavState(vehicle, step, t, tuple(vals[0:3]), tuple(vals[3:6]),  # type: ignore[arg-type]
-                        tuple(vals[6:9]), flags)  # type: ignore[arg-type]
+        return _nav_state(vehicle, vals)
     if kind is Kind.TRUTH:
         step, t, n = _unpack(_TRUTH, buf, off)
         off += _TRUTH.size
@@ -402,9 +436,17 @@ def _decode_bundle(buf: bytes, off: int, vehicle: int) -> SensorBundle:
     rows: dict[str, NDArray[np.float64]] = {n: empty_samples(k) for k, n in _SAMPLE_FIELD.items()}
     sonar_t: float | None = None
     sonar: NDArray[np.float32] | None = None
+    neighbours: tuple[NavState, ...] = ()
     while off < len(buf):
         rec, count = _unpack(_REC, buf, off)
         off += _REC.size
+        if rec == Sample.NEIGHBOURS:
+            if len(buf) < off + count * _RELAYED.size:
+                raise WireError("truncated neighbours record")
+            neighbours = tuple(_nav_state(v[0], v[1:]) for v in
+                               _RELAYED.iter_unpack(buf[off:off + count * _RELAYED.size]))
+            off += count * _RELAYED.size
+            continue
         if rec == Sample.SONAR:
             sonar_t, layers, beams = _unpack(_SONAR, buf, off)
             off += _SONAR.size
@@ -426,7 +468,8 @@ def _decode_bundle(buf: bytes, off: int, vehicle: int) -> SensorBundle:
         data = np.frombuffer(buf, dtype="<f8", count=count * width, offset=off).reshape(count, width)
         rows[_SAMPLE_FIELD[kind]] = data.copy()
         off += size
-    return SensorBundle(vehicle, step, t, sonar_t=sonar_t, sonar=sonar, answered=answered, **rows)
+    return SensorBundle(vehicle, step, t, sonar_t=sonar_t, sonar=sonar, answered=answered,
+                        neighbours=neighbours, **rows)
 
 
 def _expect_end(buf: bytes, end: int) -> None:

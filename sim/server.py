@@ -11,6 +11,11 @@ Two clocks (:class:`common.scenario.ClockMode`):
 * ``realtime`` -- ticks follow the wall clock times ``speed``; each vehicle's latest command is held
   for at most ``vehicle_timeout`` s of wall time, after which the vehicle is declared dead.
 
+The simulator is also the vehicles' acoustic medium: each answer carries the vehicle's NavState,
+and every bundle of the next tick carries the NavStates received since the last one (one encoded
+block for all the bundles of a tick; :mod:`common.wire`). A vehicle hears one message a tick, and a
+lockstep bundle holds exactly the answers of the step before.
+
 While the clock waits (for the vehicles at start, or for answers) the Clock is repeated every
 ``HEARTBEAT_S`` of wall time: a vehicle tells a waiting simulator from a lost one by it. The live set
 is published as :class:`~common.wire.SimStatus` on every change and at 1 Hz.
@@ -124,6 +129,8 @@ class SimServer:
         self._commands: dict[int, wire.ActuatorCommand] = {}
         self._heard: dict[int, float] = {}  # wall time of each vehicle's latest command
         self._arrived: dict[int, bool] = {}
+        self._relay: dict[int, wire.NavState] = {}  # NavStates heard since the last bundles
+        self._relayed = b""  # the neighbours record of the bundles last sent (for resends)
         self._closed = False
         self._log = None
         self._last_heartbeat = 0.0
@@ -214,6 +221,8 @@ class SimServer:
                 self._commands[vid] = msg
                 self._heard[vid] = received
                 self._arrived[vid] = msg.arrived
+                if msg.state is not None:
+                    self._relay[vid] = msg.state
                 sent = self._sent_at.get(msg.step)
                 if sent is not None and (prev is None or msg.step > prev.step):
                     self._answer_latency[self._answer_count % _LATENESS_SAMPLES] = received - sent
@@ -254,8 +263,10 @@ class SimServer:
     # ---- main loop ---------------------------------------------------------------------------------
 
     def _publish(self, result: TickResult, answered: int, *, log_truth: bool = True) -> None:
+        self._relayed = wire.encode_neighbours([self._relay[v] for v in sorted(self._relay)])
+        self._relay = {}
         for b in result.bundles:
-            self._pubs[b.vehicle].put(wire.encode(replace(b, answered=answered)))
+            self._pubs[b.vehicle].put(wire.encode_bundle(replace(b, answered=answered), self._relayed))
         now = time.monotonic()
         if self.clock is ClockMode.REALTIME:
             self._sent_at[result.truth.step] = now
@@ -336,7 +347,7 @@ class SimServer:
     def _resend(self, result: TickResult, answered: int, vehicles: list[int] | set[int]) -> None:
         for b in result.bundles:
             if b.vehicle in vehicles:
-                self._pubs[b.vehicle].put(wire.encode(replace(b, answered=answered)))
+                self._pubs[b.vehicle].put(wire.encode_bundle(replace(b, answered=answered), self._relayed))
 
     def _await_any(self, result: TickResult, answered: int, stop: threading.Event) -> bool:
         """No vehicle is live: wait for one to answer ``result``'s bundles (sent again every

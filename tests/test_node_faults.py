@@ -7,13 +7,14 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from common import wire
 from common.scenario import load_scenario
 from common.zenoh_config import ZenohSettings
 from vehicle.mavlink_link import MavlinkSettings
-from vehicle.node import _NAV, FLAG_NO_FIX, VehicleNode
+from vehicle.node import _SENSORS, FLAG_NO_FIX, VehicleNode
 
 
 @pytest.fixture
@@ -28,9 +29,14 @@ def node(pair_scenario: Callable[..., Path]) -> Iterator[VehicleNode]:
 
 
 def hear(node: VehicleNode, step: int, flags: int = 0) -> None:
-    """Vehicle 2's NavState of ``step`` reaches vehicle 1 (as its Zenoh callback would enqueue it)."""
+    """Vehicle 2's NavState of ``step`` reaches vehicle 1, relayed with the bundle of ``step + 1`` (as
+    its Zenoh callback would enqueue it)."""
     msg = wire.NavState(2, step, step * 0.1, (5.0, 10.0, 5.0), (1.0, 0.0, 0.0), (0.0, 5.0, 0.0), flags)
-    node._handle((_NAV, wire.key_nav(2), wire.encode(msg)))
+    own = wire.NavState(1, step, step * 0.1, (0.0, 0.0, 5.0), (1.0, 0.0, 0.0), (0.0, -5.0, 0.0))
+    empty = {k: np.zeros((0, w)) for k, w in (("imu", 7), ("dvl", 6), ("depth", 2), ("ahrs", 3), ("gps", 4),
+                                                ("usbl", 5))}
+    bundle = wire.SensorBundle(1, step + 1, (step + 1) * 0.1, neighbours=(own, msg), **empty)
+    node._handle((_SENSORS, wire.key_sensors(1), wire.encode(bundle)))
 
 
 def test_silent_neighbour_leaves_the_graph_after_the_comms_timeout(node: VehicleNode) -> None:

@@ -167,15 +167,15 @@ def test_lockstep_run_is_bit_identical(tmp_path: Path, pair_scenario: Callable[.
 def test_sim_survives_malformed_payloads(tmp_path: Path, pair_scenario: Callable[..., Path],
                                          free_endpoint: str) -> None:
     scenario = pair_scenario(duration=40.0)
-    good_nav = wire.encode(wire.NavState(1, 3, 0.3, (0.0, 0.0, 5.0), (0.0, 0.0, 0.0), (0.0, -5.0, 0.0)))
-    good_act = wire.encode(wire.ActuatorCommand(1, 3, (1.0, 0.0, 0.0, 0.0, 0.0)))
-    wrong_version = good_nav[:2] + bytes([wire.VERSION + 1]) + good_nav[3:]
-    garbage = [b"", b"\x00", b"not a shoal payload at all", good_nav[:-3], good_act[:11], wrong_version,
-               good_act + b"\x00", b"SH" + bytes([wire.VERSION, 99]) + bytes(4)]
+    good_nav = wire.NavState(1, 3, 0.3, (0.0, 0.0, 5.0), (0.0, 0.0, 0.0), (0.0, -5.0, 0.0))
+    good_act = wire.encode(wire.ActuatorCommand(1, 3, (1.0, 0.0, 0.0, 0.0, 0.0), state=good_nav))
+    wrong_version = good_act[:2] + bytes([wire.VERSION + 1]) + good_act[3:]
+    garbage = [b"", b"\x00", b"not a shoal payload at all", good_act[:-3], good_act[:11], wrong_version,
+               good_act + b"\x00", b"SH" + bytes([wire.VERSION, 99]) + bytes(4), wire.encode(good_nav)]
     with stack(scenario, free_endpoint, tmp_path / "run") as s, observer(free_endpoint) as (session, clocks):
         wait_for_step(clocks, 5)
         pubs = [session.declare_publisher(wire.key_actuators(1)),  # type: ignore[attr-defined]
-                session.declare_publisher(wire.key_nav(1))]  # type: ignore[attr-defined]
+                session.declare_publisher(wire.key_sensors(2))]  # type: ignore[attr-defined]
         for payload in garbage:
             for pub in pubs:
                 pub.put(payload)
@@ -254,7 +254,7 @@ def test_vehicle_cli_rejects_bad_id_and_flags(pair_scenario: Callable[..., Path]
                          (["--scenario", scenario, "--id", "one"], "--id"),
                          (["--scenario", scenario, "--id", "1", "--controller", "pid"], "--controller"),
                          (["--scenario", scenario, "--id", "1", "--bogus"], "--bogus"),
-                         (["--scenario", scenario, "--id", "1", "--peer-timeout", "-1"], "--peer-timeout"),
+                         (["--scenario", scenario, "--id", "1", "--sim-timeout", "-1"], "--sim-timeout"),
                          (["--scenario", scenario, "--id", "1", "--first-bundle-timeout", "x"],
                           "--first-bundle-timeout"),
                          (["--scenario", "no-such-scenario", "--id", "1"], "no such file")]:
@@ -273,16 +273,21 @@ def test_fleet_runs_with_a_cold_kernel_cache(tmp_path: Path, pair_scenario: Call
     # declares every vehicle dead at step 1 (it did, once).
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
     run_dir = tmp_path / "run"
-    done = subprocess.run([sys.executable, "-m", "fleet.cli", "--scenario", str(pair_scenario(duration=5.0)),
-                           "--run-dir", str(run_dir), "--no-plots", "--mavlink-port-base", "0",
-                           "--no-mavlink-out"],
-                          env=env, capture_output=True, text=True, timeout=300, check=False)
+    argv = [sys.executable, "-m", "fleet.cli", "--scenario", str(pair_scenario(duration=5.0)),
+            "--run-dir", str(run_dir), "--no-plots", "--mavlink-port-base", "0", "--no-mavlink-out"]
+    done = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=300, check=False)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "compiled kernels" in done.stderr  # the status line, on the console of the progress
     assert stats(run_dir)["dead_vehicles"] == []
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["sim_time_s"] == pytest.approx(5.0)
     assert any((tmp_path / "numba-cache").rglob("*.nbi"))  # the cache really was the empty one
+    assert (tmp_path / "numba-cache" / "shoal-kernels.stamp").exists()
+    # The second run finds them compiled: the launcher does not load them itself, the children do.
+    again = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=300, check=False)
+    assert again.returncode == 0, again.stdout + again.stderr
+    assert "compiled kernels" not in again.stderr
+    assert stats(run_dir)["dead_vehicles"] == []
 
 
 @pytest.mark.slow

@@ -34,10 +34,12 @@ from common.wire import (
     decode,
     empty_samples,
     encode,
+    encode_bundle,
+    encode_neighbours,
     key_actuators,
-    key_nav,
     key_sensors,
     key_vehicle_alive,
+    key_vehicle_status,
     vehicle_from_key,
 )
 
@@ -61,7 +63,12 @@ def _bundle(rng: np.random.Generator, *, with_sonar: bool = True, rows: int = 3)
         sonar_t=123.35 if with_sonar else None,
         sonar=sonar if with_sonar else None,
         answered=(1 << 63) | 0b1011 if with_sonar else 0,  # every bit of the 64-bit mask survives
+        neighbours=(_NAV_1, _NAV_64) if with_sonar else (),
     )
+
+
+_NAV_1 = NavState(1, 41, 4.1, (1.0, -2.0, 5.0), (1.5, 0.1, -0.01), (0.0, 15.0, 0.0), (7 << 16) | 3)
+_NAV_64 = NavState(64, 40, 4.0, (-1e3, 2e3, 0.0), (0.0, 0.0, 0.0), (-5.0, 0.0, 0.0), 0xFFFFFFFF)
 
 
 def _empty_bundle() -> SensorBundle:
@@ -86,6 +93,7 @@ def _all_messages() -> list[Message]:
         Clock(step=0, t=0.0, running=False),
         ActuatorCommand(vehicle=2, step=41, tau=(15.0, -20.0, 0.5, -1e-3, 10.0)),
         ActuatorCommand(vehicle=5, step=7, tau=(0.0, 0.0, 0.0, 0.0, 0.0), arrived=True),
+        ActuatorCommand(vehicle=1, step=41, tau=(1.0, 0.0, 0.0, 0.0, 0.0), state=_NAV_1),
         NavState(vehicle=4, step=9, t=0.9, position=(1.0, -2.0, 5.0), velocity=(1.5, 0.1, -0.01),
                  offset=(0.0, 15.0, 0.0), flags=3),
         _bundle(rng),
@@ -110,6 +118,7 @@ def _assert_same(a: Message, b: Message) -> None:
         assert isinstance(b, SensorBundle)
         assert (a.vehicle, a.step, a.t, a.sonar_t, a.answered) == (b.vehicle, b.step, b.t, b.sonar_t,
                                                                     b.answered)
+        assert a.neighbours == b.neighbours
         for name in ("imu", "dvl", "depth", "ahrs", "gps", "usbl"):
             x, y = getattr(a, name), getattr(b, name)
             assert y.shape == (x.shape[0], empty_samples(Sample[name.upper()]).shape[1]), name
@@ -160,28 +169,51 @@ def test_bundle_answered_mask_round_trips() -> None:
         assert out.answered == mask
 
 
-#: Golden payloads of wire VERSION 2 (2: the ActuatorCommand carries the arrival flag). If a layout
-#: changes, these fail: bump VERSION with it, so that a peer of the other layout gets
-#: WireError("wire version ...") instead of a silently misparsed message.
-GOLDEN_V2 = {
-    "clock": "534802010000000007000000000000000000e03f01",
-    "actuators": "534802030200000009000000000000000000f03f00000000000000c0000000000000e03f"
-                 "0000000000000000000000000000244000",
-    "sensors": "534802020300000005000000000000000000e03f0600000000000000",
+#: Golden payloads of wire VERSION 3 (2: the ActuatorCommand carries the arrival flag; 3: it carries
+#: the vehicle's NavState, and a bundle the NavStates relayed to it). If a layout changes, these fail:
+#: bump VERSION with it, so that a peer of the other layout gets WireError("wire version ...")
+#: instead of a silently misparsed message.
+#: The NavState body of the golden payloads: step 9, t 0.9, position, velocity, offset, flags 0x100.
+_GOLDEN_NAV = ("09000000cdccccccccccec3f000000000000f03f00000000000000400000000000001440"
+               "000000000000e03f00000000000000000000000000000000000000000000000000000000"
+               "00001440000000000000000000010000")
+GOLDEN_V3 = {
+    "clock": "534803010000000007000000000000000000e03f01",
+    "actuators": "534803030200000009000000000000000000f03f00000000000000c0000000000000e03f"
+                 "000000000000000000000000000024400001" + _GOLDEN_NAV,
+    "sensors": "534803020300000005000000000000000000e03f0600000000000000" "080100" "0200" + _GOLDEN_NAV,
 }
 
 
 def test_layout_matches_the_golden_payloads_of_this_version() -> None:
-    assert VERSION == 2, "new wire version: replace GOLDEN_V2 with the new layout's payloads"
-    bundle = replace(_empty_bundle(), vehicle=3, step=5, t=0.5, answered=6)
+    assert VERSION == 3, "new wire version: replace GOLDEN_V3 with the new layout's payloads"
+    nav = NavState(2, 9, 0.9, (1.0, 2.0, 5.0), (0.5, 0.0, 0.0), (0.0, 5.0, 0.0), 1 << 8)
+    bundle = replace(_empty_bundle(), vehicle=3, step=5, t=0.5, answered=6, neighbours=(nav,))
     got = {
         "clock": encode(Clock(7, 0.5, True)).hex(),
-        "actuators": encode(ActuatorCommand(2, 9, (1.0, -2.0, 0.5, 0.0, 10.0))).hex(),
+        "actuators": encode(ActuatorCommand(2, 9, (1.0, -2.0, 0.5, 0.0, 10.0), state=nav)).hex(),
         "sensors": encode(bundle).hex(),
     }
-    assert got == GOLDEN_V2
-    for hexed in GOLDEN_V2.values():
+    assert got == GOLDEN_V3
+    for hexed in GOLDEN_V3.values():
         assert encode(decode(bytes.fromhex(hexed))).hex() == hexed
+
+
+def test_one_neighbours_record_serves_every_bundle_of_a_tick() -> None:
+    """The simulator encodes the relayed NavStates once a tick: the same bytes as a bundle's own."""
+    bundle = _bundle(np.random.default_rng(3))
+    assert encode_bundle(bundle, encode_neighbours(bundle.neighbours)) == encode(bundle)
+    out = decode(encode_bundle(replace(bundle, neighbours=()), encode_neighbours([_NAV_64])))
+    assert isinstance(out, SensorBundle) and out.neighbours == (_NAV_64,)
+    assert encode_neighbours([]) == b""
+
+
+def test_non_finite_relayed_state_is_rejected() -> None:
+    bad = replace(_NAV_1, velocity=(0.0, math.inf, 0.0))
+    with pytest.raises(WireError, match="non-finite"):
+        decode(encode(replace(_empty_bundle(), neighbours=(bad,))))
+    with pytest.raises(WireError, match="non-finite"):
+        decode(encode(ActuatorCommand(1, 41, (0.0,) * 5, state=bad)))  # type: ignore[arg-type]
 
 
 def test_sonar_nan_is_kept_as_nan_and_float32() -> None:
@@ -300,7 +332,7 @@ def test_vehicle_from_key_with_prefix_containing_vehicle() -> None:
     for prefix in ("fleet/vehicle", "vehicle", "a/vehicle/7/b"):
         assert vehicle_from_key(key_sensors(3, prefix)) == 3
         assert vehicle_from_key(key_actuators(4, prefix)) == 4
-        assert vehicle_from_key(key_nav(5, prefix)) == 5
+        assert vehicle_from_key(key_vehicle_status(5, prefix)) == 5
         assert vehicle_from_key(key_vehicle_alive(6, prefix)) == 6
     with pytest.raises(WireError):
         vehicle_from_key("fleet/vehicle/2/other")

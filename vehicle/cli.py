@@ -147,12 +147,6 @@ def build_parser() -> argparse.ArgumentParser:
                         "give the simulator the same one")
     p.add_argument("--run-dir", type=Path, default=None,
                    help="append the estimated position per tick to RUN/nav_<id>.bin (default: none)")
-    p.add_argument("--neighbour-timeout", type=_seconds, default=10.0, metavar="S",
-                   help="s of wall time to wait for a neighbour's NavState of the previous step before "
-                        "going on without it (default: %(default)s)")
-    p.add_argument("--peer-timeout", type=_seconds, default=10.0, metavar="S",
-                   help="s of wall time to wait at step 0 until every other vehicle is visible before "
-                        "starting without the missing ones (default: %(default)s)")
     p.add_argument("--sim-timeout", type=_seconds, default=1.0, metavar="S",
                    help="s of wall time without a sensor bundle or clock after which the simulator is "
                         "taken as lost: zero thrust until it is back (default: %(default)s)")
@@ -227,7 +221,6 @@ def main(argv: list[str] | None = None) -> int:
     try:
         try:
             node = VehicleNode(scenario, args.id, session, settings.prefix, run_dir=args.run_dir,
-                               neighbour_timeout=args.neighbour_timeout, start_timeout=args.peer_timeout,
                                sim_timeout=args.sim_timeout, mavlink=mavlink, arm_on_start=args.arm_on_start,
                                express=settings.express, direct_callbacks=settings.direct_callbacks)
         except LinkBindError as exc:
@@ -236,9 +229,8 @@ def main(argv: list[str] | None = None) -> int:
         stats = node.run(stop, first_bundle_timeout=args.first_bundle_timeout)
     finally:
         session.close()
-    log.info("ended (%s): %d steps, %d payloads dropped, %d comms losses, %d neighbour timeouts, "
-             "%.2f s CPU", stats.ended_by, stats.steps, stats.dropped_payloads, stats.comms_dropped,
-             stats.neighbour_timeouts, stats.cpu_time_s)
+    log.info("ended (%s): %d steps, %d payloads dropped, %d comms losses, %.2f s CPU", stats.ended_by,
+             stats.steps, stats.dropped_payloads, stats.comms_dropped, stats.cpu_time_s)
     return 1 if stats.ended_by == "no sensor bundle" else 0
 
 

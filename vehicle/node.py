@@ -5,13 +5,12 @@ Per sensor bundle of step ``k`` the node
 1. feeds the bundle to its :class:`~vehicle.estimator.NavigationEstimator` and its sonar fan to its
    :class:`~vehicle.perception.ObstacleMemory` (the vehicle knows the world only through these),
 2. builds a :class:`~vehicle.autopilot.FleetView` from its neighbours' :class:`~common.wire.NavState`
-   of step ``k - 1`` -- the one-tick communication delay of the lab runner -- waiting until every
-   neighbour the simulator lists as having answered step ``k - 1`` (``SensorBundle.answered``) has
-   delivered it, so a lockstep run is deterministic however loaded the machine is,
-3. runs :class:`~vehicle.autopilot.FormationAutopilot` for its own fleet row and publishes its
-   NavState of step ``k`` *before* its ActuatorCommand of step ``k``: the simulator only sends bundle
-   ``k + 1`` once every command of ``k`` is in, so each neighbour's NavState ``k`` is already on its
-   way when the next tick starts and the wait in 2. cannot deadlock.
+   of step ``k - 1`` -- the one-tick communication delay of the lab runner. They come in the bundle
+   itself (``SensorBundle.neighbours``): the simulator plays the acoustic medium and relays every
+   answer of step ``k - 1`` with the bundles of step ``k``, so a lockstep run is deterministic
+   however loaded the machine is, with nothing to wait for,
+3. runs :class:`~vehicle.autopilot.FormationAutopilot` for its own fleet row and answers with its
+   ActuatorCommand of step ``k``, which carries its NavState of step ``k`` for the simulator to relay.
 
 Faults (:class:`~common.wire.VehicleState`, published as ``VehicleStatus``):
 
@@ -69,9 +68,7 @@ from vehicle.operations import MAVLINK_TAG, Operations  # noqa: E402
 log = logging.getLogger("shoal.vehicle")
 
 _SENSORS = "sensors"
-_NAV = "nav"
 _CLOCK = "clock"
-_ALIVE = "alive"
 _SIM_ALIVE = "sim_alive"
 _MISSION = "mission"
 _COMMAND = "command"
@@ -99,7 +96,6 @@ class NodeStats:
     steps: int = 0
     dropped_payloads: int = 0
     comms_dropped: int = 0
-    neighbour_timeouts: int = 0
     sim_lost: int = 0  # times the simulator was lost
     reinitialised: int = 0  # times the estimator restarted from a fix
     ended_by: str = ""
@@ -124,12 +120,6 @@ class VehicleNode:
         The controller's vehicle model (default: the shipped REMUS 100 file).
     run_dir : Path, optional
         If given, the estimated position per tick is appended to ``run_dir/nav_<id>.bin``.
-    neighbour_timeout : float
-        s of wall time after which a missing NavState of the previous step is given up on: a safety
-        valve only, since every awaited message was sent before the bundle that waits for it.
-    start_timeout : float
-        s of wall time to wait at step 0 until every other vehicle's liveliness token is visible (the
-        peer-to-peer links are set up by gossip, after the connection to the simulator).
     sim_timeout : float
         s of wall time without a bundle or a Clock after which the simulator is taken as lost.
     mavlink : MavlinkSettings, optional
@@ -138,7 +128,7 @@ class VehicleNode:
         Arm and fly the scenario's mission (AUTO) from the first tick, with no ground station (the
         arming checks still apply).
     express : bool
-        Publish the NavState and the command as Zenoh express messages (each on its own, no batching).
+        Publish the command as a Zenoh express message (on its own, no batching).
     direct_callbacks : bool
         Run the Zenoh callbacks in Zenoh's receiving thread (:class:`common.inbox.Inbox`).
     """
@@ -152,8 +142,6 @@ class VehicleNode:
         params: VehicleParams | None = None,
         *,
         run_dir: Path | None = None,
-        neighbour_timeout: float = 10.0,
-        start_timeout: float = 10.0,
         sim_timeout: float = 1.0,
         flush_interval: float = 1.0,
         mavlink: MavlinkSettings | None = None,
@@ -170,8 +158,6 @@ class VehicleNode:
         self.row = vehicle_id - 1
         self.n = n
         self.prefix = prefix
-        self.neighbour_timeout = neighbour_timeout
-        self.start_timeout = start_timeout
         self.sim_timeout = sim_timeout
         self.stats = NodeStats()
         self.state = wire.VehicleState.WAITING
@@ -189,12 +175,10 @@ class VehicleNode:
         self._default_off = self.autopilot.slots[0].copy()
 
         self._inbox: Inbox[tuple[str, Any, Any]] = Inbox(direct=direct_callbacks)
-        self._alive: set[int] = set()  # other vehicles whose liveliness token is up
         self._nav: dict[int, dict[int, wire.NavState]] = {}  # sender -> step -> message
         self._pending: list[wire.SensorBundle] = []
-        self._pending_since = 0.0
         self._last_step = -1
-        self._last_answer: tuple[bytes, bytes] | None = None  # NavState and command of _last_step
+        self._last_answer: bytes | None = None  # the command (with the NavState) of _last_step
         self._sim_seen = False  # the simulator's token has been seen
         self._sim_gone = False  # ... and has vanished since
         self._new_sim = False  # a simulator appeared after one was lost: start a new session
@@ -226,9 +210,6 @@ class VehicleNode:
             Path(run_dir).mkdir(parents=True, exist_ok=True)
             self._nav_file = open(Path(run_dir) / f"nav_{vehicle_id}.bin", "wb")  # noqa: SIM115
 
-        # Our own NavState is not delivered back to this session (the nav/* subscription below).
-        self._nav_pub = session.declare_publisher(wire.key_nav(vehicle_id, prefix), express=express,
-                                                  allowed_destination=zenoh.Locality.REMOTE)
         self._act_pub = session.declare_publisher(wire.key_actuators(vehicle_id, prefix), express=express)
         self._status_pub = session.declare_publisher(wire.key_vehicle_status(vehicle_id, prefix))
         self._mission_pub = session.declare_publisher(wire.key_fleet_mission(prefix))
@@ -238,10 +219,7 @@ class VehicleNode:
         self._subs: list[Any] = [
             session.declare_subscriber(wire.key_sensors(vehicle_id, prefix),
                                        self._inbox.handler(self._on_sensors)),
-            session.declare_subscriber(wire.key_nav("*", prefix), self._inbox.handler(self._on_nav)),
             session.declare_subscriber(wire.key_clock(prefix), self._inbox.handler(self._on_clock)),
-            session.liveliness().declare_subscriber(wire.key_vehicle_alive("*", prefix),
-                                                    self._inbox.handler(self._on_alive), history=True),
             session.liveliness().declare_subscriber(wire.key_sim_alive(prefix),
                                                     self._inbox.handler(self._on_sim_alive), history=True),
             session.declare_subscriber(wire.key_fleet_mission(prefix), self._inbox.handler(self._on_mission)),
@@ -257,16 +235,9 @@ class VehicleNode:
     def _on_sensors(self, sample: zenoh.Sample) -> None:
         self._inbox.put((_SENSORS, str(sample.key_expr), sample.payload.to_bytes()))
 
-    # A neighbour's NavState is needed with the next bundle, the Clock only within sim_timeout: both
-    # queue quietly, waking the loop only while a pending bundle waits for NavStates (run()).
-    def _on_nav(self, sample: zenoh.Sample) -> None:
-        self._inbox.put_quiet((_NAV, str(sample.key_expr), sample.payload.to_bytes()))
-
+    # The Clock is needed only within sim_timeout: it queues quietly, never waking the loop.
     def _on_clock(self, sample: zenoh.Sample) -> None:
         self._inbox.put_quiet((_CLOCK, str(sample.key_expr), sample.payload.to_bytes()))
-
-    def _on_alive(self, sample: zenoh.Sample) -> None:
-        self._inbox.put((_ALIVE, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
 
     def _on_sim_alive(self, sample: zenoh.Sample) -> None:
         self._inbox.put((_SIM_ALIVE, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
@@ -307,18 +278,6 @@ class VehicleNode:
                 self._sim_gone = True
                 self._lose_sim("the simulator's liveliness token vanished")
             return
-        if kind == _ALIVE:
-            try:
-                vid = wire.vehicle_from_key(key)
-            except wire.WireError as exc:
-                self._drop(key, exc)
-                return
-            if vid != self.id and 1 <= vid <= self.n:
-                if value:
-                    self._alive.add(vid)
-                else:
-                    self._alive.discard(vid)
-            return
         try:
             msg = wire.decode(value)
         except wire.WireError as exc:
@@ -339,26 +298,22 @@ class VehicleNode:
             self._sim_heard = time.monotonic()
             if self._new_sim or msg.step < self._last_step:
                 self._new_session(msg.step)
+            for state in msg.neighbours:
+                self._hear(state)
             if msg.step == self._last_step and self._last_answer is not None:
                 # The simulator sent it again: our answer was lost on the way (a link was down).
-                nav, act = self._last_answer
-                self._nav_pub.put(nav)
-                self._act_pub.put(act)
+                self._act_pub.put(self._last_answer)
             elif msg.step > self._last_step and all(msg.step != b.step for b in self._pending):
                 self._pending.append(msg)
                 self._pending.sort(key=lambda b: b.step)
             return
-        # NavState of a neighbour
-        try:
-            sender = wire.vehicle_from_key(key)
-        except wire.WireError as exc:
-            self._drop(key, exc)
-            return
-        if not isinstance(msg, wire.NavState) or msg.vehicle != sender or not 1 <= sender <= self.n:
-            self._drop(key, "not a NavState of the vehicle in the key")
-            return
-        if sender == self.id:
-            return  # our own broadcast, delivered back by the session
+        self._drop(key, "not a message for this vehicle")
+
+    def _hear(self, msg: wire.NavState) -> None:
+        """A neighbour's NavState, relayed by the simulator with a bundle."""
+        sender = msg.vehicle
+        if sender == self.id or not 1 <= sender <= self.n:
+            return  # our own (one block of relayed states serves every bundle of a tick)
         if msg.flags & FLAG_NO_FIX:
             self._nav.pop(sender, None)  # restarted: what it said before no longer holds
             return
@@ -524,46 +479,6 @@ class VehicleNode:
 
     # ---- control tick ------------------------------------------------------------------------------
 
-    def _awaited(self, bundle: wire.SensorBundle) -> list[int]:
-        """Neighbours whose NavState of ``step - 1`` the tick of ``bundle.step`` still waits for.
-
-        Exactly those the simulator says answered step ``- 1`` (``bundle.answered``): each sent that
-        NavState before its command, so it is on its way and a lockstep run stays deterministic.
-        """
-        step = bundle.step
-        if self._last_step < 0 and step > 0:
-            return []  # joined under way: nothing of step - 1 was meant for us
-        if step == 0:
-            # Before the first tick: wait until every other vehicle is visible (its links are up),
-            # so that no one's step-0 NavState goes to a peer not yet connected.
-            return [v for v in range(1, self.n + 1) if v != self.id and v not in self._alive]
-        return [
-            v for v in range(1, self.n + 1)
-            if v != self.id and bundle.answered >> (v - 1) & 1
-            and step - 1 not in self._nav.get(v, {})
-            and not message_lost(self._seed, v, step - 1, self._loss)
-        ]
-
-    def _ready(self, now: float) -> bool:
-        """Whether the oldest pending bundle can be processed now."""
-        bundle = self._pending[0]
-        awaited = self._awaited(bundle)
-        if not awaited:
-            return True
-        if len(self._pending) > 1:
-            # A newer bundle is already here (realtime clock, or a slow tick): do not fall further behind.
-            return True
-        limit = self.start_timeout if bundle.step == 0 else self.neighbour_timeout
-        if now - self._pending_since < limit:
-            return False
-        if bundle.step == 0:
-            log.warning("vehicles %s not visible after %.1f s; starting without them", awaited, limit)
-        else:
-            log.warning("step %d: no NavState %d from %s within %.1f s", bundle.step, bundle.step - 1,
-                        awaited, limit)
-            self.stats.neighbour_timeouts += 1
-        return True
-
     def _fleet_view(self, step: int) -> FleetView:
         """Neighbours' NavState of ``step - 1`` (unknown when lost, late or never sent)."""
         pos = self._default_pos.copy()
@@ -649,11 +564,10 @@ class VehicleNode:
         self._save_state()
 
     def _answer(self, state: wire.NavState, tau: tuple[float, float, float, float, float]) -> None:
-        """Publish the tick's NavState, then its command (see the module docstring for the order)."""
+        """Publish the tick's command, with its NavState for the simulator to relay."""
         arrived = bool(state.flags & FLAG_ARRIVED)
-        answer = (wire.encode(state), wire.encode(wire.ActuatorCommand(self.id, state.step, tau, arrived)))
-        self._nav_pub.put(answer[0])
-        self._act_pub.put(answer[1])
+        answer = wire.encode(wire.ActuatorCommand(self.id, state.step, tau, arrived, state))
+        self._act_pub.put(answer)
         self._last_answer = answer
         self._last_step = state.step
         self.stats.steps += 1
@@ -692,8 +606,7 @@ class VehicleNode:
             while not stop.is_set() and not self._done:
                 now = time.monotonic()
                 due = self.ops.poll(now)
-                self._inbox.wake_on_quiet = bool(self._pending)
-                self._drain(min(0.02 if self._pending else 0.1, due))
+                self._drain(min(0.1, due))
                 now = time.monotonic()
                 self._watch_sim(now)
                 self.ops.check(now, self.state is wire.VehicleState.SIM_LOST)
@@ -701,12 +614,7 @@ class VehicleNode:
                     self._saved_armed = self.ops.commander.armed
                     self._save_state()
                 while self._pending and not self._done:
-                    if self._pending_since == 0.0:
-                        self._pending_since = now
-                    if not self._ready(now):
-                        break
                     self._tick(self._pending.pop(0))
-                    self._pending_since = now if self._pending else 0.0
                 if (first_bundle_timeout is not None and self.stats.steps == 0 and not self._pending
                         and now - started > first_bundle_timeout):
                     self._done = "no sensor bundle"
