@@ -35,18 +35,12 @@ from typing import Any
 from rich.table import Table
 
 from common import wire
+from common.kernel import kernels_compiled, mark_kernels_compiled
 from common.scenario import ClockMode, ControllerKind, Scenario, load_scenario, resolve_scenario_path
 from fleet.manifest import Manifest, ProcessEntry, ProcessState, VehicleEntry
 from fleet.operator import PreparationError, prepare_fleet
 from fleet.process import Child, describe_exit, stop_all
 from fleet.watch import FleetEvent, FleetWatch
-from lab.metrics import nav_error_rms, summarize
-from lab.report import write_figures
-from sim.engine import warm_up as warm_sim
-from sim.truthlog import read_contacts, read_truth, read_world
-from vehicle.mavlink_link import key_from_passphrase_file
-from vehicle.node import read_nav
-from vehicle.node import warm_up as warm_vehicle
 
 log = logging.getLogger("shoal.fleet")
 
@@ -334,14 +328,21 @@ class Fleet:
 
 
 def _prepare(scenario: Scenario, status: Callable[[str], None] | None) -> None:
-    """Compile (first run after an install) or load the numba kernels once here, so that the
+    """Compile the numba kernels once here (the first run after an install or a change), so that the
     children find them in the cache instead of all compiling at once on two cores."""
+    if kernels_compiled():
+        return  # the children load them: no need to import the whole stack here first
+    # The simulator's and a vehicle's whole stack, imported only for this.
+    from sim.engine import warm_up as warm_sim  # noqa: PLC0415
+    from vehicle.node import warm_up as warm_vehicle  # noqa: PLC0415
+
     message = "preparing the compiled kernels (the first run after an install compiles them, ~15 s)"
     log.info(message)
     if status is not None:
         status(message)
     warm_sim(scenario)
     warm_vehicle(scenario, 1)  # every vehicle runs the same kernels on the same array types
+    mark_kernels_compiled()
 
 
 def run_fleet(opts: FleetOptions, *, stop: threading.Event | None = None,
@@ -442,6 +443,8 @@ def _ready_by_mavlink(fleet: Fleet, stop: threading.Event, status: Callable[[str
     if not fleet.wait_up(stop, opts.start_timeout, sim=False):
         missing = sorted(set(range(1, len(fleet.vehicles) + 1)) - set(fleet.watch.mavlink_ports))
         raise PreparationError(f"vehicles {missing} not up after {opts.start_timeout:.0f} s")
+    from vehicle.mavlink_link import key_from_passphrase_file  # noqa: PLC0415 -- pymavlink's dialect
+
     key = key_from_passphrase_file(opts.signing_key_file) if opts.signing_key_file else None
     took = prepare_fleet(fleet.scenario, dict(fleet.watch.mavlink_ports), timeout=opts.start_timeout,
                          signing_key=key, report=status)
@@ -474,6 +477,12 @@ def fleet_table(manifest: Manifest, title: str = "fleet") -> Any:
 def evaluate(scenario: Scenario, run_dir: Path, wall_time_s: float, *, plots: bool = True
              ) -> dict[str, object]:
     """``summary.json`` contents (and, if asked, the PNGs) from a run directory's truth log."""
+    # The lab's evaluation and plotting (matplotlib), loaded once the fleet has flown, not before.
+    from lab.metrics import nav_error_rms, summarize  # noqa: PLC0415
+    from lab.report import write_figures  # noqa: PLC0415
+    from sim.truthlog import read_contacts, read_truth, read_world  # noqa: PLC0415
+    from vehicle.node import read_nav  # noqa: PLC0415
+
     if not (run_dir / "truth" / "schema.json").exists():
         return {"success": False, "error": "no truth log (the simulator did not start)"}
     truth = read_truth(run_dir)

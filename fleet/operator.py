@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from common.scenario import Scenario
-from gcs.client import GcsError, GroundStation, VehicleInfo
-from gcs.mission_files import MissionItem
-from vehicle.commander import scenario_mission
+
+if TYPE_CHECKING:
+    from gcs.client import VehicleInfo
 
 
 class PreparationError(RuntimeError):
@@ -25,6 +26,11 @@ def prepare_fleet(scenario: Scenario, ports: dict[int, int], *, timeout: float =
                   signing_key: bytes | None = None, report: Callable[[str], None] | None = None) -> float:
     """Upload, arm and start the fleet whose vehicle ``i`` listens on UDP ``ports[i]`` (127.0.0.1);
     returns the wall time it took, s. Raises :class:`PreparationError`."""
+    # A ground station's client (pymavlink and its dialect), loaded only when the launcher acts as one.
+    from gcs.client import GcsError, GroundStation  # noqa: PLC0415
+    from gcs.mission_files import MissionItem  # noqa: PLC0415
+    from vehicle.commander import scenario_mission  # noqa: PLC0415
+
     say = report or (lambda _line: None)
     t0 = time.monotonic()
     items = [MissionItem(it.seq, it.frame, it.command, it.current, it.autocontinue, it.param1, it.param2,
