@@ -1,8 +1,9 @@
 """Navigation sensors of every vehicle -- IMU, DVL, depth, AHRS, GPS, USBL -- vectorised over N vehicles.
 
-Measurement models, per vehicle (roll is zero, so ``p = 0``)::
+Measurement models, per vehicle::
 
-    IMU    f_b = a_b - R^T g_n,  a_b = nu_dot[:3] + omega x nu[:3],  omega = (0, q, r);  rates (0, q, r)
+    IMU    f_b = a_b - R^T g_n,  a_b = nu_dot[:3] + omega x nu[:3],  omega = (p, q, r);  rates (p, q, r)
+           with p = -r tan(theta), the roll rate that holds roll at zero (see :func:`specific_force`)
     DVL    nu[:3] (velocity over ground, body frame) and altitude = seafloor - down, only with bottom
            lock (altitude <= dvl_max_altitude) and no dropout; otherwise valid = 0 and NaN
     depth  down
@@ -72,6 +73,12 @@ def wrap_angle(angle: FloatArray) -> FloatArray:
 
 
 @kernel
+def roll_rate_1(theta: float, r: float) -> float:
+    """Roll rate ``p = -r tan(theta)``, rad/s, that holds roll at zero (Notes of :func:`specific_force`)."""
+    return -r * math.tan(theta)
+
+
+@kernel
 def specific_force(eta: FloatArray, nu: FloatArray, nu_dot: FloatArray) -> FloatArray:
     """What an ideal body-fixed accelerometer at the origin of the body frame reads.
 
@@ -93,18 +100,37 @@ def specific_force(eta: FloatArray, nu: FloatArray, nu_dot: FloatArray) -> Float
 
     Notes
     -----
-    ``omega`` takes the plant's 5-DOF roll rate ``p = 0``. Holding roll at zero while pitched and
-    turning really takes ``p = -r tan(theta)``; like the plant, this model leaves it out.
+    ``omega = (p, q, r)`` is the body angular velocity of the plant's attitude ``R = R_z(psi) R_y(theta)``.
+    The ZYX Euler-rate relation with roll ``phi = 0`` and the plant's kinematics ``theta' = q``,
+    ``psi' = r / cos(theta)`` (:func:`common.auv_model.kinematics`) give::
+
+        omega = (phi' - psi' sin(theta),  theta',  psi' cos(theta)) = (-r tan(theta), q, r)
+
+    So holding roll at zero while pitched and turning takes ``p = -r tan(theta)``
+    (:func:`roll_rate_1`), nonzero although the 5-DOF state has no roll rate; then
+    ``R^T R' = [omega]_x`` and ``R^T (R nu)' = nu' + omega x nu`` exactly.
     """
     out = np.empty((eta.shape[0], 3))
     for i in range(eta.shape[0]):
         u, v, w, q, r = nu[i, 0], nu[i, 1], nu[i, 2], nu[i, 3], nu[i, 4]
+        p = roll_rate_1(eta[i, 3], r)
         cth, sth = math.cos(eta[i, 3]), math.sin(eta[i, 3])
         cps, sps = math.cos(eta[i, 4]), math.sin(eta[i, 4])
         gx, gy, gz = ned_to_body_1(cth, sth, cps, sps, GRAVITY_NED[0], GRAVITY_NED[1], GRAVITY_NED[2])
         out[i, 0] = nu_dot[i, 0] + q * w - r * v - gx
-        out[i, 1] = nu_dot[i, 1] + r * u - gy
-        out[i, 2] = nu_dot[i, 2] - q * u - gz
+        out[i, 1] = nu_dot[i, 1] + r * u - p * w - gy
+        out[i, 2] = nu_dot[i, 2] + p * v - q * u - gz
+    return out
+
+
+@kernel
+def body_rates(eta: FloatArray, nu: FloatArray) -> FloatArray:
+    """What an ideal gyro reads: ``(p, q, r)`` (N, 3), rad/s, ``p = -r tan(theta)`` (:func:`roll_rate_1`)."""
+    out = np.empty((eta.shape[0], 3))
+    for i in range(eta.shape[0]):
+        out[i, 0] = roll_rate_1(eta[i, 3], nu[i, 4])
+        out[i, 1] = nu[i, 3]
+        out[i, 2] = nu[i, 4]
     return out
 
 
@@ -292,10 +318,10 @@ class NavigationSensors:
     def _read_imu(self, eta: FloatArray, nu: FloatArray, nu_dot: FloatArray) -> FloatArray:
         """(k, N, 6) for k fires of states (k, N, 5): fx, fy, fz m/s^2, p, q, r rad/s."""
         k, n = eta.shape[:2]
-        out = np.zeros((k, n, 6))
-        f_b = specific_force(eta.reshape(-1, 5), nu.reshape(-1, 5), nu_dot.reshape(-1, 5))
-        out[:, :, :3] = f_b.reshape(k, n, 3)
-        out[:, :, 4:] = nu[:, :, 3:5]
+        out = np.empty((k, n, 6))
+        eta_rows, nu_rows = eta.reshape(-1, 5), nu.reshape(-1, 5)
+        out[:, :, :3] = specific_force(eta_rows, nu_rows, nu_dot.reshape(-1, 5)).reshape(k, n, 3)
+        out[:, :, 3:] = body_rates(eta_rows, nu_rows).reshape(k, n, 3)
         return out + self._imu.errors(k)
 
     def _read_dvl(self, eta: FloatArray, nu: FloatArray) -> FloatArray:

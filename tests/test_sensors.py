@@ -9,7 +9,7 @@ import numpy as np
 import pymap3d
 import pytest
 
-from common.auv_model import FloatArray, body_to_ned
+from common.auv_model import FloatArray, body_to_ned, kinematics, ned_to_body
 from common.scenario import SensorNoise, Sensors, World
 from common.wire import Sample, SensorBundle, decode, empty_samples, encode
 from sim.sensors import NavigationSensors, SensorRows, specific_force, wrap_angle
@@ -185,19 +185,16 @@ def test_imu_in_steady_turn_shows_centripetal_acceleration() -> None:
 
 
 def test_specific_force_matches_finite_difference_of_ned_velocity() -> None:
-    """a_b = R^T d/dt (R nu_lin) for accelerating vehicles turning level or pitching without turning.
+    """a_b = R^T d/dt (R nu_lin) for accelerating vehicles pitched, pitching and turning at once.
 
-    Holding roll at zero while pitched and turning takes a roll rate ``p = -r tan(theta)`` that the
-    5-DOF convention (``p = 0``) leaves out, so the frame rotates exactly as ``(0, q, r)`` only when
-    ``theta = 0`` or ``r = 0``: the two families sampled here.
+    The frame rotates at ``(p, q, r)`` with ``p = -r tan(theta)``: with ``p = 0`` the pitched, turning
+    rows would miss ``-p w`` in f_y and ``p v`` in f_z.
     """
     rng = np.random.default_rng(7)
-    n, h = 6, 1e-5
-    eta = np.column_stack([rng.normal(size=(n, 3)), rng.uniform(-0.5, 0.5, n), rng.uniform(-3, 3, n)])
+    n, h = 8, 1e-5
+    eta = np.column_stack([rng.normal(size=(n, 3)), rng.uniform(-0.8, 0.8, n), rng.uniform(-3, 3, n)])
     nu = rng.normal(size=(n, 5))
     nu_dot = rng.normal(size=(n, 5))
-    eta[: n // 2, 3] = 0.0  # level, pitching and turning
-    nu[n // 2 :, 4] = 0.0  # pitched, pitching, not turning
     theta, psi = eta[:, 3], eta[:, 4]
 
     def v_ned(dt: float) -> FloatArray:
@@ -208,6 +205,57 @@ def test_specific_force_matches_finite_difference_of_ned_velocity() -> None:
     a_ned = (v_ned(h) - v_ned(-h)) / (2.0 * h)
     f_ned = body_to_ned(theta, psi, specific_force(eta, nu, nu_dot))
     np.testing.assert_allclose(f_ned, a_ned - [0.0, 0.0, G], atol=1e-6)
+
+
+def test_specific_force_along_a_pitched_turning_trajectory() -> None:
+    """Constant body velocity, pitched and turning (q, r != 0): along the attitude integrated with the
+    plant's own kinematics, f_b = R^T (d/dt (R nu[:3]) - g_n), the derivative by central differences."""
+    nu = np.array([
+        [1.5, 0.0, 0.0, 0.0, 0.1],  # steady pitched turn, v = w = 0: p drops out of omega x nu
+        [1.5, 0.2, -0.3, 0.0, 0.15],  # steady pitched turn with sway and heave
+        [1.2, -0.1, 0.25, 0.05, -0.2],  # pitching up through the turn
+        [2.0, 0.3, 0.1, -0.08, 0.12],
+    ])
+    n = nu.shape[0]
+    eta = np.zeros((n, 5))
+    eta[:, 3] = [0.4, 0.5, -0.3, 0.6]
+    eta[:, 4] = [0.0, 1.0, -2.0, 3.0]
+    h, steps = 1e-3, 2000  # 2 s of RK4 on the kinematics; theta stays within [-0.3, 0.6]
+    etas = [eta]
+    for _ in range(steps):
+        k1 = kinematics(eta, nu)
+        k2 = kinematics(eta + 0.5 * h * k1, nu)
+        k3 = kinematics(eta + 0.5 * h * k2, nu)
+        k4 = kinematics(eta + h * k3, nu)
+        eta = eta + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        etas.append(eta)
+    traj = np.stack(etas)  # (steps + 1, N, 5)
+    v_ned = np.stack([body_to_ned(e[:, 3], e[:, 4], nu[:, :3]) for e in traj])
+    a_ned = (v_ned[2:] - v_ned[:-2]) / (2.0 * h)
+    for e, a in zip(traj[1:-1:50], a_ned[::50], strict=True):
+        expected = ned_to_body(e[:, 3], e[:, 4], a - [0.0, 0.0, G])
+        np.testing.assert_allclose(specific_force(e, nu, np.zeros_like(nu)), expected, atol=1e-7)
+    # The transport term with p = 0 would be off by (0, -p w, p v), p = -r tan(theta): far above 1e-7.
+    p = -nu[:, 4] * np.tan(traj[-1, :, 3])
+    assert np.abs(p * nu[:, 2])[1:].min() > 1e-3
+
+
+def test_gyro_reads_the_roll_rate_that_holds_roll_at_zero() -> None:
+    """A pitched, turning vehicle's gyro reads p = -r tan(theta), not the 5-DOF state's absent p = 0."""
+    eta, nu, nu_dot = state(3)
+    eta[:, 3] = [0.0, 0.4, -0.6]
+    eta[:, 4] = [0.7, -1.0, 2.0]
+    nu[:] = [[1.5, 0.0, 0.0, 0.02, 0.1], [1.5, 0.2, -0.3, -0.05, 0.15], [1.0, -0.1, 0.2, 0.0, -0.12]]
+    cfg = replace(SILENT, imu_accel=EXACT.imu_accel, imu_gyro=EXACT.imu_gyro)
+    readings = record(NavigationSensors(cfg, WORLD, 3, seed=0), eta, nu, nu_dot, duration=1.0)
+    p = -nu[:, 4] * np.tan(eta[:, 3])
+    assert p[0] == 0.0 and np.abs(p[1:]).min() > 0.05
+    f = specific_force(eta, nu, nu_dot)
+    for i, r in enumerate(readings):
+        imu = r["imu"]
+        assert imu.shape == (50, 7)
+        np.testing.assert_allclose(imu[:, 4:7], np.tile([p[i], nu[i, 3], nu[i, 4]], (50, 1)), atol=1e-12)
+        np.testing.assert_allclose(imu[:, 1:4], np.tile(f[i], (50, 1)), atol=1e-12)
 
 
 # --------------------------------------------------------------------------------- other noise models
