@@ -126,14 +126,24 @@ def nav_error_rms(truth_t: FloatArray, truth_pos: FloatArray, navs: dict[int, Fl
     control_rate : Hz, to turn times into tick indices (exact integers, unlike float times)
     """
     steps = np.rint(truth_t * control_rate).astype(np.int64)
-    total, count = 0.0, 0
+    errors = []
     for vid, rows in navs.items():
         if not 1 <= vid <= truth_pos.shape[1] or not rows.size:
             continue
         i = np.searchsorted(steps, np.rint(rows[:, 0] * control_rate).astype(np.int64))
         ok = (i < steps.shape[0]) & (steps[np.minimum(i, steps.shape[0] - 1)] ==
                                      np.rint(rows[:, 0] * control_rate))
-        d = rows[ok, 1:4] - truth_pos[i[ok], vid - 1]
+        errors.append(rows[ok, 1:4] - truth_pos[i[ok], vid - 1])
+    return rms_distance(errors)
+
+
+def rms_distance(errors: list[FloatArray]) -> float | None:
+    """RMS length (m) of 3-D error vectors, one (K_j, 3) array per vehicle, summed vehicle by vehicle:
+    the one summation order of the lab runner and of the process stack's evaluation, so that the two
+    agree to the last bit. None if there is no vector."""
+    total, count = 0.0, 0
+    for e in errors:
+        d = np.ascontiguousarray(e)
         total += float(np.sum(d * d))
-        count += int(ok.sum())
+        count += d.shape[0]
     return float(np.sqrt(total / count)) if count else None

@@ -19,7 +19,7 @@ import numpy as np
 from common.auv_model import BoolArray, FloatArray, IntArray, VehicleParams, kinematics
 from common.kernel import kernel
 from common.scenario import Scenario
-from lab.metrics import STUCK_SPEED, STUCK_TIME_S, summarize
+from lab.metrics import STUCK_SPEED, STUCK_TIME_S, rms_distance, summarize
 from sim.engine import SimEngine
 from sim.truthlog import write_world
 from vehicle.autopilot import AutopilotOutput, FleetView, FormationAutopilot
@@ -148,7 +148,7 @@ def run_lab(
     nav_err = None
     if not ideal_nav:
         err = rec.est_pos - rec.eta[:, :, :3]
-        nav_err = float(np.sqrt(np.mean(np.sum(err * err, axis=-1))))
+        nav_err = rms_distance([err[:, j] for j in range(err.shape[1])])
     summary = summarize(scenario, engine.obstacles, params.hull_radius, rec.t, rec.eta, rec.nu,
                         collisions, time.perf_counter() - wall0, nav_err)
     return LabResult(summary, rec, engine)
