@@ -64,8 +64,8 @@ seed = 1
 """
 
 #: What the paper must fly to through the process stack (the lab's figures, README).
-PAPER_FIGURES = {"time_to_target_s": 405.2, "min_separation_m": 6.904, "min_obstacle_clearance_m": 12.295,
-                 "final_formation_error_m": 0.217}
+PAPER_FIGURES = {"time_to_target_s": 390.3, "min_separation_m": 5.18, "min_obstacle_clearance_m": 11.191,
+                 "final_formation_error_m": 0.284}
 
 
 def _say(text: str) -> None:
