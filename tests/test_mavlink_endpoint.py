@@ -13,6 +13,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
+import pymap3d
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
@@ -178,6 +179,23 @@ def test_requests_intervals_and_unknown_commands(vehicle: Vehicle, gcs: mavutil.
     assert gcs.recv_match(type="ATTITUDE", blocking=True, timeout=1.0) is None
     command(gcs, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE, 0)
     recv(gcs, "ATTITUDE")
+
+
+def test_global_position_is_the_exact_geodetic_conversion(vehicle: Vehicle, gcs: mavutil.mavudp) -> None:
+    """GLOBAL_POSITION_INT within one unit (1e-7 deg) of pymap3d's exact conversion, near the origin
+    and 2.5 km from it, in small steps and in jumps (the endpoint expands about an anchor)."""
+    w = vehicle.endpoint.scenario.world
+    points = [(0.0, 0.0), (3.0, -2.0), (30.0, 25.0), (49.0, -1.0), (2000.0, -1500.0), (2040.0, -1470.0),
+              (2070.0, -1420.0), (-700.0, 900.0)]
+    for k, (north, east) in enumerate(points):
+        t = 100.0 + k
+        vehicle.endpoint.update(Telemetry(t=t, eta=np.array([north, east, 5.0, 0.0, 0.3]), position_std=0.4,
+                                          has_fix=True, sensors_seen={"imu": t, "depth": t}))
+        msg = recv(gcs, "GLOBAL_POSITION_INT", lambda m, t=t: m.time_boot_ms == round(t * 1000))
+        lat, lon, _ = pymap3d.ned2geodetic(north, east, 0.0, w.origin_lat, w.origin_lon, 0.0)
+        assert abs(msg.lat - float(lat) * 1e7) <= 1.0, (north, east)
+        assert abs(msg.lon - float(lon) * 1e7) <= 1.0, (north, east)
+        assert msg.relative_alt == -5000
 
 
 def test_messages_for_another_system_are_ignored(vehicle: Vehicle, gcs: mavutil.mavudp) -> None:

@@ -161,6 +161,7 @@ class MavlinkEndpoint:
         self.telemetry = Telemetry()
         w = scenario.world
         self._origin = (w.origin_lat, w.origin_lon)
+        self._geodetic = _AnchoredGeodetic(w.origin_lat, w.origin_lon)
         limits = MissionLimits(capacity=MISSION_CAPACITY, max_depth=min(w.seafloor_depth, RATED_DEPTH_M),
                                commands=SUPPORTED_COMMANDS)
         self.missions = MissionServer(limits, self._send_to, sysid=self.sysid, on_mission=self._uploaded,
@@ -168,6 +169,7 @@ class MavlinkEndpoint:
         self.missions.load(list(commander.mission))
         self._interval: dict[int, float] = {}  # msgid -> s, SET_MESSAGE_INTERVAL overrides
         self._due: dict[int, float] = dict.fromkeys(_STREAMS, 0.0)
+        self._next_due = 0.0  # the earliest of _due: no stream to look at before then
         self._builders: dict[int, Callable[[], Any]] = {
             _S.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
             _S.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._global_position,
@@ -225,6 +227,8 @@ class MavlinkEndpoint:
         for severity, text in self.commander.messages:
             self.statustext(severity, text)
         self.commander.messages.clear()
+        if now < self._next_due:
+            return self._next_due - now
         nearest = math.inf
         for msgid, due_at in self._due.items():
             period = self._period(msgid)
@@ -235,6 +239,9 @@ class MavlinkEndpoint:
                 # On schedule; after a stall, from now (no burst of the messages missed).
                 self._due[msgid] = now + period if now - due_at > period else due_at + period
             nearest = min(nearest, self._due[msgid] - now)
+        # A rate changed meanwhile (SET_MESSAGE_INTERVAL, an SR_* parameter) takes effect at the next
+        # look, at most a position period (0.1 s at the default rates) later.
+        self._next_due = now + nearest
         return max(nearest, 0.0)
 
     def statustext(self, severity: int, text: str) -> None:
@@ -262,7 +269,7 @@ class MavlinkEndpoint:
             return mavlink.MAV_RESULT_ACCEPTED
         else:
             self._interval[msgid] = interval_us * 1e-6
-        self._due[msgid] = 0.0
+        self._due[msgid] = self._next_due = 0.0
         return mavlink.MAV_RESULT_ACCEPTED
 
     # ---- receiving ---------------------------------------------------------------------------------
@@ -423,8 +430,7 @@ class MavlinkEndpoint:
 
     def _latlon(self) -> tuple[float, float]:
         eta = self.telemetry.eta
-        lat, lon, _ = pymap3d.ned2geodetic(float(eta[0]), float(eta[1]), 0.0, *self._origin, 0.0)
-        return float(lat), float(lon)
+        return self._geodetic.latlon(float(eta[0]), float(eta[1]))
 
     def _heartbeat(self) -> Any:
         c = self.commander
@@ -569,3 +575,41 @@ def _param_name(raw: Any) -> str:
     if isinstance(raw, bytes):
         raw = raw.decode("ascii", errors="replace")
     return str(raw).split("\x00", 1)[0].strip()
+
+
+class _AnchoredGeodetic:
+    """Latitude and longitude (deg) of a point (north, east) m of the scenario's tangent plane at the
+    origin, at telemetry rate.
+
+    pymap3d's exact conversion (``ned2geodetic``, WGS 84) costs about 0.3 ms a call, a third of a
+    vehicle's telemetry. Here it is taken at an anchor, re-taken once the point is ``ANCHOR_M`` from
+    it, and expanded to first order in between, with the Jacobian from two more exact conversions
+    1 m north and east of the anchor. The second-order remainder is about ``d^2 / R`` for a
+    displacement ``d`` and the Earth's radius ``R``: under 0.5 mm at 50 m, well below
+    GLOBAL_POSITION_INT's resolution (1e-7 deg, 11 mm).
+    """
+
+    ANCHOR_M = 50.0
+
+    def __init__(self, lat0: float, lon0: float) -> None:
+        self._origin = (lat0, lon0)
+        self._anchor = (math.inf, math.inf)
+        self._at = (0.0, 0.0)
+        self._jacobian = (0.0, 0.0, 0.0, 0.0)  # d(lat, lon) / d(north, east), deg/m, row by row
+
+    def _exact(self, north: float, east: float) -> tuple[float, float]:
+        lat, lon, _ = pymap3d.ned2geodetic(north, east, 0.0, *self._origin, 0.0)
+        return float(lat), float(lon)
+
+    def latlon(self, north: float, east: float) -> tuple[float, float]:
+        dn, de = north - self._anchor[0], east - self._anchor[1]
+        if not dn * dn + de * de <= self.ANCHOR_M**2:  # also the first call (inf) and NaN
+            self._anchor = (north, east)
+            self._at = self._exact(north, east)
+            lat_n, lon_n = self._exact(north + 1.0, east)
+            lat_e, lon_e = self._exact(north, east + 1.0)
+            lat, lon = self._at
+            self._jacobian = (lat_n - lat, lat_e - lat, lon_n - lon, lon_e - lon)
+            return self._at
+        j = self._jacobian
+        return self._at[0] + j[0] * dn + j[1] * de, self._at[1] + j[2] * dn + j[3] * de
