@@ -3,7 +3,7 @@ versioned binary encoding (little-endian ``struct``; no JSON on the hot path).
 
 Key expressions (``P`` is the fleet prefix, default ``shoal``; ``I`` the vehicle id, 1-based)::
 
-    P/sim/clock               sim -> all      Clock         with a tick, at most every 50 ms of wall time;
+    P/sim/clock               sim -> all      Clock         with a tick, at most every 0.25 s of wall time;
                                                             every 0.25 s while the clock waits
     P/sim/truth               sim -> logger   Truth         every tick, when someone subscribes
                                                             (evaluation only, never a vehicle)

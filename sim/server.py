@@ -57,9 +57,10 @@ _RESEND_S = 1.0  # s wall between repeats of a bundle nobody has answered
 _STATUS_PERIOD_S = 1.0  # s wall between SimStatus repeats
 _LATENESS_SAMPLES = 1 << 16  # realtime tick lateness kept for the percentiles (a ring)
 #: s wall: the Clock goes out with a tick at most this often (plus the heartbeats while the clock
-#: waits, and the final one). Every vehicle receives it; at hundreds of lockstep ticks a second a
-#: Clock per tick was a fifth of all the messages of a tick, and nobody needs it per step.
-CLOCK_PERIOD_S = 0.05
+#: waits, and the final one). Every vehicle receives it, yet none needs it while bundles arrive (a
+#: bundle says the simulator is alive too): at 50 ms it was a reception a tick for every realtime
+#: vehicle, as many as the bundles. The launcher's progress shows it twice a second.
+CLOCK_PERIOD_S = HEARTBEAT_S
 _TRUTH = "truth"
 
 
