@@ -16,9 +16,8 @@ README's fleet benchmarks), so the inbox keeps that way short:
   of a thread it does not know, an ``mmap`` and a ``munmap`` per message -- and a ``munmap`` of a
   multi-threaded process is a TLB shoot-down on every core: a quarter of a message's CPU time;
 * a message the loop does not need at once is put "quietly" (:meth:`Inbox.put_quiet`): queued in
-  order with the rest, but it does not wake the loop unless the loop asked for that
-  (:attr:`Inbox.wake_on_quiet`). A vehicle hears every neighbour's NavState every tick and needs
-  them only with its next sensor bundle: at 32 vehicles that is 31 wake-ups of its loop a tick saved.
+  order with the rest, but it does not wake the loop (a vehicle's Clock, needed only if bundles
+  stop; the realtime simulator's commands, taken at its next tick).
 """
 
 from __future__ import annotations
@@ -99,7 +98,7 @@ class Inbox(Generic[T]):
     """What a process's Zenoh callbacks enqueued, for its loop to handle, in arrival order.
 
     Items wait in a deque; the loop sleeps on a doorbell (a :class:`queue.SimpleQueue` of tokens)
-    that :meth:`put` rings and :meth:`put_quiet` rings only while :attr:`wake_on_quiet` is set.
+    that :meth:`put` rings and :meth:`put_quiet` does not.
     Either way no item overtakes another. Any thread may put (a Zenoh callback, a socket reader).
 
     Parameters
@@ -110,9 +109,6 @@ class Inbox(Generic[T]):
 
     def __init__(self, *, direct: bool = True) -> None:
         self.direct = direct
-        #: Set by the loop while it waits for something that comes quietly (a vehicle for the
-        #: NavStates its pending bundle needs): quiet items then wake it too.
-        self.wake_on_quiet = False
         self._items: collections.deque[T] = collections.deque()
         self._bell: queue.SimpleQueue[None] = queue.SimpleQueue()
 
@@ -122,20 +118,16 @@ class Inbox(Generic[T]):
         self._bell.put(None)
 
     def put_quiet(self, item: T) -> None:
-        """Queue ``item``; wake the loop only if it set :attr:`wake_on_quiet`."""
+        """Queue ``item`` without waking the loop: it is handled with whatever wakes it next."""
         self._items.append(item)
-        if self.wake_on_quiet:
-            self._bell.put(None)
 
     def handler(self, fn: Callable[[Any], None]) -> Any:
         """The Zenoh handler for a subscriber whose callback ``fn`` enqueues into this inbox."""
         return direct_callback(fn, direct=self.direct)
 
     def drain(self, handle: Callable[[T], None], timeout: float) -> None:
-        """Handle every queued item; if there is none, wait up to ``timeout`` s for a wake-up first.
-
-        (Set :attr:`wake_on_quiet` *before* calling: an item put quietly before it was set is
-        already queued and handled here without a wait.)"""
+        """Handle every queued item; if there is none, wait up to ``timeout`` s for a wake-up first
+        (an item put quietly meanwhile waits for the next one)."""
         items, bell = self._items, self._bell
         if not items and timeout > 0.0:
             with contextlib.suppress(queue.Empty):
