@@ -17,7 +17,6 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO
 
-import numba
 import numpy as np
 import pytest
 
@@ -265,7 +264,7 @@ def test_vehicle_cli_rejects_bad_id_and_flags(pair_scenario: Callable[..., Path]
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(numba.config.DISABLE_JIT, reason="NUMBA_DISABLE_JIT: nothing is compiled or cached")
+@pytest.mark.needs_jit("it tests the kernel cache, and nothing is compiled or cached")
 def test_fleet_runs_with_a_cold_kernel_cache(tmp_path: Path, pair_scenario: Callable[..., Path]) -> None:
     # A fresh checkout has no compiled kernels: every process compiles on first use, which takes
     # longer than the lockstep waits for an answer. The launcher compiles them once before it starts
