@@ -56,9 +56,12 @@ class Venv:
 
 
 def _env(venv: Venv, *, jit: bool = True) -> dict[str, str]:
-    """The caller's environment less :data:`_NOT_PASSED`, with the venv's ``bin`` first on PATH."""
+    """The caller's environment less :data:`_NOT_PASSED`, with the venv's ``bin`` first on PATH and
+    nothing of the checkout (its ``.venv/bin``) on it."""
     env = {k: v for k, v in os.environ.items() if k not in _NOT_PASSED}
-    env["PATH"] = os.pathsep.join([str(venv.root / "bin"), env.get("PATH", "")])
+    path = [p for p in env.get("PATH", "").split(os.pathsep)
+            if p and not Path(p).resolve().is_relative_to(ROOT)]
+    env["PATH"] = os.pathsep.join([str(venv.root / "bin"), *path])
     if not jit:
         env["NUMBA_DISABLE_JIT"] = "1"
     return env
