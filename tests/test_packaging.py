@@ -80,8 +80,9 @@ def _run(cmd: list[str], *, cwd: Path, timeout: float, env: dict[str, str] | Non
 
 
 @pytest.fixture(scope="module")
-def venv(tmp_path_factory: pytest.TempPathFactory) -> Venv:
-    """A fresh venv (no system site-packages) holding the project's wheel and its dependencies."""
+def venv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Venv]:
+    """A fresh venv (no system site-packages) holding the project's wheel and its dependencies;
+    removed afterwards (about 700 MB; the tests' run directories stay)."""
     base = tmp_path_factory.mktemp("packaging")
     assert not base.is_relative_to(ROOT)
     # Build from a copy: pip builds in the source tree, and this one is shared (build/, *.egg-info).
@@ -106,7 +107,8 @@ def venv(tmp_path_factory: pytest.TempPathFactory) -> Venv:
          timeout=600)
     purelib = _run([str(probe.python), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
                    cwd=base, env=_env(probe), timeout=60)
-    return Venv(root, Path(purelib.stdout.strip()).resolve())
+    yield Venv(root, Path(purelib.stdout.strip()).resolve())
+    shutil.rmtree(root, ignore_errors=True)
 
 
 def _installed(venv: Venv, script: str, *args: str, cwd: Path, jit: bool = True,
