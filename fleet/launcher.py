@@ -50,6 +50,7 @@ _RESTART_BACKOFF_S = (1.0, 30.0)  # s: first and largest wait before starting a 
 _RUN_ARTIFACTS = ("truth", "logs", "world.json", "sim_stats.json", "summary.json", "fleet.json",
                   "report.md", "paths.png", "positions.png", "velocities.png", "attitude.png",
                   "formation.png")
+_VEHICLE_ARTIFACTS = ("nav_*.bin", "state-*.json", "params-*.json", "vehicle-*.tlog")
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -169,8 +170,12 @@ def clear_run_dir(run_dir: Path) -> None:
             shutil.rmtree(path)
         elif path.exists():
             path.unlink()
-    for path in run_dir.glob("nav_*.bin"):
-        path.unlink()
+    # The vehicles' own files: estimates, arming and mode, parameters, MAVLink logs. The last three
+    # carry a restarted vehicle through one run; a new run must not inherit them (a vehicle would
+    # come up armed, or with the last run's parameters).
+    for pattern in _VEHICLE_ARTIFACTS:
+        for path in run_dir.glob(pattern):
+            path.unlink()
 
 
 class Fleet:

@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 from fleet import cli as fleet_cli
+from fleet.launcher import clear_run_dir
 from sim.truthlog import read_truth
 from vehicle.node import read_nav
 
@@ -305,3 +306,18 @@ def test_old_spelling_is_run(capsys: pytest.CaptureFixture[str]) -> None:
     # ``shoal-fleet --scenario X`` is still ``run``: its errors are run's.
     assert fleet_cli.main(["--scenario", "no-such-scenario"]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+def test_a_new_run_clears_only_what_a_run_writes(tmp_path: Path) -> None:
+    # A vehicle restarted within a run takes its arming, mode and parameters from RUN/state-I.json
+    # and RUN/params-I.json: a new run in the same directory must not (it would come up armed).
+    written = ["state-1.json", "params-2.json", "vehicle-3.tlog", "nav_4.bin", "summary.json", "fleet.json"]
+    for name in written:
+        (tmp_path / name).write_text("{}")
+    (tmp_path / "truth").mkdir()
+    (tmp_path / "truth" / "eta.f64").write_bytes(b"\0" * 8)
+    kept = ["notes.md", "state.json", "mission.plan"]
+    for name in kept:
+        (tmp_path / name).write_text("mine")
+    clear_run_dir(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(kept)
