@@ -31,6 +31,7 @@ another version; receivers drop such payloads and count them.
 
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass
 from enum import IntEnum
@@ -356,9 +357,11 @@ def encode_bundle(msg: SensorBundle, neighbours: bytes) -> bytes:
 def _nav_state(vehicle: int, vals: tuple) -> NavState:  # type: ignore[type-arg]
     """A NavState from the fields of a NavState body (step, t, 9 floats, flags)."""
     step, t, *xs, flags = vals
-    if not all(np.isfinite(xs)):
+    # A NaN or an infinity anywhere makes the sum so (as would a sum past 1e308 m: no position either);
+    # a vehicle decodes every neighbour's state every tick, and numpy's isfinite costs 10 times this.
+    if not math.isfinite(sum(xs)):
         raise WireError("non-finite navigation state")
-    return NavState(vehicle, step, t, tuple(xs[0:3]), tuple(xs[3:6]), tuple(xs[6:9]),  # type: ignore[arg-type]
+    return NavState(vehicle, step, t, (xs[0], xs[1], xs[2]), (xs[3], xs[4], xs[5]), (xs[6], xs[7], xs[8]),
                     flags)
 
 
