@@ -276,7 +276,8 @@ _REC = struct.Struct("<BH")  # record type, row count
 _SONAR = struct.Struct("<dHH")
 _ACT = struct.Struct("<I5dBB")  # step, tau, arrived, a NavState follows
 _NAV = struct.Struct("<Id9dI")
-_RELAYED = struct.Struct("<HId9dI")  # vehicle, then a NavState body
+_VEHICLE = struct.Struct("<H")
+_RELAYED = struct.Struct(_VEHICLE.format + _NAV.format[1:])  # vehicle, then a NavState body
 _TRUTH = struct.Struct("<IdH")
 _STATUS = struct.Struct("<IdQQ")
 _VEHICLE_STATUS = struct.Struct("<BqH")
@@ -336,7 +337,7 @@ def encode_neighbours(states: tuple[NavState, ...] | list[NavState]) -> bytes:
     if not states:
         return b""
     return _REC.pack(Sample.NEIGHBOURS, len(states)) + b"".join(
-        _RELAYED.pack(m.vehicle, m.step, m.t, *m.position, *m.velocity, *m.offset, m.flags) for m in states)
+        _VEHICLE.pack(m.vehicle) + _nav_body(m) for m in states)
 
 
 def encode_bundle(msg: SensorBundle, neighbours: bytes) -> bytes:

@@ -7,7 +7,6 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from common import wire
@@ -33,8 +32,8 @@ def hear(node: VehicleNode, step: int, flags: int = 0) -> None:
     its Zenoh callback would enqueue it)."""
     msg = wire.NavState(2, step, step * 0.1, (5.0, 10.0, 5.0), (1.0, 0.0, 0.0), (0.0, 5.0, 0.0), flags)
     own = wire.NavState(1, step, step * 0.1, (0.0, 0.0, 5.0), (1.0, 0.0, 0.0), (0.0, -5.0, 0.0))
-    empty = {k: np.zeros((0, w)) for k, w in (("imu", 7), ("dvl", 6), ("depth", 2), ("ahrs", 3), ("gps", 4),
-                                                ("usbl", 5))}
+    empty = {k: wire.empty_samples(wire.Sample[k.upper()])
+             for k in ("imu", "dvl", "depth", "ahrs", "gps", "usbl")}
     bundle = wire.SensorBundle(1, step + 1, (step + 1) * 0.1, neighbours=(own, msg), **empty)
     node._handle((_SENSORS, wire.key_sensors(1), wire.encode(bundle)))
 
