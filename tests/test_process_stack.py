@@ -37,13 +37,18 @@ RUN_TIMEOUT_S = 40.0  # wall s for one short run, generous for a loaded 2-core m
 class Stack:
     """A simulator and its vehicles as subprocesses, with logs in ``run_dir/logs``."""
 
-    def __init__(self, scenario: Path, endpoint: str, run_dir: Path, n: int = 2, seed: int = 3) -> None:
+    def __init__(self, scenario: Path, endpoint: str, run_dir: Path, n: int = 2, seed: int = 3,
+                 observer: str | None = None) -> None:
         self.run_dir = run_dir
         logs = run_dir / "logs"
         logs.mkdir(parents=True, exist_ok=True)
         common = ["--scenario", str(scenario), "--seed", str(seed), "--log-level", "WARNING"]
         self._files: list[IO[bytes]] = []
-        self.sim = self._start([sys.executable, "-m", "sim.cli", *common, "--listen", endpoint,
+        # The simulator dials the test's observer (already listening), so that it hears every Clock:
+        # an observer that dials a simulator not yet up retries with a growing back-off, and a short
+        # run can be over before it connects.
+        to_observer = ["--connect", observer] if observer else []
+        self.sim = self._start([sys.executable, "-m", "sim.cli", *common, "--listen", endpoint, *to_observer,
                                 "--run-dir", str(run_dir), "--start-timeout", "20"], logs / "sim.log")
         self.vehicles = [
             self._start([sys.executable, "-m", "vehicle.cli", *common, "--id", str(i), "--connect",
@@ -93,8 +98,9 @@ def stack(*args: object, **kwargs: object) -> Iterator[Stack]:
 
 @contextmanager
 def observer(endpoint: str) -> Iterator[tuple[object, queue.Queue[wire.Clock]]]:
-    """A test-owned Zenoh session connected to the simulator, and a queue of the clock samples."""
-    session = ZenohSettings(connect=(endpoint,)).open()
+    """A test-owned Zenoh session listening on ``endpoint`` for the simulator to connect to
+    (``Stack(observer=endpoint)``), and a queue of the clock samples."""
+    session = ZenohSettings(listen=(endpoint,)).open()
     clocks: queue.Queue[wire.Clock] = queue.Queue()
 
     def on_clock(sample: object) -> None:
@@ -171,7 +177,9 @@ def test_sim_survives_malformed_payloads(tmp_path: Path, pair_scenario: Callable
     wrong_version = good_act[:2] + bytes([wire.VERSION + 1]) + good_act[3:]
     garbage = [b"", b"\x00", b"not a shoal payload at all", good_act[:-3], good_act[:11], wrong_version,
                good_act + b"\x00", b"SH" + bytes([wire.VERSION, 99]) + bytes(4), wire.encode(good_nav)]
-    with stack(scenario, free_endpoint, tmp_path / "run") as s, observer(free_endpoint) as (session, clocks):
+    watch = f"tcp/127.0.0.1:{free_port()}"
+    with observer(watch) as (session, clocks), stack(scenario, free_endpoint, tmp_path / "run",
+                                                     observer=watch) as s:
         wait_for_step(clocks, 5)
         pubs = [session.declare_publisher(wire.key_actuators(1)),  # type: ignore[attr-defined]
                 session.declare_publisher(wire.key_sensors(2))]  # type: ignore[attr-defined]
@@ -193,7 +201,9 @@ def test_sim_survives_malformed_payloads(tmp_path: Path, pair_scenario: Callable
 def test_killed_vehicle_does_not_stall_lockstep(tmp_path: Path, pair_scenario: Callable[..., Path],
                                                 free_endpoint: str) -> None:
     scenario = pair_scenario(duration=20.0, vehicle_timeout=1.0)
-    with stack(scenario, free_endpoint, tmp_path / "run") as s, observer(free_endpoint) as (_, clocks):
+    watch = f"tcp/127.0.0.1:{free_port()}"
+    with observer(watch) as (_, clocks), stack(scenario, free_endpoint, tmp_path / "run",
+                                               observer=watch) as s:
         wait_for_step(clocks, 30)
         s.vehicles[1].send_signal(signal.SIGKILL)
         codes = s.wait()
