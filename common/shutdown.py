@@ -17,12 +17,46 @@ LAUNCHER_ENV = "SHOAL_LAUNCHER_PID"
 _PR_SET_PDEATHSIG = 1
 
 
+class _SignalWatch:
+    """Sets the stop event of a signal outside the signal handler.
+
+    A Python signal handler runs in the main thread between two bytecodes, wherever that thread is:
+    one that calls ``Event.set`` deadlocks when it interrupts the main thread inside that same
+    event's lock (in ``Event.wait`` or ``Event.set``, or a first handler's ``set`` interrupted by a
+    second signal -- a simulator hung so, nested four deep, after its launcher died). So the handler
+    does nothing in Python: the interpreter's C handler writes the signal to a wake-up pipe
+    (``signal.set_wakeup_fd``), and a thread of its own reads it and sets the event.
+    """
+
+    def __init__(self) -> None:
+        self.target = threading.Event()
+        read, write = os.pipe()
+        os.set_blocking(write, False)
+        signal.set_wakeup_fd(write, warn_on_full_buffer=False)
+        threading.Thread(target=self._watch, args=(read,), name="signals", daemon=True).start()
+
+    def _watch(self, fd: int) -> None:
+        while os.read(fd, 64):
+            self.target.set()
+
+
+_watch: _SignalWatch | None = None  # one per process, as its signals are
+
+
+def _no_op(_signum: int, _frame: object) -> None:
+    """The Python-level handler: the wake-up pipe carries the signal (:class:`_SignalWatch`)."""
+
+
 def stop_on_signals() -> threading.Event:
     """An event set by the first SIGINT or SIGTERM (the process then ends its run cleanly), or at
-    once if the launcher that started this process is already gone."""
-    stop = threading.Event()
+    once if the launcher that started this process is already gone. Call it from the main thread;
+    a later call (a CLI run again in the same process) gets a fresh event."""
+    global _watch  # noqa: PLW0603 -- the process's signals have one watcher
+    if _watch is None:
+        _watch = _SignalWatch()
+    stop = _watch.target = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+        signal.signal(sig, _no_op)
     launcher = os.environ.get(LAUNCHER_ENV)
     if launcher is not None:
         # Not on Linux the call fails: the launcher's own stop is then the only guard.

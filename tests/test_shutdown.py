@@ -1,0 +1,33 @@
+"""How a process stops: signals set the stop event from outside the signal handler, so a burst of
+them landing while the main thread is inside that event's lock cannot deadlock it."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+
+_CHILD = """
+import sys
+from common.shutdown import stop_on_signals
+stop = stop_on_signals()
+print("ready", flush=True)
+while not stop.wait(0.0001):  # the main thread in and out of the event's lock all the time
+    stop.is_set()
+print("stopped", flush=True)
+"""
+
+
+def test_a_burst_of_signals_stops_the_process_once_and_cleanly() -> None:
+    with subprocess.Popen([sys.executable, "-c", _CHILD], stdout=subprocess.PIPE, text=True,
+                          env={**os.environ, "PYTHONPATH": os.getcwd()}) as child:
+        try:
+            assert child.stdout is not None and child.stdout.readline().strip() == "ready"
+            for k in range(200):
+                child.send_signal(signal.SIGTERM if k % 2 else signal.SIGINT)
+            assert child.wait(timeout=20) == 0
+            assert child.stdout.read().strip() == "stopped"
+        finally:
+            if child.poll() is None:
+                child.kill()
