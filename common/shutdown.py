@@ -12,6 +12,7 @@ import ctypes
 import os
 import signal
 import threading
+from collections.abc import Iterator
 
 LAUNCHER_ENV = "SHOAL_LAUNCHER_PID"
 _PR_SET_PDEATHSIG = 1
@@ -65,3 +66,19 @@ def stop_on_signals() -> threading.Event:
         if launcher != str(os.getppid()):  # it died before the request took effect
             stop.set()
     return stop
+
+
+@contextlib.contextmanager
+def stopped_by_signals() -> Iterator[threading.Event]:
+    """:func:`stop_on_signals` for one block of a command run in-process (``shoal-gcs watch``):
+    the SIGINT and SIGTERM handlers it replaced are back after the block. Outside the main thread,
+    where no handler can be set, the event is only the block's own."""
+    if threading.current_thread() is not threading.main_thread():
+        yield threading.Event()
+        return
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop_on_signals()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

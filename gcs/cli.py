@@ -36,6 +36,7 @@ from rich.live import Live
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 import gcs  # noqa: F401  (sets MAVLINK20 before pymavlink's mavutil is imported)
+from common.shutdown import stopped_by_signals
 from gcs.client import (
     EndpointError,
     GcsError,
@@ -340,13 +341,14 @@ def cmd_watch(session: Session) -> int:
         return table(rs, watch=True, title=title)
 
     console = _console()
-    try:
-        with Live(render(), console=console, refresh_per_second=4, transient=False) as live:
-            while time.monotonic() < stop_at:
-                session.gcs._stop.wait(min(WATCH_PERIOD, max(stop_at - time.monotonic(), 0.0)))
-                live.update(render())
-    except KeyboardInterrupt:
-        pass
+    # Ctrl-C (or SIGTERM) sets an event instead of raising KeyboardInterrupt wherever the main thread
+    # is: an exception raised inside a lock's internals (the live table's, an event's) can hang the
+    # exit.
+    with stopped_by_signals() as stop, Live(render(), console=console, refresh_per_second=4,
+                                            transient=False) as live:
+        while not stop.is_set() and time.monotonic() < stop_at:
+            stop.wait(min(WATCH_PERIOD, max(stop_at - time.monotonic(), 0.0)))
+            live.update(render())
     if not console.is_terminal:
         console.line()
     return 0

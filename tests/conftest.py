@@ -1,9 +1,4 @@
-"""Shared fixtures, and the ``needs_jit`` marker.
-
-``@pytest.mark.needs_jit("why")`` skips a test under ``NUMBA_DISABLE_JIT=1`` (the kernels run as
-Python, so that they can be debugged), saying why: the test is about compiled code (the kernel
-cache), or it would take too long as Python. Every other test must pass both ways.
-"""
+"""Shared fixtures: free ports and the small scenarios of the process-stack tests."""
 
 from __future__ import annotations
 
@@ -15,26 +10,9 @@ os.environ.setdefault("MAVLINK20", "1")
 from collections.abc import Callable
 from pathlib import Path
 
-import numba
 import pytest
 
 from fleet.launcher import free_port
-
-
-def pytest_configure(config: pytest.Config) -> None:
-    config.addinivalue_line("markers",
-                            "needs_jit(reason): skipped under NUMBA_DISABLE_JIT=1, for that reason")
-
-
-def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    for item in items:
-        mark = item.get_closest_marker("needs_jit")
-        if mark is None:
-            continue
-        if len(mark.args) != 1 or not isinstance(mark.args[0], str) or not mark.args[0]:
-            raise pytest.UsageError(f"{item.nodeid}: needs_jit takes one reason, e.g. needs_jit(\"...\")")
-        if numba.config.DISABLE_JIT:
-            item.add_marker(pytest.mark.skip(reason=f"NUMBA_DISABLE_JIT=1: {mark.args[0]}"))
 
 #: A small process-stack scenario: two vehicles, one obstacle off their route, 20 s of sim time.
 PAIR_SCENARIO = """\

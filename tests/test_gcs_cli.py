@@ -349,7 +349,8 @@ def test_watch_shows_spread_and_obstacle_returns(capsys: pytest.CaptureFixture[s
     assert "2 vehicles, spread 111.2 m" in out and "obstacle" in out and "12.3 m" in out
 
 
-def test_watch_exits_cleanly_on_ctrl_c(tmp_path: Path, vehicle: FakeVehicle) -> None:
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_watch_exits_cleanly_on_ctrl_c_or_sigterm(tmp_path: Path, vehicle: FakeVehicle, sig: int) -> None:
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
     proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "--connect", vehicle.endpoint, "watch"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
@@ -359,7 +360,7 @@ def test_watch_exits_cleanly_on_ctrl_c(tmp_path: Path, vehicle: FakeVehicle) -> 
         while not vehicle.conn.clients and proc.poll() is None and time.monotonic() < deadline:
             vehicle._stop.wait(0.05)
         assert vehicle.conn.clients
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         _out, err = proc.communicate(timeout=20)
     finally:
         if proc.poll() is None:

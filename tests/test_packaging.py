@@ -230,6 +230,12 @@ def test_installed_fleet_cli_runs_the_paper_as_processes(venv: Venv, tmp_path: P
                      for p in sorted((out / "logs").glob("*.log")))
     assert code == 0, f"{stderr.read_text()}\n{logs}"
     assert "4 vehicles armed, mission started" in stderr.read_text()  # the launcher, as a GCS over MAVLink
+    # A fresh install has no compiled kernels: the launcher compiled them once, before its children
+    # (each of which warms up before it announces itself, else the simulator declares every vehicle
+    # dead at step 1 -- it did, once), said so, and stamped the installed cache.
+    assert "compiled kernels" in stderr.read_text()
+    assert any((venv.purelib / "common" / "__pycache__").glob("*.nbi"))
+    assert (venv.purelib / "common" / "__pycache__" / "shoal-kernels.stamp").is_file()
 
     # The processes were the installed ones: the manifest's commands, and the scenario the sim loaded.
     manifest = json.loads((out / "fleet.json").read_text())
@@ -262,3 +268,13 @@ def test_installed_fleet_cli_runs_the_paper_as_processes(venv: Venv, tmp_path: P
         nav = read_nav(out / f"nav_{i}.bin")
         assert nav.shape[0] >= steps - 1
         assert np.linalg.norm(nav[-1, 1:3] - end[i - 1]) < 3.0  # its estimate, near the truth
+
+    # The next run finds them compiled: the launcher starts its children at once, leaving the
+    # kernels to them (it loads none itself).
+    with _no_process_left(venv):
+        again = _installed(venv, "shoal-fleet", "run", "--scenario", "paper", "--duration", "3",
+                           "--run-dir", "again", "--mavlink-port-base", "0", "--no-mavlink-out",
+                           "--no-plots", cwd=tmp_path)
+    assert again.returncode == 0, again.stdout + again.stderr
+    assert "compiled kernels" not in again.stderr
+    assert json.loads((tmp_path / "again" / "summary.json").read_text())["sim"]["dead_vehicles"] == []

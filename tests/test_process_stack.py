@@ -6,7 +6,6 @@ Every wait is on a condition with a timeout (process exit, a clock sample); no f
 from __future__ import annotations
 
 import json
-import os
 import queue
 import signal
 import subprocess
@@ -271,32 +270,6 @@ def test_vehicle_cli_rejects_bad_id_and_flags(pair_scenario: Callable[..., Path]
         err = capsys.readouterr().err
         assert needle in err and "Traceback" not in err, (argv, err)
         assert len(err.strip().splitlines()) == 1, err
-
-
-@pytest.mark.slow
-@pytest.mark.needs_jit("it tests the kernel cache, and nothing is compiled or cached")
-def test_fleet_runs_with_a_cold_kernel_cache(tmp_path: Path, pair_scenario: Callable[..., Path]) -> None:
-    # A fresh checkout has no compiled kernels: every process compiles on first use, which takes
-    # longer than the lockstep waits for an answer. The launcher compiles them once before it starts
-    # the children, and each child warms up before it announces itself -- else the simulator
-    # declares every vehicle dead at step 1 (it did, once).
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
-    run_dir = tmp_path / "run"
-    argv = [sys.executable, "-m", "fleet.cli", "--scenario", str(pair_scenario(duration=5.0)),
-            "--run-dir", str(run_dir), "--no-plots", "--mavlink-port-base", "0", "--no-mavlink-out"]
-    done = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=300, check=False)
-    assert done.returncode == 0, done.stdout + done.stderr
-    assert "compiled kernels" in done.stderr  # the status line, on the console of the progress
-    assert stats(run_dir)["dead_vehicles"] == []
-    summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["sim_time_s"] == pytest.approx(5.0)
-    assert any((tmp_path / "numba-cache").rglob("*.nbi"))  # the cache really was the empty one
-    assert (tmp_path / "numba-cache" / "shoal-kernels.stamp").exists()
-    # The second run finds them compiled: the launcher does not load them itself, the children do.
-    again = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=300, check=False)
-    assert again.returncode == 0, again.stdout + again.stderr
-    assert "compiled kernels" not in again.stderr
-    assert stats(run_dir)["dead_vehicles"] == []
 
 
 @pytest.mark.slow

@@ -8,8 +8,12 @@ import signal
 import subprocess
 import sys
 
+from common.shutdown import stopped_by_signals
+
 _CHILD = """
 import sys
+
+from common.shutdown import stopped_by_signals
 from common.shutdown import stop_on_signals
 stop = stop_on_signals()
 print("ready", flush=True)
@@ -31,3 +35,13 @@ def test_a_burst_of_signals_stops_the_process_once_and_cleanly() -> None:
         finally:
             if child.poll() is None:
                 child.kill()
+
+
+def test_a_block_stopped_by_signals_gives_the_handlers_back() -> None:
+    # shoal-gcs watch runs in-process (tests, a user's script): after it, Ctrl-C is the caller's again.
+    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    with stopped_by_signals() as stop:
+        assert signal.getsignal(signal.SIGINT) not in before
+        os.kill(os.getpid(), signal.SIGINT)
+        assert stop.wait(10.0)  # set by the watcher thread, no KeyboardInterrupt raised here
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
