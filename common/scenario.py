@@ -394,6 +394,16 @@ def fleet_starts(n: int, fleet: Fleet, formation: Formation, world: World,
                               math.atan2(toward[1] - p[1], toward[0] - p[0])) for p in pts)
 
 
+def _obstacle_holding(world: World, point: tuple[float, ...]) -> int | None:
+    """The index of the first explicit obstacle of ``world`` whose body holds ``point`` (NED m)."""
+    for j, o in enumerate(world.obstacles):
+        dn, de, dd = (point[k] - o.center[k] for k in range(3))
+        reach = math.hypot(dn, de) if o.kind is ObstacleKind.CYLINDER else math.hypot(dn, de, dd)
+        if reach < o.radius:
+            return j
+    return None
+
+
 def _pitch(extent: float, count: int) -> float:
     """Distance (m) between ``count`` points spread evenly over ``extent`` m, ends included."""
     return extent / (count - 1) if count > 1 else math.inf
@@ -661,6 +671,9 @@ def parse_scenario(data: dict[str, Any], file: str = "<memory>", name: str = "sc
         start = v.vector("start", 3)
         if start[2] < 0 or start[2] >= world.seafloor_depth:
             raise v.error("start", f"depth {start[2]} m is outside the water column")
+        inside = _obstacle_holding(world, start)
+        if inside is not None:
+            raise v.error("start", f"{list(start)} is inside world.obstacles[{inside}]")
         vehicles.append(VehicleStart(start, math.radians(v.number("heading_deg", 0.0))))  # type: ignore[arg-type]
         v.finish()
     if len(vehicles) > MAX_VEHICLES:
@@ -740,17 +753,26 @@ def shipped_scenarios() -> list[str]:
     return sorted(str(p.relative_to(SCENARIO_DIR).with_suffix("")) for p in SCENARIO_DIR.rglob("*.toml"))
 
 
-def load_scenario(name_or_path: str | Path) -> Scenario:
-    """Load and validate a scenario; raises :class:`ScenarioError` with file, field and reason."""
-    path = resolve_scenario_path(str(name_or_path))
+def read_scenario_file(path: Path) -> dict[str, Any]:
+    """The TOML table of the scenario file ``path``; raises :class:`ScenarioError` naming the file
+    if it is missing, unreadable, not UTF-8 or not TOML."""
     if not path.exists():
         known = ", ".join(shipped_scenarios()) or "none"
         raise ScenarioError(str(path), "-", f"no such file (shipped scenarios: {known})")
     try:
         with open(path, "rb") as fh:
-            data = tomllib.load(fh)
+            return tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(str(path), "-", f"not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(str(path), "-", f"not UTF-8 text, as TOML must be ({exc.reason} at byte "
+                                            f"{exc.start})") from None
     except OSError as exc:
         raise ScenarioError(str(path), "-", f"cannot read: {exc.strerror}") from None
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load and validate a scenario; raises :class:`ScenarioError` with file, field and reason."""
+    path = resolve_scenario_path(str(name_or_path))
+    data = read_scenario_file(path)
     return parse_scenario(data, str(path), path.stem)

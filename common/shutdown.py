@@ -70,9 +70,9 @@ def stop_on_signals() -> threading.Event:
 
 @contextlib.contextmanager
 def stopped_by_signals() -> Iterator[threading.Event]:
-    """:func:`stop_on_signals` for one block of a command run in-process (``shoal-gcs watch``):
-    the SIGINT and SIGTERM handlers it replaced are back after the block. Outside the main thread,
-    where no handler can be set, the event is only the block's own."""
+    """:func:`stop_on_signals` for one block of a command run in-process (``shoal-fleet``,
+    ``shoal-gcs watch``): the SIGINT and SIGTERM handlers it replaced are back after the block.
+    Outside the main thread, where no handler can be set, the event is only the block's own."""
     if threading.current_thread() is not threading.main_thread():
         yield threading.Event()
         return

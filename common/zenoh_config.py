@@ -64,6 +64,22 @@ class ZenohSettings:
         return zenoh.open(self.config())
 
 
+def key_prefix(text: str) -> str:
+    """An argparse type: a fleet's key prefix, one or more ``/``-separated chunks with no wildcard.
+
+    Every key of the fleet is ``PREFIX/...``: a wildcard (``*``, ``$*``) would make the processes
+    publish to a pattern, and ``?`` or ``#`` start a selector's parameters or are reserved."""
+    bad = sorted(set(text) & set("*$?#"))
+    if bad:
+        raise argparse.ArgumentTypeError(f"must not contain {' '.join(bad)}, got {text!r}")
+    try:
+        zenoh.KeyExpr(f"{text}/sim")
+    except Exception:  # zenoh's ZError
+        raise argparse.ArgumentTypeError(
+            f"must be chunks separated by single '/', with none empty, got {text!r}") from None
+    return text
+
+
 def add_zenoh_args(parser: argparse.ArgumentParser, *, listen: list[str], connect: list[str],
                    runtime: str = "default") -> None:
     """Add the Zenoh flags, with this process's default endpoints and Zenoh runtime (``one`` or
@@ -80,7 +96,7 @@ def add_zenoh_args(parser: argparse.ArgumentParser, *, listen: list[str], connec
                    help=f"endpoint to connect to, repeatable (default: {' '.join(connect) or 'none'})")
     g.add_argument("--multicast-scouting", action="store_true",
                    help="enable Zenoh multicast scouting (default: off)")
-    g.add_argument("--prefix", default=DEFAULT_PREFIX,
+    g.add_argument("--prefix", type=key_prefix, default=DEFAULT_PREFIX,
                    help="key-expression prefix of this fleet (default: %(default)s)")
     g.add_argument("--zenoh-config", action="append", metavar="KEY=JSON5", default=[],
                    help="extra Zenoh configuration entry, e.g. 'transport/shared_memory/enabled=false'")

@@ -10,18 +10,18 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
-from typing import NoReturn
 
 from rich.console import Console
 
+from common.cli_args import Parser, UsageError, positive
 from common.scenario import ClockMode, ControllerKind, ScenarioError, resolve_scenario_path, shipped_scenarios
-from common.shutdown import stop_on_signals
+from common.shutdown import stopped_by_signals
+from common.wire import DEFAULT_PREFIX
+from common.zenoh_config import key_prefix
 from fleet.launcher import (
     Fleet,
     FleetOptions,
@@ -34,47 +34,25 @@ from fleet.launcher import (
 from fleet.operator import PreparationError
 
 
-class UsageError(Exception):
-    """A bad command line; reported as one line, exit status 2."""
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:
-        raise UsageError(message)
-
-
-def _positive(kind: Callable[[str], float]) -> Callable[[str], float]:
-    """An argparse type: a finite number > 0 of ``kind``."""
-
-    def parse(text: str) -> float:
-        try:
-            val = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-        if not math.isfinite(val) or val <= 0:
-            raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
-        return val
-    return parse
-
-
 def _add_fleet_args(p: argparse.ArgumentParser, *, up: bool) -> None:
     p.add_argument("--scenario", required=True, metavar="NAME|PATH",
                    help="shipped scenario name (e.g. paper; see --list-scenarios) or path to a TOML file")
-    p.add_argument("--vehicles", type=_positive(int), default=None, metavar="N",
+    p.add_argument("--vehicles", type=positive(int), default=None, metavar="N",
                    help="fleet size (default: the scenario's; starts and slots are generated for another N)")
     p.add_argument("--controller", choices=[c.value for c in ControllerKind], default=None,
                    help="apf or iapf (default: the scenario's)")
     p.add_argument("--seed", type=int, default=None, help="re-seed every draw (default: the scenario's)")
     p.add_argument("--clock", choices=[c.value for c in ClockMode], default=None,
                    help="lockstep or realtime (default: " + ("realtime" if up else "the scenario's") + ")")
-    p.add_argument("--speed", type=_positive(float), default=None,
+    p.add_argument("--speed", type=positive(float), default=None,
                    help="realtime speed factor (default: " + ("1" if up else "the scenario's") + ")")
-    p.add_argument("--duration", type=_positive(float), default=None, metavar="S",
+    p.add_argument("--duration", type=positive(float), default=None, metavar="S",
                    help="sim-time limit, s (default: " + ("none: until Ctrl-C" if up else "the scenario's")
                    + ")")
     p.add_argument("--run-dir", type=Path, default=None,
                    help="output directory (default: runs/<scenario>-<timestamp>)")
-    p.add_argument("--prefix", default="shoal", help="Zenoh key prefix of this fleet (default: %(default)s)")
+    p.add_argument("--prefix", type=key_prefix, default=DEFAULT_PREFIX,
+                   help="Zenoh key prefix of this fleet (default: %(default)s)")
     p.add_argument("--mavlink-port-base", type=int, default=14560, metavar="N",
                    help="vehicle i's MAVLink UDP port is N + i; 0 for any free ports, listed in fleet.json "
                         "(default: %(default)s)")
@@ -91,9 +69,9 @@ def _add_fleet_args(p: argparse.ArgumentParser, *, up: bool) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="shoal-fleet", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = Parser(prog="shoal-fleet", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--list-scenarios", action="store_true", help="print the shipped scenarios and exit")
-    sub = p.add_subparsers(dest="command", parser_class=_Parser, metavar="{run,up}")
+    sub = p.add_subparsers(dest="command", parser_class=Parser, metavar="{run,up}")
     _add_fleet_args(sub.add_parser("run", help="fly a scenario to its end, then summarise and plot it"),
                     up=False)
     _add_fleet_args(sub.add_parser("up", help="keep the fleet up until Ctrl-C, SIGTERM or --duration"),
@@ -115,7 +93,8 @@ def _argv(argv: list[str] | None) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """0 if every process ended cleanly, 1 on a crash or interruption of ``run``, 2 on bad input."""
+    """0 if every process ended cleanly (``up``: stopped cleanly, whatever died before and was
+    reported), 1 on a crash or an interruption of ``run``, 2 on bad input."""
     try:
         args = build_parser().parse_args(_argv(argv))
         if args.list_scenarios:
@@ -142,12 +121,12 @@ def main(argv: list[str] | None = None) -> int:
         signing_key_file=args.signing_key_file,
     )
     console = Console(stderr=True)
-    stop = stop_on_signals()
     try:
-        if args.command == "up":
-            result = _up(opts, console, stop, args.plots)
-        else:
-            result = _run(opts, console, stop, args.plots)
+        with stopped_by_signals() as stop:  # the caller's handlers back after (main runs in-process too)
+            if args.command == "up":
+                result = _up(opts, console, stop, args.plots)
+            else:
+                result = _run(opts, console, stop, args.plots)
     except (ScenarioError, ValueError) as exc:
         print(f"shoal-fleet: error: {exc}", file=sys.stderr)
         return 2
@@ -157,6 +136,9 @@ def main(argv: list[str] | None = None) -> int:
     Console().print(summary_table(result.summary, f"{opts.scenario} -> {result.run_dir}"))
     if result.crashed:
         console.print(f"[red]crashed: {', '.join(result.crashed)} (see {result.run_dir / 'logs'})[/red]")
+    elif result.died:
+        console.print(f"[yellow]died during the run, not started again: {', '.join(result.died)} "
+                      f"(see {result.run_dir / 'logs'})[/yellow]")
     return 0 if result.ok else 1
 
 

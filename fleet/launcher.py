@@ -35,8 +35,10 @@ from typing import Any
 from rich.table import Table
 
 from common import wire
+from common.cli_args import UsageError
 from common.kernel import kernels_compiled, mark_kernels_compiled
 from common.scenario import ClockMode, ControllerKind, Scenario, load_scenario, resolve_scenario_path
+from common.zenoh_config import DEFAULT_SIM_ENDPOINT
 from fleet.manifest import Manifest, ProcessEntry, ProcessState, VehicleEntry
 from fleet.operator import PreparationError, prepare_fleet
 from fleet.process import Child, describe_exit, stop_all
@@ -85,15 +87,21 @@ class FleetOptions:
 
 @dataclass
 class FleetResult:
+    """How a fleet ended. ``crashed``: the processes that failed the run (``run``: any that ended
+    with an error; ``up``: any that did not stop cleanly when the service stopped). ``died``: those
+    that ended with an error during the run and were not started again."""
+
     run_dir: Path
     summary: dict[str, object]
     exit_codes: dict[str, int | None]
     crashed: list[str] = field(default_factory=list)
-    interrupted: bool = False
+    interrupted: bool = False  # stopped (a signal) before its end
+    serve: bool = False  # ``up``: stopping is how a service ends, not a failure
+    died: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
-        return not self.crashed and not self.interrupted
+        return not self.crashed and (self.serve or not self.interrupted)
 
 
 def effective_scenario(opts: FleetOptions) -> Scenario:
@@ -233,8 +241,11 @@ class Fleet:
             launcher_pid=os.getpid(),
             sim=ProcessEntry(self.sim.pid, self._state["sim"].value, self.sim.cmd),
             zenoh={"endpoints": [self.endpoint], "prefix": self.opts.prefix},
+            # A dead process has no vehicle state (its last status would read as a live one's).
             vehicles=[VehicleEntry(pid=c.pid, state=self._state[c.name].value, cmd=c.cmd, sysid=i,
-                                   vehicle_state=states[i].name.lower() if i in states else None,
+                                   vehicle_state=(states[i].name.lower() if i in states
+                                                  and self._state[c.name] is not ProcessState.DEAD
+                                                  else None),
                                    mavlink_port=self.watch.mavlink_ports.get(i))
                       for i, c in enumerate(self.vehicles, start=1)])
 
@@ -304,6 +315,10 @@ class Fleet:
         who = "simulator" if event.vehicle == 0 else f"vehicle {event.vehicle}"
         self._report(f"t={self.watch.t:8.1f} s  {who}: {event.text}")
 
+    def died(self) -> list[str]:
+        """The children that ended with an error by themselves and were not started again."""
+        return sorted(name for name, code in self._exit.items() if code != 0)
+
     def sim_finished(self) -> bool:
         """The simulator ended by itself with success (duration, arrival) and is not to be restarted."""
         return self._exit.get("sim") == 0
@@ -330,6 +345,21 @@ class Fleet:
             dead = self._exit.get(name)
             codes[name] = dead if dead is not None else (code if already[name] is not None else 0)
         return codes
+
+
+def check_commands(opts: FleetOptions, n: int) -> None:
+    """Check the vehicles' command lines as the vehicles themselves will, before any is started: a
+    vehicle that would exit at once on a bad flag (a port out of range, a bad ``--mavlink-out``, an
+    unreadable signing key) is a bad command line of the fleet. Raises ``ValueError`` with the
+    vehicle's own one-line reason. The command lines differ only in ``--id`` (so in the MAVLink
+    port): the first and the last (``n``) vehicle's stand for the rest."""
+    from vehicle.cli import configure  # noqa: PLC0415 -- the vehicle's checks, not its stack
+
+    for vid in sorted({1, n}):
+        try:
+            configure(vehicle_command(opts, vid, [DEFAULT_SIM_ENDPOINT])[3:])
+        except (UsageError, ValueError) as exc:
+            raise ValueError(f"vehicle {vid}: {exc}") from None
 
 
 def _prepare(scenario: Scenario, status: Callable[[str], None] | None) -> None:
@@ -378,6 +408,7 @@ def run_fleet(opts: FleetOptions, *, stop: threading.Event | None = None,
     """
     stop = stop or threading.Event()
     scenario = effective_scenario(opts)
+    check_commands(opts, scenario.n_vehicles)
     _prepare(scenario, status)
     wall0 = time.monotonic()
     fleet = Fleet(opts, scenario, report=report)
@@ -425,6 +456,7 @@ def serve_fleet(opts: FleetOptions, *, stop: threading.Event | None = None,
     if opts.clock is None:
         opts = replace(opts, clock=ClockMode.REALTIME, speed=opts.speed or 1.0)
     scenario = effective_scenario(opts)
+    check_commands(opts, scenario.n_vehicles)
     _prepare(scenario, status)
     wall0 = time.monotonic()
     fleet = Fleet(opts, scenario, serve=True, report=report)
@@ -438,7 +470,7 @@ def serve_fleet(opts: FleetOptions, *, stop: threading.Event | None = None,
             stop.wait(0.1)
     finally:
         codes = fleet.stop()
-    return _finish(scenario, fleet, codes, time.monotonic() - wall0, False, plots)
+    return _finish(scenario, fleet, codes, time.monotonic() - wall0, stop.is_set(), plots)
 
 
 def _ready_by_mavlink(fleet: Fleet, stop: threading.Event, status: Callable[[str], None] | None) -> None:
@@ -458,13 +490,16 @@ def _ready_by_mavlink(fleet: Fleet, stop: threading.Event, status: Callable[[str
 
 def _finish(scenario: Scenario, fleet: Fleet, codes: dict[str, int | None], wall: float,
             interrupted: bool, plots: bool) -> FleetResult:
-    crashed = [name for name, c in codes.items() if c not in (0, None)]
+    died = fleet.died()
+    # A service's processes may die and stay dead (reported as they did): its end is the stop.
+    crashed = [name for name, c in codes.items()
+               if c not in (0, None) and not (fleet.serve and name in died)]
     summary = evaluate(scenario, fleet.run_dir, wall, plots=plots)
-    summary["fleet"] = {"exit_codes": codes, "crashed": crashed, "interrupted": interrupted,
+    summary["fleet"] = {"exit_codes": codes, "crashed": crashed, "died": died, "interrupted": interrupted,
                         "launcher_wall_time_s": wall,
                         "restarts": {c.name: c.starts - 1 for c in fleet.children if c.starts > 1}}
     (fleet.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-    return FleetResult(fleet.run_dir, summary, codes, crashed, interrupted)
+    return FleetResult(fleet.run_dir, summary, codes, crashed, interrupted, fleet.serve, died)
 
 
 def fleet_table(manifest: Manifest, title: str = "fleet") -> Any:
@@ -501,7 +536,10 @@ def evaluate(scenario: Scenario, run_dir: Path, wall_time_s: float, *, plots: bo
     nav_err = nav_error_rms(t, eta[:, :, :3], navs, scenario.sim.control_rate) if t.size else None
     stats_path = run_dir / "sim_stats.json"
     stats = json.loads(stats_path.read_text()) if stats_path.exists() else {}
-    wall = float(stats.get("wall_time_s", wall_time_s))
+    # The simulator's own wall time covers the whole truth log unless it resumed a run (a restart):
+    # the launcher's does then.
+    wall = wall_time_s if stats.get("resumed_from_step") is not None else float(
+        stats.get("wall_time_s", wall_time_s))
     summary = summarize(scenario, obstacles, hull, t, eta, nu, contacts, wall, nav_err)
     summary["sim"] = {k: stats.get(k) for k in ("ended_by", "dead_vehicles", "dropped_payloads", "steps")}
     if plots and t.size > 1:

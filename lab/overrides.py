@@ -25,7 +25,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from common.scenario import Scenario, ScenarioError, parse_scenario, resolve_scenario_path, shipped_scenarios
+from common.scenario import Scenario, parse_scenario, read_scenario_file, resolve_scenario_path
 
 _BARE_WORD = re.compile(r"[A-Za-z][A-Za-z0-9_\-]*")
 _KEY_PART = re.compile(r"[A-Za-z0-9_\-]+")
@@ -131,19 +131,6 @@ def apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> dict[str,
     return out
 
 
-def _read_toml(path: Path) -> dict[str, Any]:
-    if not path.exists():
-        known = ", ".join(shipped_scenarios()) or "none"
-        raise ScenarioError(str(path), "-", f"no such file (shipped scenarios: {known})")
-    try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(str(path), "-", f"not valid TOML: {exc}") from None
-    except OSError as exc:
-        raise ScenarioError(str(path), "-", f"cannot read: {exc.strerror}") from None
-
-
 def load_with_overrides(name_or_path: str | Path, overrides: Iterable[str] = ()) -> Scenario:
     """Load a scenario like :func:`common.scenario.load_scenario`, with ``--set`` overrides applied.
 
@@ -168,5 +155,5 @@ def load_with_overrides(name_or_path: str | Path, overrides: Iterable[str] = ())
         A malformed override (a ``ValueError`` too).
     """
     path = resolve_scenario_path(str(name_or_path))
-    data = apply_overrides(_read_toml(path), overrides)
+    data = apply_overrides(read_scenario_file(path), overrides)
     return parse_scenario(data, str(path), path.stem)

@@ -9,6 +9,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+from common.cli_args import Parser, UsageError, positive, seconds
 from common.scenario import ClockMode, ScenarioError, load_scenario
 from common.shutdown import stop_on_signals
 from common.zenoh_config import DEFAULT_SIM_ENDPOINT, add_zenoh_args, zenoh_settings_from_args
@@ -17,23 +18,23 @@ from sim.server import SimServer
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="shoal-sim", description=__doc__)
+    p = Parser(prog="shoal-sim", description=__doc__)
     p.add_argument("--scenario", required=True, metavar="NAME|PATH",
                    help="shipped scenario name (e.g. paper) or path to a TOML file")
     p.add_argument("--clock", choices=[c.value for c in ClockMode], default=None,
                    help="lockstep or realtime (default: the scenario's [sim] clock)")
-    p.add_argument("--speed", type=float, default=None,
+    p.add_argument("--speed", type=positive(float), default=None,
                    help="realtime speed factor (default: the scenario's [sim] speed)")
     p.add_argument("--vehicles", type=int, default=None, metavar="N",
                    help="fly the scenario with N vehicles (default: the scenario's fleet); give every "
                         "process of the fleet the same N")
     p.add_argument("--seed", type=int, default=None,
                    help="re-seed obstacles, sensors and controller (default: the scenario's seeds)")
-    p.add_argument("--duration", type=float, default=None,
+    p.add_argument("--duration", type=positive(float), default=None,
                    help="sim-time limit in s (default: the scenario's [sim] duration)")
     p.add_argument("--run-dir", type=Path, default=None,
                    help="write the truth log and world here (default: no log)")
-    p.add_argument("--start-timeout", type=float, default=30.0,
+    p.add_argument("--start-timeout", type=seconds, default=30.0,
                    help="s to wait for vehicles before declaring the missing ones dead "
                    "(default: %(default)s)")
     p.add_argument("--no-stop-when-arrived", dest="stop_when_arrived", action="store_false",
@@ -50,7 +51,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    """Run the simulator; 0 when it ends, 2 on bad input."""
+    try:
+        args = build_parser().parse_args(argv)
+    except UsageError as exc:
+        print(f"shoal-sim: error: {exc}", file=sys.stderr)
+        return 2
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         scenario = load_scenario(args.scenario)

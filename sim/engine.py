@@ -11,6 +11,7 @@ and returns what each vehicle sensed during the tick.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +24,8 @@ from sim.dynamics import PlantState, Substeps, integrate, saturate
 from sim.sensors import NavigationSensors, SensorRows
 from sim.sonar import measured_ranges, true_ranges
 from sim.world import CollisionMonitor, Contact, Obstacles, build_obstacles
+
+log = logging.getLogger("shoal.sim")
 
 _NO_SAMPLES = SensorRows(imu=empty_samples(Sample.IMU), dvl=empty_samples(Sample.DVL),
                          depth=empty_samples(Sample.DEPTH), ahrs=empty_samples(Sample.AHRS),
@@ -55,6 +58,11 @@ class SimEngine:
         self.state = PlantState.at_rest(starts, headings)
         keep_out = np.concatenate([starts, np.array(scenario.mission.waypoints)])
         self.obstacles: Obstacles = build_obstacles(scenario.world, keep_out)
+        wanted = scenario.world.random_obstacles
+        if wanted is not None and self.obstacles.count - len(scenario.world.obstacles) < wanted.count:
+            log.warning("world.random_obstacles: only %d of the %d obstacles fit in the region (with their "
+                        "clearance, and away from the starts and waypoints)",
+                        self.obstacles.count - len(scenario.world.obstacles), wanted.count)
         self.current = np.asarray(scenario.world.current, dtype=float)
         self._current_rows = np.ascontiguousarray(np.broadcast_to(self.current, (self.n, 3)))
         self.tau_max = np.asarray(self.params.tau_max)

@@ -404,8 +404,8 @@ class SimServer:
         stop = stop or threading.Event()
         wall0 = time.monotonic()
         cpu0 = time.process_time()
-        self._wait_for_vehicles(stop)
-        self.stats.start_wait_s = time.monotonic() - wall0
+        # The state the clock starts from, before the wait: the Clock repeated meanwhile says so (a
+        # restarted simulator's is the resumed step, not 0).
         if self._resume_from is not None:
             step, eta, nu = self._resume_from
             log.info("resuming the run of %s at step %d", self.run_dir, step)
@@ -413,6 +413,9 @@ class SimServer:
             result = self.engine.resume(step, eta, nu)
         else:
             result = self.engine.initial()
+        t0 = result.truth.t
+        self._wait_for_vehicles(stop)
+        self.stats.start_wait_s = time.monotonic() - wall0
         log_truth = self._resume_from is None  # the resumed row is in the log already
         answered = 0
         arrived_since: float | None = None
@@ -463,7 +466,7 @@ class SimServer:
                 if now - last_report >= 5.0:
                     last_report = now
                     log.info("t=%.1f s  rtf=%.1f  live=%s  dropped=%d", result.truth.t,
-                             result.truth.t / max(now - wall0, 1e-9), sorted(self._live()),
+                             (result.truth.t - t0) / max(now - wall0, 1e-9), sorted(self._live()),
                              self.stats.dropped_payloads)
         finally:
             self._clock_pub.put(wire.encode(wire.Clock(self.engine.step, self.engine.t, running=False)))

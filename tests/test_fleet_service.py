@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -191,14 +192,22 @@ def test_up_serves_until_stopped_and_leaves_no_process(tmp_path: Path, pair_scen
             assert v["cmd"][:3] == [sys.executable, "-m", "vehicle.cli"]
             assert Path(v["cmd"][v["cmd"].index("--run-dir") + 1]).is_absolute()
             assert v["cmd"][v["cmd"].index("--id") + 1] == str(v["sysid"])
+        # A vehicle killed without --restart stays dead: the manifest says so (and no longer
+        # shows the state it last reported), and the service stands on.
+        os.kill(m["vehicles"][2]["pid"], signal.SIGKILL)
+        fl.wait_for("vehicle 3 dead in the manifest", lambda: fl.manifest()["vehicles"][2]["state"] == "dead")
+        assert fl.manifest()["vehicles"][2]["vehicle_state"] is None
         # The pair scenario's 20 s duration does not end a service: it runs until it is stopped.
         fl.wait_for("sim time past the scenario's duration", lambda: sim_time(run_dir) > 24.0)
         assert fl.proc.poll() is None
         fl.proc.send_signal(signal.SIGTERM)
+        # A clean stop is a service's clean end, whatever died before it (reported as it did).
         assert fl.wait_exit() == 0, fl.logs()
     assert not [p for p in pids if alive(p)], "orphan processes left"
     s = summary(run_dir)
     assert s["sim"]["ended_by"] == "stopped" and s["fleet"]["crashed"] == []
+    assert s["fleet"]["died"] == ["vehicle3"] and s["fleet"]["interrupted"] is True
+    assert "died during the run, not started again: vehicle3" in fl.output()
     assert s["sim_time_s"] > 24.0 and s["collisions"] == 0
     assert read_truth(run_dir)["eta"].shape[1] == 3
 
@@ -265,6 +274,11 @@ def test_killed_simulator_is_held_through_and_resumed(tmp_path: Path, long_route
     out = fl.output()
     for i in (1, 2, 3):
         assert f"vehicle {i}: active -> sim_lost" in out, fl.logs()
+    # The restarted simulator's clock reads the resumed time from its first Clock, while it waits
+    # for the vehicles too: the events after the restart are not dated t = 0.
+    after = out[out.index("simulator: started again"):]
+    times = [float(m) for m in re.findall(r"^t=\s*([0-9.]+) s", after, flags=re.MULTILINE)]
+    assert times and min(times) > 30.0, after
     s = summary(run_dir)
     assert s["success"] and s["collisions"] == 0, (s, fl.logs())
     stats = json.loads((run_dir / "sim_stats.json").read_text())
@@ -293,10 +307,22 @@ def test_list_scenarios(capsys: pytest.CaptureFixture[str]) -> None:
     (["up"], "--scenario"),
     (["up", "--scenario", "no-such-scenario"], "no such file"),
     (["up", "--scenario", "paper", "--vehicles", "65"], "64"),
+    # The vehicles' own flags, checked as the vehicles check them before any process starts (each
+    # vehicle used to exit 2 into its log while the fleet stood up with every vehicle dead).
+    (["up", "--scenario", "paper", "--mavlink-port-base", "70000"],
+     "vehicle 1: MAVLink port 70001 out of range"),
+    (["up", "--scenario", "paper", "--vehicles", "8", "--mavlink-port-base", "65530"],
+     "vehicle 8: MAVLink port 65538 out of range"),
+    (["up", "--scenario", "paper", "--mavlink-out", "nohost"], "--mavlink-out"),
+    (["up", "--scenario", "paper", "--signing-key-file", "/no/such/key"], "does not exist"),
+    (["up", "--scenario", "paper", "--prefix", "a*b"], "--prefix"),
+    (["run", "--scenario", "paper", "--prefix", ""], "--prefix"),
 ])
-def test_bad_command_lines_exit_2_with_one_line(argv: list[str], needle: str,
+def test_bad_command_lines_exit_2_with_one_line(argv: list[str], needle: str, tmp_path: Path,
                                                 capsys: pytest.CaptureFixture[str]) -> None:
-    assert fleet_cli.main(argv) == 2
+    run_dir = tmp_path / "run"
+    assert fleet_cli.main([*argv, "--run-dir", str(run_dir)]) == 2
+    assert not run_dir.exists()  # refused before anything was started or written
     err = capsys.readouterr().err
     assert needle in err and "Traceback" not in err, err
     assert len(err.strip().splitlines()) == 1, err

@@ -25,7 +25,7 @@ from common.zenoh_config import ZenohSettings
 from fleet.launcher import FleetOptions, free_port, run_fleet
 from lab.runner import run_lab
 from sim import cli as sim_cli
-from sim.truthlog import read_truth
+from sim.truthlog import TruthLog, read_truth
 from vehicle import cli as vehicle_cli
 
 #: Summary keys that differ between any two runs: wall time, and what is made of it.
@@ -265,6 +265,12 @@ def test_vehicle_cli_rejects_bad_id_and_flags(pair_scenario: Callable[..., Path]
                          (["--scenario", scenario, "--id", "1", "--sim-timeout", "-1"], "--sim-timeout"),
                          (["--scenario", scenario, "--id", "1", "--first-bundle-timeout", "x"],
                           "--first-bundle-timeout"),
+                         (["--scenario", scenario, "--id", "1", "--prefix", "a*b"], "--prefix"),
+                         (["--scenario", scenario, "--id", "1", "--prefix", ""], "--prefix"),
+                         (["--scenario", scenario, "--id", "1", "--mavlink-port-base", "70000"],
+                          "out of range"),
+                         (["--scenario", scenario, "--id", "1", "--signing-key-file", "/no/such/key"],
+                          "does not exist"),
                          (["--scenario", "no-such-scenario", "--id", "1"], "no such file")]:
         assert vehicle_cli.main(argv) == 2
         err = capsys.readouterr().err
@@ -294,3 +300,44 @@ def test_lab_runner_flies_the_process_stack_bit_for_bit(tmp_path: Path,
     np.testing.assert_array_equal(truth["eta"][:rows], lab.eta[:rows])
     # the truth logs the thrust applied over the tick that ended at t, the lab the command given at t
     np.testing.assert_array_equal(truth["tau"][1:rows], lab.tau[:rows - 1])
+
+
+@pytest.mark.parametrize("flags, needle", [
+    (["--speed", "-1"], "--speed"), (["--speed", "nan"], "--speed"), (["--duration", "0"], "--duration"),
+    (["--duration", "inf"], "--duration"), (["--start-timeout", "-1"], "--start-timeout"),
+    (["--prefix", "fleet/*"], "--prefix"), (["--bogus"], "--bogus"),
+])
+def test_sim_cli_rejects_bad_flags_in_one_line(flags: list[str], needle: str,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    # Checked before anything starts: a simulator at speed -1 or for -1 s used to start (and end at
+    # once), a wildcard prefix to end in a Zenoh traceback.
+    assert sim_cli.main(["--scenario", "paper", *flags]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and "Traceback" not in err, err
+    assert len(err.strip().splitlines()) == 1, err
+
+
+def test_a_resuming_simulator_clocks_the_resumed_step_while_it_waits(
+        tmp_path: Path, pair_scenario: Callable[..., Path]) -> None:
+    # A restarted simulator waits for the vehicles before its first tick, repeating the Clock: that
+    # Clock must carry the step it resumes from (it said step 0 once, and the launcher dated the
+    # fleet's events after a restart t = 0).
+    run_dir = tmp_path / "run"
+    scenario = load_scenario(pair_scenario())
+    log = TruthLog(run_dir, 2)
+    eta = np.array([(*v.start, 0.0, 0.0) for v in scenario.vehicles])
+    for step in range(43):
+        log.append(step, 0.1 * step, eta, np.zeros((2, 5)), np.zeros((2, 5)))
+    log.close()
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with observer(endpoint) as (_session, clocks), open(tmp_path / "sim.log", "wb") as out:
+        sim = subprocess.Popen([sys.executable, "-m", "sim.cli", "--scenario", str(pair_scenario()),
+                                "--run-dir", str(run_dir), "--resume", "--connect", endpoint,
+                                "--listen", f"tcp/127.0.0.1:{free_port()}", "--start-timeout", "60"],
+                               stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        try:
+            first = clocks.get(timeout=RUN_TIMEOUT_S)  # no vehicle: the heartbeat of the wait
+        finally:
+            sim.send_signal(signal.SIGINT)
+            sim.wait(timeout=30)
+    assert (first.step, first.t) == (42, pytest.approx(4.2)), (tmp_path / "sim.log").read_text()

@@ -196,6 +196,27 @@ def test_invalid_toml(tmp_path: Path) -> None:
     assert str(path) in str(info.value)
 
 
+def test_file_that_is_not_utf8_is_named(tmp_path: Path) -> None:
+    path = tmp_path / "binary.toml"
+    path.write_bytes(b"\xff\xfe name = 1")
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert info.value.file == str(path) and "UTF-8" in info.value.reason
+
+
+def test_explicit_start_inside_an_obstacle_is_refused(tmp_path: Path) -> None:
+    text = ('name = "inside"\n[world]\nseafloor_depth = 40.0\n'
+            '[[world.obstacles]]\nkind = "sphere"\ncenter = [30.0, 0.0, 5.0]\nradius = 4.0\n'
+            '[[world.obstacles]]\nkind = "cylinder"\ncenter = [0.0, 0.0]\nradius = 5.0\n'
+            '[[vehicles]]\nstart = [0.0, 20.0, 5.0]\n[[vehicles]]\nstart = [1.0, 1.0, 5.0]\n'
+            '[mission]\nwaypoints = [[100.0, 0.0, 5.0]]\n')
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(_write(tmp_path, text))
+    assert info.value.field == "vehicles[1].start" and "world.obstacles[1]" in info.value.reason
+    # beside the sphere, below it: free water
+    load_scenario(_write(tmp_path, text.replace("[1.0, 1.0, 5.0]", "[30.0, 0.0, 9.5]")))
+
+
 def test_missing_file(tmp_path: Path) -> None:
     path = tmp_path / "nope.toml"
     with pytest.raises(ScenarioError) as info:

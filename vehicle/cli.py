@@ -7,18 +7,19 @@ import importlib
 import importlib.machinery
 import importlib.util
 import logging
-import math
 import sys
 import types
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
-from common.scenario import ControllerKind, ScenarioError, load_scenario
+from common.cli_args import Parser, UsageError, seconds
+from common.scenario import ControllerKind, Scenario, ScenarioError, load_scenario
 from common.shutdown import stop_on_signals
 from common.zenoh_config import (
     DEFAULT_PEER_LISTEN,
     DEFAULT_SIM_ENDPOINT,
+    ZenohSettings,
     add_zenoh_args,
     zenoh_settings_from_args,
 )
@@ -27,31 +28,8 @@ from vehicle.mavlink_link import (
     PORT_BASE,
     LinkBindError,
     MavlinkSettings,
-    SigningKeyError,
     key_from_passphrase_file,
 )
-
-
-class UsageError(Exception):
-    """A bad command line; reported as one line, exit status 2."""
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse that raises instead of printing usage and exiting, so ``main`` stays testable."""
-
-    def error(self, message: str) -> NoReturn:
-        raise UsageError(message)
-
-
-def _seconds(text: str) -> float:
-    """A wall-time duration in seconds: a finite number >= 0."""
-    try:
-        val = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number of seconds, got {text!r}") from None
-    if not math.isfinite(val) or val < 0:
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
-    return val
 
 
 def _host_port(text: str) -> tuple[str, int]:
@@ -133,7 +111,7 @@ def lean_filterpy() -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="shoal-vehicle", description=__doc__)
+    p = Parser(prog="shoal-vehicle", description=__doc__)
     p.add_argument("--scenario", required=True, metavar="NAME|PATH",
                    help="shipped scenario name (e.g. paper) or path to a TOML file")
     p.add_argument("--id", type=int, required=True, metavar="N", help="vehicle id, 1-based")
@@ -147,10 +125,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "give the simulator the same one")
     p.add_argument("--run-dir", type=Path, default=None,
                    help="append the estimated position per tick to RUN/nav_<id>.bin (default: none)")
-    p.add_argument("--sim-timeout", type=_seconds, default=1.0, metavar="S",
+    p.add_argument("--sim-timeout", type=seconds, default=1.0, metavar="S",
                    help="s of wall time without a sensor bundle or clock after which the simulator is "
                         "taken as lost: zero thrust until it is back (default: %(default)s)")
-    p.add_argument("--first-bundle-timeout", type=_seconds, default=120.0, metavar="S",
+    p.add_argument("--first-bundle-timeout", type=seconds, default=120.0, metavar="S",
                    help="s of wall time to wait for the first sensor bundle before giving up with exit "
                         "status 1 (default: %(default)s)")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
@@ -175,38 +153,58 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+@dataclass(frozen=True)
+class VehicleConfig:
+    """What a ``shoal-vehicle`` command line asks for, checked."""
+
+    args: argparse.Namespace
+    scenario: Scenario
+    zenoh: ZenohSettings
+    mavlink: MavlinkSettings
+
+
+def configure(argv: list[str] | None) -> VehicleConfig:
+    """The vehicle ``argv`` describes, every check of its arguments done and nothing started: the
+    fleet launcher asks it of its vehicles' command lines before it starts any.
+
+    Raises
+    ------
+    UsageError, ScenarioError, ValueError
+        With the one-line reason (:class:`~vehicle.mavlink_link.SigningKeyError` is a ValueError).
+    """
+    args = build_parser().parse_args(argv)
+    scenario = load_scenario(args.scenario)
+    if args.vehicles is not None:
+        scenario = scenario.with_fleet_size(args.vehicles)
+    if args.seed is not None:
+        scenario = scenario.with_seed(args.seed)
+    if args.controller is not None:
+        scenario = replace(scenario, controller=replace(scenario.controller,
+                                                        kind=ControllerKind(args.controller)))
+    if not 1 <= args.id <= scenario.n_vehicles:
+        raise ValueError(f"--id {args.id} out of range: {scenario.source} has "
+                         f"{scenario.n_vehicles} vehicles (ids 1..{scenario.n_vehicles})")
+    settings = zenoh_settings_from_args(args)
+    key = key_from_passphrase_file(args.signing_key_file) if args.signing_key_file else None
+    port = args.mavlink_port if args.mavlink_port is not None else args.mavlink_port_base + args.id
+    if not 0 <= port < 65536:
+        raise ValueError(f"MAVLink port {port} out of range (0..65535)")
+    targets = () if args.no_mavlink_out else tuple(args.mavlink_out or DEFAULT_TARGETS)
+    tlog = args.run_dir / f"vehicle-{args.id}.tlog" if args.run_dir is not None else None
+    mavlink = MavlinkSettings(args.mavlink_bind, port, targets, key, tlog)
+    return VehicleConfig(args, scenario, settings, mavlink)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one vehicle; returns 0 on a clean end, 1 if no simulator showed up, 2 on bad input."""
     try:
-        args = build_parser().parse_args(argv)
-    except UsageError as exc:
+        cfg = configure(argv)
+    except (UsageError, ScenarioError, ValueError) as exc:
         print(f"shoal-vehicle: error: {exc}", file=sys.stderr)
         return 2
+    args, scenario, settings, mavlink = cfg.args, cfg.scenario, cfg.zenoh, cfg.mavlink
     logging.basicConfig(level=args.log_level,
                         format=f"%(asctime)s %(name)s[{args.id}] %(levelname)s %(message)s")
-    try:
-        scenario = load_scenario(args.scenario)
-        if args.vehicles is not None:
-            scenario = scenario.with_fleet_size(args.vehicles)
-        if args.seed is not None:
-            scenario = scenario.with_seed(args.seed)
-        if args.controller is not None:
-            scenario = replace(scenario, controller=replace(scenario.controller,
-                                                            kind=ControllerKind(args.controller)))
-        if not 1 <= args.id <= scenario.n_vehicles:
-            raise ValueError(f"--id {args.id} out of range: {scenario.source} has "
-                             f"{scenario.n_vehicles} vehicles (ids 1..{scenario.n_vehicles})")
-        settings = zenoh_settings_from_args(args)
-        key = key_from_passphrase_file(args.signing_key_file) if args.signing_key_file else None
-        port = args.mavlink_port if args.mavlink_port is not None else args.mavlink_port_base + args.id
-        if not 0 <= port < 65536:
-            raise ValueError(f"MAVLink port {port} out of range")
-        targets = () if args.no_mavlink_out else tuple(args.mavlink_out or DEFAULT_TARGETS)
-        tlog = args.run_dir / f"vehicle-{args.id}.tlog" if args.run_dir is not None else None
-        mavlink = MavlinkSettings(args.mavlink_bind, port, targets, key, tlog)
-    except (ScenarioError, SigningKeyError, ValueError) as exc:
-        print(f"shoal-vehicle: error: {exc}", file=sys.stderr)
-        return 2
     # Imported late so that --help and argument errors stay fast.
     lean_filterpy()
     from vehicle.node import VehicleNode  # noqa: PLC0415

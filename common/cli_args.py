@@ -1,0 +1,55 @@
+"""What Shoal's command lines share: a parser whose errors are one line, and its number types.
+
+A bad flag is reported as ``PROG: error: ...`` on one line with exit status 2 by every command;
+the parser raises :class:`UsageError` instead of printing its usage and exiting, so a ``main``
+stays testable in-process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable
+from typing import NoReturn, TypeVar
+
+N = TypeVar("N", int, float)
+
+
+class UsageError(Exception):
+    """A bad command line; reported as one line, exit status 2."""
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse that raises :class:`UsageError` instead of printing usage and exiting."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(message)
+
+
+def _number(kind: Callable[[str], N], text: str, what: str) -> N:
+    try:
+        val = kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
+    if not math.isfinite(val):
+        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
+    return val
+
+
+def positive(kind: Callable[[str], N]) -> Callable[[str], N]:
+    """An argparse type: a finite number > 0 of ``kind`` (``int`` or ``float``)."""
+
+    def parse(text: str) -> N:
+        val = _number(kind, text, "a number > 0")
+        if val <= 0:
+            raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+        return val
+    return parse
+
+
+def seconds(text: str) -> float:
+    """An argparse type: a wall-time duration in seconds, a finite number >= 0."""
+    val = _number(float, text, "a finite number of seconds >= 0")
+    if val < 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds >= 0, got {text!r}")
+    return val
