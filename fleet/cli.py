@@ -13,6 +13,7 @@ import argparse
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from rich.console import Console
@@ -142,6 +143,12 @@ def main(argv: list[str] | None = None) -> int:
     return 0 if result.ok else 1
 
 
+def _printer(console: Console) -> Callable[[str], None]:
+    """Lines of text onto ``console`` as they are: not wrapped (a terminal wraps them if need be), not
+    highlighted."""
+    return lambda line: console.print(line, soft_wrap=True, highlight=False)
+
+
 def _run(opts: FleetOptions, console: Console, stop: threading.Event, plots: bool) -> FleetResult:
     def progress(t: float, duration: float) -> None:
         console.print(f"\rsim t = {t:7.1f} / {duration:.0f} s", end="", highlight=False)
@@ -150,7 +157,7 @@ def _run(opts: FleetOptions, console: Console, stop: threading.Event, plots: boo
         console.print(("\n" if console.is_terminal else "") + line, highlight=False)
 
     result = run_fleet(opts, stop=stop, progress=progress if console.is_terminal else None,
-                       status=console.print, report=report, plots=plots)
+                       status=_printer(console), report=report, plots=plots)
     console.print()
     return result
 
@@ -161,8 +168,8 @@ def _up(opts: FleetOptions, console: Console, stop: threading.Event, plots: bool
         console.print(f"zenoh: {fleet.endpoint} (prefix {opts.prefix});  Ctrl-C stops the fleet",
                       highlight=False)
 
-    return serve_fleet(opts, stop=stop, status=console.print,
-                       report=lambda line: console.print(line, highlight=False), ready=ready, plots=plots)
+    return serve_fleet(opts, stop=stop, status=_printer(console), report=_printer(console), ready=ready,
+                       plots=plots)
 
 
 if __name__ == "__main__":

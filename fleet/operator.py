@@ -41,7 +41,7 @@ def prepare_fleet(scenario: Scenario, ports: dict[int, int], *, timeout: float =
             gcs.wait_for_vehicles(ids, timeout=timeout)
             first = gcs.vehicle(ids[0])
             first.upload_mission(items)
-            say(f"mission of {len(items)} items uploaded to vehicle {ids[0]}")
+            say(f"mission of {len(items)} item{'' if len(items) == 1 else 's'} uploaded to vehicle {ids[0]}")
             for i in ids:
                 gcs.vehicle(i).arm()
             first.mission_start()
