@@ -11,7 +11,9 @@ Identity: system id = vehicle id, component 1, MAV_TYPE_SUBMARINE, MAV_AUTOPILOT
 honest choice: claiming ArduPilot or PX4 makes clients expect their parameters and modes).
 
 Streams and their default rates (Hz; SET_MESSAGE_INTERVAL changes one, 0 = default, -1 = off;
-the ``SR_*`` parameters change a group):
+the ``SR_*`` parameters change a group). An interval shorter than 20000 us is accepted and flown at
+50 Hz, the fastest an ``SR_*`` parameter allows (an interval of 1 us streamed some 3000 messages a
+second, most of a core); a NaN or infinite one is DENIED:
 
 ==================================================== ===== ==============
 HEARTBEAT                                             1     fixed
@@ -37,8 +39,25 @@ MAVProxy C-casts (bytewise only for PX4), MAVSDK reads bytewise (C-cast only for
 a REAL32 value reads the same to both. A PARAM_SET of an integer type is taken in either encoding
 (a NaN or subnormal float is an integer packed bytewise).
 
+Command parameters are wire floats: one the command reads must be a finite number (whole where
+it is a number of something) or the command is DENIED; NaN is taken only where MAVLink gives it a
+meaning (DO_REPOSITION: yaw and altitude unchanged); parameters a command does not read are ignored,
+NaN or not. Unknown commands are UNSUPPORTED.
+
+DO_SET_MODE and SET_MODE take only the modes this vehicle has (:mod:`vehicle.modes`); SET_MODE has no
+ACK, so a refused one is answered with a STATUSTEXT. SET_POSITION_TARGET_GLOBAL_INT is a position
+setpoint, flown as DO_REPOSITION: ``type_mask`` must leave latitude and longitude in (velocity and
+acceleration setpoints are refused), with Z ignored the depth is kept; the frame must be
+MAV_FRAME_GLOBAL(_INT) or GLOBAL_RELATIVE_ALT(_INT), whose altitude is read as minus the depth (the
+surface is both sea level and home's altitude datum, as in GLOBAL_POSITION_INT). COMMAND_INT's frame
+is held to the same. Every refusal of a setpoint is a STATUSTEXT (the message has no ACK).
+
+STATUSTEXT longer than 50 bytes goes out in chunks (MAVLink 2): one nonzero ``id`` per text,
+``chunk_seq`` from 0, the last chunk shorter than 50 bytes (empty after a multiple of 50).
+
 With signing required (``--signing-key-file``), unsigned commands, parameter writes and mission
-writes are refused: COMMAND_ACK DENIED, PARAM_VALUE with the old value, MISSION_ACK DENIED.
+writes are refused: COMMAND_ACK DENIED, PARAM_VALUE with the old value, MISSION_ACK DENIED (an
+unsigned SET_MODE: a STATUSTEXT; an unsigned SET_POSITION_TARGET_GLOBAL_INT is ignored).
 """
 
 from __future__ import annotations
@@ -58,7 +77,7 @@ from vehicle.battery import Battery
 from vehicle.commander import RATED_DEPTH_M, SUPPORTED_COMMANDS, Commander, NavSnapshot, Severity
 from vehicle.mavlink_link import Address, MavlinkLink, addressed_to_us, is_signed
 from vehicle.mission import BROADCAST, MissionItem, MissionLimits, MissionServer
-from vehicle.modes import ModeEncoding, base_mode, custom_mode, mode_from_command
+from vehicle.modes import ModeEncoding, base_mode, custom_mode, mode_from_command, mode_from_custom
 from vehicle.params import INT32, ParamTable
 
 FIRMWARE_VERSION = 0x00010000  # 0.1.0, as AUTOPILOT_VERSION's flight_sw_version major.minor.patch.type
@@ -101,6 +120,11 @@ _STREAMS: dict[int, tuple[str | None, float]] = {
 }
 #: Messages REQUEST_MESSAGE may ask for: the streams plus these.
 _ON_REQUEST = {_S.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
+_FASTEST_INTERVAL_US = 20_000  # 50 Hz, the SR_* parameters' maximum
+#: Frames whose altitude is minus the depth (see the module docstring).
+_GLOBAL_FRAMES = frozenset({mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT,
+                            mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
+_POSITION_IGNORED = (mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE)
 _MISSION_WRITES = (mavlink.MAVLink_mission_count_message, mavlink.MAVLink_mission_item_int_message,
                    mavlink.MAVLink_mission_item_message, mavlink.MAVLink_mission_clear_all_message,
                    mavlink.MAVLink_mission_set_current_message)
@@ -194,7 +218,9 @@ class MavlinkEndpoint:
             "PARAM_REQUEST_READ": self._on_param_read,
             "PARAM_SET": self._on_param_set,
             "SET_POSITION_TARGET_GLOBAL_INT": self._on_position_target,
+            "SET_MODE": self._on_set_mode,
         }
+        self._text_id = 0  # the id of the last chunked STATUSTEXT
 
     # ---- the loop's calls --------------------------------------------------------------------------
 
@@ -245,7 +271,17 @@ class MavlinkEndpoint:
         return max(nearest, 0.0)
 
     def statustext(self, severity: int, text: str) -> None:
-        self.link.send(self.mav.statustext_encode(severity, text.encode()[:50]))
+        """Send ``text``: in one STATUSTEXT (id 0) up to 50 bytes, else in chunks (module docstring)."""
+        data = text.encode()
+        if len(data) <= _TEXT_CHUNK:
+            self.link.send(self.mav.statustext_encode(severity, data))
+            return
+        # chunk_seq is 8 bits: at most 256 chunks, the last one shorter than a full chunk.
+        data = data[:256 * _TEXT_CHUNK - 1]
+        self._text_id = self._text_id % 0xFFFF + 1  # 1..65535: 0 marks an unchunked text
+        for seq, start in enumerate(range(0, len(data) + 1, _TEXT_CHUNK)):
+            self.link.send(self.mav.statustext_encode(severity, data[start:start + _TEXT_CHUNK],
+                                                      self._text_id, seq))
 
     # ---- rates -------------------------------------------------------------------------------------
 
@@ -258,8 +294,8 @@ class MavlinkEndpoint:
             rate = self.params.get(group)
         return 1.0 / rate if rate > 0 else None
 
-    def _set_interval(self, msgid: int, interval_us: float) -> int:
-        if msgid not in _STREAMS:
+    def _set_interval(self, msgid: int | None, interval_us: float) -> int:
+        if msgid not in _STREAMS or not math.isfinite(interval_us):
             return mavlink.MAV_RESULT_DENIED
         if interval_us == 0:
             self._interval.pop(msgid, None)
@@ -268,7 +304,7 @@ class MavlinkEndpoint:
             self._due[msgid] = math.inf
             return mavlink.MAV_RESULT_ACCEPTED
         else:
-            self._interval[msgid] = interval_us * 1e-6
+            self._interval[msgid] = max(interval_us, _FASTEST_INTERVAL_US) * 1e-6
         self._due[msgid] = self._next_due = 0.0
         return mavlink.MAV_RESULT_ACCEPTED
 
@@ -307,7 +343,12 @@ class MavlinkEndpoint:
             p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x * 1e-7, msg.y * 1e-7, msg.z)
         else:
             p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
-        result, reason = self._command(msg.command, p)
+        reason: str | None
+        if (msg.get_type() == "COMMAND_INT" and msg.command == mavlink.MAV_CMD_DO_REPOSITION
+                and msg.frame not in _GLOBAL_FRAMES):
+            result, reason = mavlink.MAV_RESULT_DENIED, f"reposition: frame {msg.frame} not supported"
+        else:
+            result, reason = self._command(msg.command, p)
         self._ack(msg, address, result)
         if reason:
             self.statustext(Severity.WARNING if result != mavlink.MAV_RESULT_ACCEPTED else Severity.INFO,
@@ -315,7 +356,7 @@ class MavlinkEndpoint:
         # Requests are answered with the message after the ACK.
         requested = {mavlink.MAV_CMD_GET_HOME_POSITION: _S.MAVLINK_MSG_ID_HOME_POSITION,
                      mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: _S.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
-                     mavlink.MAV_CMD_REQUEST_MESSAGE: int(p[0])}.get(msg.command)
+                     mavlink.MAV_CMD_REQUEST_MESSAGE: _whole(p[0])}.get(msg.command)
         if requested is not None and result == mavlink.MAV_RESULT_ACCEPTED:
             self.link.send(self._builders[requested](), address)
 
@@ -330,12 +371,16 @@ class MavlinkEndpoint:
             why = c.arm(p[0] == 1.0, nav)
             return (denied, why) if why else (accepted, None)
         if command == mavlink.MAV_CMD_DO_SET_MODE:
-            custom = int(p[0]) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-            mode = mode_from_command(p[1], p[2]) if custom else None
+            flags = _whole(p[0])
+            custom = flags is not None and flags & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            encoding = ModeEncoding(int(self.params.get("MAV_MODE_ENC")))
+            mode = mode_from_command(p[1], p[2], encoding) if custom else None
             if mode is None:
                 return denied, f"no such mode: {p[1]:g}/{p[2]:g}"
             why = c.set_mode(mode, nav)
             return (denied, why) if why else (accepted, None)
+        if command == mavlink.MAV_CMD_MISSION_START and _whole(p[0]) is None:
+            return denied, f"mission start: no item {p[0]:g}"
         if command in (mavlink.MAV_CMD_MISSION_START, mavlink.MAV_CMD_DO_REPOSITION,
                        mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH):
             why = self.formation_command(command, p)
@@ -343,20 +388,24 @@ class MavlinkEndpoint:
                 self.on_formation_command(command, p)
             return (denied, why) if why else (accepted, None)
         if command == mavlink.MAV_CMD_DO_CHANGE_SPEED:
-            if p[1] == -1.0:
+            if p[1] == -1.0:  # "no change"
                 return accepted, None
+            if not math.isfinite(p[1]):
+                return denied, f"change speed: speed {p[1]:g}"
             why = self.params.set("CTL_SPEED", p[1])
             return (denied, why) if why else (accepted, None)
         if command == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
-            if not self.missions.set_current(int(p[0])):
+            seq = _whole(p[0])
+            if seq is None or not self.missions.set_current(seq):
                 return denied, f"no mission item {p[0]:g}"
-            c.set_current(int(p[0]))
+            c.set_current(seq)
             return accepted, None
         if command == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            ok = int(p[0]) in _STREAMS or int(p[0]) in _ON_REQUEST
+            msgid = _whole(p[0])
+            ok = msgid in _STREAMS or msgid in _ON_REQUEST
             return (accepted, None) if ok else (denied, f"message {p[0]:g} not available")
         if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_interval(int(p[0]), p[1]), None
+            return self._set_interval(_whole(p[0]), p[1]), None
         if command in (mavlink.MAV_CMD_GET_HOME_POSITION, mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
             return accepted, None
         return mavlink.MAV_RESULT_UNSUPPORTED, None
@@ -367,13 +416,15 @@ class MavlinkEndpoint:
         c = self.commander
         nav = self.nav_snapshot()
         if command == mavlink.MAV_CMD_MISSION_START:
-            return c.start_mission(int(p[0]) if p[0] > 0 else None, nav)
+            first = _whole(p[0])  # checked where the command was taken: a whole number
+            return c.start_mission(first if first else None, nav)
         if command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             return c.return_to_launch(nav)
         lat, lon, alt = p[4], p[5], p[6]
         if not (math.isfinite(lat) and math.isfinite(lon) and -90 <= lat <= 90 and -180 <= lon <= 180):
             return "reposition: latitude/longitude missing or out of range"
-        depth = -alt if math.isfinite(alt) else float(self.telemetry.eta[2])
+        # NaN: keep the depth (MAVLink's "unchanged"); an infinity is refused just below.
+        depth = float(self.telemetry.eta[2]) if math.isnan(alt) else -alt
         if not 0.0 <= depth <= min(self.scenario.world.seafloor_depth, RATED_DEPTH_M):
             return f"reposition: depth {depth:.1f} m outside the water column"
         n, e, _ = pymap3d.geodetic2ned(lat, lon, 0.0, *self._origin, 0.0)
@@ -382,10 +433,35 @@ class MavlinkEndpoint:
     def _on_position_target(self, msg: Any, address: Address, now: float) -> None:
         if self.signing_required and not is_signed(msg):
             return
-        p = (0.0, 0.0, 0.0, 0.0, msg.lat_int * 1e-7, msg.lon_int * 1e-7, msg.alt)
-        why = self.formation_command(mavlink.MAV_CMD_DO_REPOSITION, p)
+        why = self._position_target(msg)
         if why:
             self.statustext(Severity.WARNING, why)
+
+    def _position_target(self, msg: Any) -> str | None:
+        """Fly a SET_POSITION_TARGET_GLOBAL_INT as DO_REPOSITION (module docstring); None if done,
+        else why not."""
+        if msg.type_mask & _POSITION_IGNORED:
+            return "position target: velocity and acceleration setpoints are not supported"
+        if msg.coordinate_frame not in _GLOBAL_FRAMES:
+            return f"position target: frame {msg.coordinate_frame} not supported"
+        z_ignored = msg.type_mask & mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE
+        if not z_ignored and not math.isfinite(msg.alt):
+            return "position target: altitude missing"
+        p = (0.0, 0.0, 0.0, 0.0, msg.lat_int * 1e-7, msg.lon_int * 1e-7, math.nan if z_ignored else msg.alt)
+        return self.formation_command(mavlink.MAV_CMD_DO_REPOSITION, p)
+
+    def _on_set_mode(self, msg: Any, address: Address, now: float) -> None:
+        if self.signing_required and not is_signed(msg):
+            self.statustext(Severity.WARNING, "set mode refused: unsigned")
+            return
+        custom = msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        mode = mode_from_custom(msg.custom_mode) if custom else None
+        if mode is None:
+            why: str | None = f"no such mode: {msg.base_mode}/{msg.custom_mode}"
+        else:
+            why = self.commander.set_mode(mode, self.nav_snapshot())
+        if why:
+            self.statustext(Severity.WARNING, f"set mode refused: {why}")
 
     # ---- parameters --------------------------------------------------------------------------------
 
@@ -547,6 +623,15 @@ class MavlinkEndpoint:
 
 
 _THRUST_FULL_SCALE_N = 40.0  # N, surge thrust reported as 100 % throttle in VFR_HUD
+
+
+_TEXT_CHUNK = 50  # bytes of STATUSTEXT's text
+
+
+def _whole(value: float) -> int | None:
+    """A wire float parameter as the whole number it must be; None if it is not one (NaN and the
+    infinities are not)."""
+    return int(value) if float(value).is_integer() else None
 
 
 def _cm(v: float) -> int:

@@ -7,8 +7,11 @@ Clients read a vehicle's ``custom_mode`` in one of two ways (``../shared/referen
 * PX4's ``custom_mode = main_mode << 16 | sub_mode << 24`` (MAVSDK): MANUAL 1, ALTCTL 2, POSCTL 3,
   AUTO 4 (sub-modes LOITER 3, MISSION 4, RTL 5, LAND 6), OFFBOARD 6, STABILIZED 7.
 
-A vehicle reports one of them in its HEARTBEAT (:class:`ModeEncoding`, parameter ``MAV_MODE_ENC``)
-and accepts both in DO_SET_MODE: a non-zero ``param3`` (PX4's sub-mode) marks the PX4 spelling.
+A vehicle reports one of them in its HEARTBEAT (:class:`ModeEncoding`, parameter ``MAV_MODE_ENC``).
+DO_SET_MODE's ``param2`` alone is read in that encoding (the two spellings share numbers: 1 is PX4's
+MANUAL and ArduSub's ACRO, 3 PX4's POSCTL and ArduSub's AUTO); a non-zero ``param3`` is PX4's AUTO
+sub-mode in either (what MAVSDK sends whatever the vehicle reports). A number that is no mode of
+this vehicle (ArduSub's ACRO, CIRCLE, PX4's ACRO, AUTO.READY...) is refused, never read as another.
 
 What each mode does (thrust, with no pilot input in SITL):
 
@@ -94,20 +97,30 @@ def base_mode(mode: FlightMode, armed: bool) -> int:
     return flags
 
 
-def mode_from_command(param2: float, param3: float) -> FlightMode | None:
-    """The mode DO_SET_MODE(param1 = custom, param2, param3) asks for, in either spelling; None if
-    it names no mode of this vehicle. A non-zero ``param3`` is PX4's AUTO sub-mode (MAVSDK's
-    mission start and hold). Without one, ``param2`` is read as an ArduSub number first: PX4's main
-    modes 2, 3, 4 collide with ArduSub's ALT_HOLD, AUTO, GUIDED and read as those; PX4's 1, 6, 7
-    (ArduSub's ACRO and two unused numbers) read as MANUAL, GUIDED and STABILIZE."""
-    main, sub = int(param2), int(param3)
-    if param2 != main or param3 != sub:
+def mode_from_command(param2: float, param3: float, encoding: ModeEncoding) -> FlightMode | None:
+    """The mode DO_SET_MODE(param1 = custom, param2, param3) asks for of a vehicle reporting its modes
+    in ``encoding``; None if it names no mode of this vehicle (or is no whole number: NaN, inf). A
+    non-zero ``param3`` is PX4's AUTO sub-mode (MAVSDK's mission start and hold) in either encoding;
+    without one ``param2`` is an ArduSub number or a PX4 main mode, as ``encoding`` says."""
+    if not (float(param2).is_integer() and float(param3).is_integer()):
         return None
+    main, sub = int(param2), int(param3)
     if sub != 0:
         return _PX4_BY_AUTO_SUB.get(sub) if main == _PX4_MAIN_AUTO else None
-    if main in _ARDUSUB_MODE:
-        return _ARDUSUB_MODE[main]
-    return _PX4_BY_MAIN.get(main)
+    if encoding is ModeEncoding.PX4:
+        return _PX4_BY_MAIN.get(main)
+    return _ARDUSUB_MODE.get(main)
+
+
+def mode_from_custom(custom: int) -> FlightMode | None:
+    """The mode a SET_MODE ``custom_mode`` names, in either spelling (unambiguous here: every PX4
+    ``main << 16 | sub << 24`` is above 0xFFFF with the low 16 bits clear, every ArduSub number
+    below); None if none."""
+    if custom > 0xFFFF:
+        if custom & 0xFFFF:
+            return None
+        return mode_from_command(custom >> 16 & 0xFF, custom >> 24 & 0xFF, ModeEncoding.PX4)
+    return mode_from_command(custom, 0, ModeEncoding.ARDUSUB)
 
 
 def mode_from_name(name: str) -> FlightMode | None:
