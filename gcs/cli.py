@@ -16,7 +16,9 @@ MAV_MISSION_RESULT name is printed); 2 a bad argument or a broken file (with its
 130 interrupted. Errors are one line on stderr, ``shoal-gcs: error: ...``.
 
 A command for one vehicle needs ``--sysid N`` unless exactly one vehicle is there; ``--all``
-sends it to every vehicle, one after the other.
+sends it to every vehicle heard, one after the other, and reports each vehicle not heard on a
+line of its own (exit 1). With ``--fleet``, a ``--sysid`` the fleet file does not list is a bad
+argument. ``mode`` prints the mode the vehicle's HEARTBEAT shows once DO_SET_MODE was accepted.
 """
 
 from __future__ import annotations
@@ -47,7 +49,7 @@ from gcs.client import (
     VehicleUnreachable,
 )
 from gcs.fleet_file import FleetFileError, read_fleet
-from gcs.mission_files import MissionFileError, MissionPlan, format_of, read_mission, write_mission
+from gcs.mission_files import MissionFileError, MissionPlan, read_mission, write_format, write_mission
 from gcs.modes import ModeError, ModeStyle
 from gcs.param_files import ParamFileError, format_value, read_params, write_params
 from gcs.signing import SigningKeyError, key_from_passphrase_file
@@ -88,9 +90,23 @@ def _sysid(text: str) -> int:
 
 
 def _component(text: str) -> int:
-    if not text.isdigit() or not 0 <= int(text) <= 255:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an id (0..255)")
+    # 0 addresses every component: never a sender's id
+    if not text.isdigit() or not 1 <= int(text) <= 255:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a component id (1..255)")
     return int(text)
+
+
+def _count(text: str) -> int:
+    if not text.isdigit():
+        raise argparse.ArgumentTypeError(f"{text!r} is not a count (0, 1, 2, ...)")
+    return int(text)
+
+
+def _param_name(text: str) -> str:
+    if not 1 <= len(text) <= 16 or not text.isascii():
+        raise argparse.ArgumentTypeError(f"{text!r} is not a parameter name (1 to 16 ASCII characters, "
+                                         "MAVLink's param_id)")
+    return text
 
 
 def _number(text: str) -> float:
@@ -106,13 +122,15 @@ def _number(text: str) -> float:
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description="A MAVLink ground station for Shoal's fleet and any MAVLink vehicle.")
     link = p.add_argument_group("connection")
-    link.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                      help="pymavlink endpoint (repeatable): udpout:127.0.0.1:14561, udpin:0.0.0.0:14550, "
-                           "tcp:HOST:PORT")
-    link.add_argument("--fleet", metavar="DIR", help="a running fleet's run directory (reads DIR/fleet.json)")
+    where = link.add_mutually_exclusive_group()
+    where.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                       help="pymavlink endpoint (repeatable): udpout:127.0.0.1:14561, udpin:0.0.0.0:14550, "
+                            "tcp:HOST:PORT")
+    where.add_argument("--fleet", metavar="DIR",
+                       help="a running fleet's run directory (reads DIR/fleet.json)")
     link.add_argument("--signing-key-file", metavar="FILE",
                       help="sign everything sent with SHA-256 of the passphrase in FILE (MAVProxy's key)")
-    link.add_argument("--source-system", type=_component, default=255, metavar="N",
+    link.add_argument("--source-system", type=_sysid, default=255, metavar="N",
                       help="our system id (255)")
     link.add_argument("--source-component", type=_component, default=190, metavar="N",
                       help="our component id (190, MAV_COMP_ID_MISSIONPLANNER)")
@@ -120,7 +138,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help="s to wait for the vehicles' heartbeats (5)")
     link.add_argument("--ack-timeout", type=_positive, default=1.0, metavar="S",
                       help="s to wait for a COMMAND_ACK or PARAM_VALUE before resending (1)")
-    link.add_argument("--retries", type=int, default=3, metavar="N",
+    link.add_argument("--retries", type=_count, default=3, metavar="N",
                       help="resends of a command or parameter (3)")
     link.add_argument("--mode-style", choices=("auto", "ardusub", "px4"), default="auto",
                       help="how to read and set modes: detected from each HEARTBEAT (auto), or forced")
@@ -171,10 +189,10 @@ def build_parser() -> argparse.ArgumentParser:
     psub = pa.add_subparsers(dest="param_command", metavar="ACTION", required=True, parser_class=_Parser)
     psub.add_parser("list", parents=[one, as_json], help="every parameter").set_defaults(run=cmd_param_list)
     pg = psub.add_parser("get", parents=[one, as_json], help="one parameter")
-    pg.add_argument("name", metavar="NAME")
+    pg.add_argument("name", type=_param_name, metavar="NAME")
     pg.set_defaults(run=cmd_param_get)
     ps = psub.add_parser("set", parents=[target, as_json], help="set one parameter")
-    ps.add_argument("name", metavar="NAME")
+    ps.add_argument("name", type=_param_name, metavar="NAME")
     ps.add_argument("value", type=_number, metavar="VALUE")
     ps.set_defaults(run=cmd_param_set)
     psave = psub.add_parser("save", parents=[one], help="save every parameter to FILE (MAVProxy format)")
@@ -196,10 +214,17 @@ class Session:
         self.args = args
         endpoints = list(args.connect)
         self.expected: list[int] | None = None
+        # --all: the vehicles not heard, each reported in its turn by for_each
+        self.unheard: dict[int, VehicleUnreachable] = {}
+        self.silent: VehicleUnreachable | None = None  # --all: connections where no vehicle was heard
+        sysid = getattr(args, "sysid", None)
         if args.fleet:
             fleet = read_fleet(args.fleet)
             self.expected = [v.sysid for v in fleet]
-            endpoints += [v.endpoint for v in fleet]
+            endpoints = [v.endpoint for v in fleet]
+            if sysid is not None and sysid not in self.expected:
+                raise UsageError(f"--sysid {sysid}: the fleet of {args.fleet} has vehicles "
+                                 + ", ".join(str(s) for s in self.expected))
         if not endpoints:
             raise UsageError("give --connect ENDPOINT or --fleet DIR")
         key = key_from_passphrase_file(args.signing_key_file) if args.signing_key_file else None
@@ -211,9 +236,11 @@ class Session:
         self.gcs.close()
 
     def handle(self, sysid: int) -> VehicleHandle:
+        if sysid in self.unheard:
+            raise self.unheard[sysid]
         h = self.gcs.vehicle(sysid)
         h.command_timeout = h.param_timeout = self.args.ack_timeout
-        h.command_retries = h.param_retries = max(self.args.retries, 0)
+        h.command_retries = h.param_retries = self.args.retries
         return h
 
     def discover(self, wanted: list[int] | None = None) -> dict[int, VehicleInfo]:
@@ -224,8 +251,20 @@ class Session:
         if sysid is not None:
             self.discover([sysid])
             return [sysid]
-        found = self.discover()
-        if getattr(self.args, "all", False) or len(found) == 1:
+        every = getattr(self.args, "all", False)
+        try:
+            found = self.discover()
+        except VehicleUnreachable as e:
+            found = self.gcs.vehicles()
+            if not (every and found):
+                raise
+            # --all acts on the vehicles heard; the others are reported one line each.
+            detail = f"no heartbeat within {self.args.timeout:g} s"
+            self.unheard = {s: self.gcs.unheard([s], detail) for s in e.sysids if s not in found}
+            if not e.sysids:
+                self.silent = e
+            return sorted([*found, *self.unheard])
+        if every or len(found) == 1:
             return sorted(found)
         ids = ", ".join(str(s) for s in sorted(found))
         raise UsageError(f"{len(found)} vehicles ({ids}): choose one with --sysid N"
@@ -280,6 +319,9 @@ def for_each(session: Session, sysids: list[int], action: Callable[[VehicleHandl
             continue
         if text:
             print(f"vehicle {sysid}: {text}")
+    if session.silent is not None:
+        print(f"{PROG}: error: {session.silent}", file=sys.stderr)
+        failed += 1
     return EXIT_FAILURE if failed else 0
 
 
@@ -316,7 +358,7 @@ def cmd_status(session: Session) -> int:
     else:
         _console().print(table(rows))
     if missing:
-        raise VehicleUnreachable(missing, f"no heartbeat within {session.args.timeout:g} s")
+        raise session.gcs.unheard(missing, f"no heartbeat within {session.args.timeout:g} s")
     return 0
 
 
@@ -356,6 +398,8 @@ def cmd_watch(session: Session) -> int:
 
 def cmd_mission_upload(session: Session) -> int:
     plan = read_mission(session.args.file, keep_seq0=session.args.keep_seq0)
+    if not plan.items:  # an upload of nothing would clear every vehicle's mission
+        raise UsageError(f"no mission items in {session.args.file}; 'mission clear' clears the mission")
     results = []
 
     def upload(h: VehicleHandle) -> str:
@@ -389,7 +433,7 @@ def suppress_prints() -> Iterator[None]:
 def cmd_mission_download(session: Session) -> int:
     out = session.args.out
     if out is not None:
-        format_of(Path(out))  # a bad extension is a bad argument: say so before the transfer
+        write_format(Path(out))  # a bad extension is a bad argument: say so before the transfer
     sysid = session.targets(allow_all=False)[0]
     h = session.handle(sysid)
     t0 = time.monotonic()
@@ -402,7 +446,7 @@ def cmd_mission_download(session: Session) -> int:
                    "items": [it.to_dict() for it in items]})
         return 0
     home = None
-    fmt = format_of(Path(out))
+    fmt = write_format(Path(out))
     if fmt != "csv" and info.autopilot != 3:
         home = h.home()
     plan = MissionPlan.from_vehicle(items, info.autopilot, home)
@@ -457,7 +501,7 @@ def cmd_simple(session: Session) -> int:
 
 def cmd_mode(session: Session) -> int:
     def run(h: VehicleHandle) -> str:
-        return f"mode {h.set_mode(session.args.name)}"
+        return f"accepted; heartbeat shows mode {h.set_mode(session.args.name)}"
     return for_each(session, session.targets(), run)
 
 

@@ -17,12 +17,17 @@ Discovery
     HEARTBEAT. :meth:`GroundStation.wait_for_vehicles` waits for given system ids, or, without
     them, for one vehicle on every connection -- and, on a listening connection (``udpin:``,
     ``tcpin:``), for one more heartbeat period, since several vehicles may talk to it.
+    With a signing key, a message signed with another key (or replayed) is dropped: pymavlink
+    would hand it over as if unsigned, since unsigned replies are accepted. A vehicle heard only
+    in such heartbeats is reported as :class:`SigningMismatch`, not as silent.
 
 Protocols (MAVLink developer guide; exchanges tested exactly in ``tests/test_gcs_*.py``)
     Commands: COMMAND_LONG (``confirmation`` counts the resends) or COMMAND_INT, resent after
     ``timeout`` s without a COMMAND_ACK, ``retries`` times; IN_PROGRESS extends the wait; any
     result but ACCEPTED raises :class:`CommandRefused` with the result's name and the STATUSTEXT
-    the vehicle sent with it. Missions: MISSION_COUNT -> MISSION_REQUEST_INT(seq) -> MISSION_ITEM_INT
+    the vehicle sent with it. DO_SET_MODE, once accepted, waits for a HEARTBEAT showing the mode
+    (asked for with REQUEST_MESSAGE, else the next one); another mode raises
+    :class:`ModeNotReached`. Missions: MISSION_COUNT -> MISSION_REQUEST_INT(seq) -> MISSION_ITEM_INT
     ... -> MISSION_ACK for an upload (a float MISSION_REQUEST is answered with a float
     MISSION_ITEM); MISSION_REQUEST_LIST -> MISSION_COUNT -> MISSION_REQUEST_INT(seq) ->
     MISSION_ITEM_INT ... -> our MISSION_ACK for a download; MISSION_CLEAR_ALL -> MISSION_ACK. The
@@ -61,6 +66,7 @@ HEARTBEAT_PERIOD = 1.0  # s, our GCS heartbeat and the vehicles' (MAVLink's 1 Hz
 MISSION_TIMEOUT = 1.5  # s, the spec's default: waiting for MISSION_COUNT / the first request / an ACK
 MISSION_ITEM_TIMEOUT = 0.25  # s, the spec's per-item timeout
 MISSION_RETRIES = 5  # the spec's default
+MODE_CONFIRM = 1.5 * HEARTBEAT_PERIOD  # s after an accepted DO_SET_MODE for a HEARTBEAT in that mode
 COMMAND_TIMEOUT = 1.0  # s without a COMMAND_ACK before a resend
 COMMAND_RETRIES = 3
 PARAM_TIMEOUT = 1.0  # s without a PARAM_VALUE before asking again
@@ -91,11 +97,21 @@ class EndpointError(GcsError):
 class VehicleUnreachable(GcsError):  # noqa: N818  (the API's name)
     """Vehicles that were not heard, or stopped answering. ``sysids``: which."""
 
-    def __init__(self, sysids: Iterable[int], detail: str = "") -> None:
+    def __init__(self, sysids: Iterable[int], detail: str = "", *, text: str | None = None) -> None:
         self.sysids = sorted(sysids)
         ids = ", ".join(str(s) for s in self.sysids)
         what = f"vehicle{'s' if len(self.sysids) != 1 else ''} {ids} unreachable" if ids else "no vehicle"
-        super().__init__(f"{what}{': ' + detail if detail else ''}")
+        super().__init__(text if text is not None else f"{what}{': ' + detail if detail else ''}")
+
+
+class SigningMismatch(VehicleUnreachable):
+    """Vehicles heard only in heartbeats whose MAVLink 2 signature did not verify with our key."""
+
+    def __init__(self, sysids: Iterable[int]) -> None:
+        ids = sorted(sysids)
+        plural = "s" if len(ids) != 1 else ""
+        super().__init__(ids, text=f"vehicle{plural} {', '.join(str(s) for s in ids)}: heartbeats arrive but "
+                                   "their signatures do not match the key")
 
 
 class NoReply(VehicleUnreachable):
@@ -122,6 +138,10 @@ class MissionRefused(GcsError):  # noqa: N818
         self.statustext = statustext
         why = f" ({statustext})" if statustext else ""
         super().__init__(f"vehicle {sysid} refused the mission {what}: {self.result_name}{why}")
+
+
+class ModeNotReached(GcsError):  # noqa: N818
+    """DO_SET_MODE accepted, but the vehicle's HEARTBEAT then shows another mode (or none came)."""
 
 
 class ParamError(GcsError):
@@ -155,6 +175,7 @@ class VehicleInfo:
     system_status: int = 0
     mode_style: ModeStyle = ModeStyle.ARDUSUB
     last_heard: float = 0.0  # time.monotonic() of its last message
+    heartbeats: int = 0  # HEARTBEATs received from it
     lat: float | None = None  # deg
     lon: float | None = None  # deg
     depth: float | None = None  # m below the surface
@@ -306,6 +327,7 @@ class GroundStation:
         self._wake_r, self._wake_w = os.pipe()  # wakes the readers' select() on close
         self._links: list[_Link] = []
         self.mission_counts: dict[int, int] = {}
+        self._bad_signatures: dict[int, str] = {}  # system -> endpoint of vehicle heartbeats failing our key
         try:
             for ep in endpoints:
                 self._links.append(_Link(ep, self._open(check_endpoint(ep), signing_key)))
@@ -409,10 +431,16 @@ class GroundStation:
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
         now = time.monotonic()
         discovered = None
+        is_vehicle = (kind == "HEARTBEAT" and msg.type != mavlink.MAV_TYPE_GCS
+                      and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID)
+        if _signed_badly(link, msg):
+            if is_vehicle:
+                with self._lock:
+                    self._bad_signatures[sysid] = link.endpoint
+            return
         with self._lock:
             v = self._vehicles.get(sysid)
-            if (kind == "HEARTBEAT" and msg.type != mavlink.MAV_TYPE_GCS
-                    and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID):
+            if is_vehicle:
                 if v is None:
                     v = VehicleInfo(sysid, compid, msg.type, msg.autopilot, link.endpoint)
                     self._vehicles[sysid] = v
@@ -424,6 +452,7 @@ class GroundStation:
                     v.base_mode, v.custom_mode = msg.base_mode, msg.custom_mode
                     v.system_status = msg.system_status
                     v.mode_style = self.mode_style or detect_style(msg.autopilot, msg.type, msg.custom_mode)
+                    v.heartbeats += 1
                     self._vehicle_links[sysid] = link
             if v is not None:
                 v.last_heard = now
@@ -477,9 +506,35 @@ class GroundStation:
                 wait = left if wanted is not None or silent else min(left, settle_until - now)
                 self._lock.wait(timeout=max(wait, 0.005))
             if wanted is not None:
-                raise VehicleUnreachable(missing, f"no heartbeat within {timeout:g} s")
+                raise self._unheard(missing, f"no heartbeat within {timeout:g} s")
+            # A silent connection may carry a vehicle whose heartbeats fail our key: say so instead.
+            bad = {s for s, ep in self._bad_signatures.items() if s not in self._vehicles
+                   and ep in {ln.endpoint for ln in silent}}
+            silent = [ln for ln in silent if ln.endpoint not in self._bad_signatures.values()]
             where = ", ".join(ln.endpoint + (f" ({ln.dead})" if ln.dead else "") for ln in silent)
-            raise VehicleUnreachable([], f"no heartbeat on {where} within {timeout:g} s")
+            quiet = VehicleUnreachable([], f"no heartbeat on {where} within {timeout:g} s")
+            if not bad:
+                raise quiet
+            if not silent:
+                raise SigningMismatch(bad)
+            raise VehicleUnreachable(bad, text=f"{quiet}; {SigningMismatch(bad)}")
+
+    def _unheard(self, missing: Iterable[int], detail: str) -> VehicleUnreachable:
+        """The error for the vehicles ``missing``: SigningMismatch for those heard with another key."""
+        missing = set(missing)
+        bad = missing & set(self._bad_signatures)
+        silent = VehicleUnreachable(missing - bad, detail)
+        if not bad:
+            return silent
+        if bad == missing:
+            return SigningMismatch(bad)
+        return VehicleUnreachable(missing, text=f"{silent}; {SigningMismatch(bad)}")
+
+    def unheard(self, sysids: Iterable[int], detail: str) -> VehicleUnreachable:
+        """The error for the vehicles ``sysids`` not heard (``detail``: what the silent ones did not
+        do, e.g. ``no heartbeat within 5 s``); SigningMismatch for those heard with another key."""
+        with self._lock:
+            return self._unheard(sysids, detail)
 
     def wait_for(self, predicate: Callable[[dict[int, VehicleInfo]], bool], timeout: float) -> bool:
         """Wait until ``predicate(vehicles)`` holds (re-checked on every message); whether it did."""
@@ -518,6 +573,15 @@ class GroundStation:
         if link is None:
             raise VehicleUnreachable([sysid], "never heard")
         link.send(build)
+
+
+def _signed_badly(link: _Link, msg: Any) -> bool:
+    """Whether ``msg`` came signed but failed our key (another key, replayed, stale)."""
+    if link.conn.mav.signing.secret_key is None:
+        return False  # nothing can be verified: a signed message is taken as unsigned
+    header = getattr(msg, "_header", None)
+    flagged = header is not None and header.incompat_flags & mavlink.MAVLINK_IFLAG_SIGNED
+    return bool(flagged) and not getattr(msg, "_signed", False)
 
 
 def _update(v: VehicleInfo, kind: str, msg: Any, now: float) -> None:
@@ -663,12 +727,35 @@ class VehicleHandle:
     def disarm(self) -> None:
         self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
 
-    def set_mode(self, name: str) -> str:
-        """DO_SET_MODE to mode ``name`` in the vehicle's own numbers; returns the mode's name there."""
+    def set_mode(self, name: str, confirm: float = MODE_CONFIRM) -> str:
+        """DO_SET_MODE to mode ``name`` in the vehicle's own numbers, then wait up to ``confirm`` s
+        for a HEARTBEAT in that mode; returns the mode that heartbeat shows.
+
+        Raises CommandRefused or NoReply (as :meth:`command`), ModeNotReached when the heartbeats
+        after the ACK show another mode or none arrives."""
         info = self.info
-        canonical, main, sub = mode_request(info.mode_style, name, info.type)
+        canonical, main, sub = mode_request(info.mode_style, name, info.type, info.autopilot)
         self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
-        return canonical
+        seen = self.info.heartbeats
+        px4 = info.mode_style is ModeStyle.PX4
+
+        def shows(custom_mode: int) -> bool:  # PX4's low 16 bits are reserved
+            return (custom_mode >> 16 == main | sub << 8) if px4 else custom_mode == main
+        # Ask for the heartbeat now rather than within the vehicle's next second.
+        self._request_message(info.compid, mavlink.MAVLINK_MSG_ID_HEARTBEAT)
+
+        def reached(vs: dict[int, VehicleInfo]) -> bool:
+            v = vs[self.sysid]
+            return v.heartbeats > seen and shows(v.custom_mode)
+
+        if self.gcs.wait_for(reached, confirm):
+            return self.info.mode
+        after = self.info
+        if after.heartbeats == seen:
+            raise ModeNotReached(f"vehicle {self.sysid} accepted mode {canonical}, but sent no HEARTBEAT "
+                                 f"within {confirm:g} s to show it")
+        raise ModeNotReached(f"vehicle {self.sysid} accepted mode {canonical}, but its HEARTBEAT shows "
+                             f"{after.mode}")
 
     def mission_start(self) -> None:
         """MISSION_START (first to last item); a vehicle that answers UNSUPPORTED -- or a PX4-style
@@ -940,7 +1027,10 @@ class VehicleHandle:
                     return decode_param(msg.param_value, msg.param_type, bytewise)
                 said = next((t for t in texts if name in t), None)
                 if said is not None:
-                    raise ParamError(f"vehicle {self.sysid} has no parameter {name} ({said})")
+                    # The vehicle's words only when they say more than that.
+                    same = f"no parameter {name}".lower() in said.lower()
+                    raise ParamError(f"vehicle {self.sysid} has no parameter {name}"
+                                     + ("" if same else f" ({said})"))
         raise ParamError(f"vehicle {self.sysid} did not report parameter {name} after "
                          f"{self.param_retries + 1} requests: no such parameter?")
 

@@ -23,10 +23,14 @@ Formats (:func:`read_mission`, :func:`write_mission`; by content, then by extens
            home position, as QGroundControl reads a 110 file (ArduPilot writes its home there,
            and MAVProxy writes what the vehicle holds); ``keep_seq0=True`` reads it as the first
            item instead (a file written by a tool that numbers the first waypoint 0).
-``.csv``   ``lat,lon,depth[,speed]`` per waypoint (an optional header line, ``#`` comments): a
-           NAV_WAYPOINT in MAV_FRAME_GLOBAL_INT at ``z = -depth``, preceded by a DO_CHANGE_SPEED
-           when the speed column changes. Only missions of those two commands can be written as
-           CSV.
+``.csv``   ``lat,lon,depth[,speed]`` per waypoint (``#`` comments): a NAV_WAYPOINT in
+           MAV_FRAME_GLOBAL_INT at ``z = -depth``, preceded by a DO_CHANGE_SPEED when the speed
+           column changes. An optional header line (its first cell not a number) names the
+           columns, in any order (``latitude``, ``longitude``/``lng`` also); any other name is
+           refused. Only missions of those two commands can be written as CSV.
+
+A file with nothing but whitespace reads as a mission without items. Writing takes the format
+from the extension, which must be ``.plan``, ``.waypoints`` or ``.csv`` (:func:`write_format`).
 
 Every reading error is a :class:`MissionFileError` naming the file and the line (text formats) or
 the JSON field (``mission.items[3].params``).
@@ -270,6 +274,7 @@ def home_item(lat: float, lon: float, alt: float) -> MissionItem:
 
 _EXTENSIONS = {".plan": "plan", ".json": "plan", ".waypoints": "wpl", ".wpl": "wpl", ".txt": "wpl",
                ".mission": "wpl", ".csv": "csv"}
+_WRITE_EXTENSIONS = {".plan": "plan", ".waypoints": "wpl", ".csv": "csv"}
 
 
 def format_of(path: Path, text: str | None = None) -> str:
@@ -288,6 +293,16 @@ def format_of(path: Path, text: str | None = None) -> str:
     return fmt
 
 
+def write_format(path: Path) -> str:
+    """The format :func:`write_mission` writes ``path`` in; raises MissionFileError for an extension
+    other than ``.plan``, ``.waypoints`` or ``.csv`` (a ``.txt`` could be anything)."""
+    fmt = _WRITE_EXTENSIONS.get(path.suffix.lower())
+    if fmt is None:
+        what = repr(path.suffix) if path.suffix else "a file without an extension"
+        raise MissionFileError(f"{path}: cannot write a mission as {what}: use .plan, .waypoints or .csv")
+    return fmt
+
+
 def read_mission(path: str | Path, *, keep_seq0: bool = False) -> MissionPlan:
     """The mission in ``path`` (format from its content, then its extension)."""
     path = Path(path)
@@ -298,6 +313,8 @@ def read_mission(path: str | Path, *, keep_seq0: bool = False) -> MissionPlan:
     except (OSError, UnicodeDecodeError) as e:
         raise MissionFileError(f"{path}: cannot read: {getattr(e, 'strerror', None) or e}") from None
     fmt = format_of(path, text)
+    if not text.strip():
+        return MissionPlan()
     if fmt == "plan":
         return parse_plan(text, str(path))
     if fmt == "wpl":
@@ -309,7 +326,7 @@ def write_mission(path: str | Path, plan: MissionPlan, *, vehicle_type: int = ma
                   autopilot: int = mavlink.MAV_AUTOPILOT_GENERIC) -> str:
     """Write ``plan`` to ``path`` in the format of its extension; returns the format."""
     path = Path(path)
-    fmt = format_of(path)
+    fmt = write_format(path)
     if fmt == "plan":
         text = format_plan(plan, vehicle_type=vehicle_type, autopilot=autopilot)
     elif fmt == "wpl":
@@ -503,28 +520,66 @@ def format_wpl(plan: MissionPlan) -> str:
 # ---- CSV lat,lon,depth[,speed] ----------------------------------------------------------------------------
 
 
+CSV_COLUMNS = ("lat", "lon", "depth", "speed")
+CSV_HEADER = "lat,lon,depth[,speed]"
+_CSV_NAMES = {"lat": "lat", "latitude": "lat", "lon": "lon", "longitude": "lon", "lng": "lon",
+              "depth": "depth", "speed": "speed"}
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _csv_header(cells: list[str], where: str) -> tuple[str, ...]:
+    """The columns a CSV header line names, in its order; MissionFileError for any other name."""
+    columns = []
+    for cell in cells:
+        column = _CSV_NAMES.get(cell.lower())
+        if column is None:
+            raise MissionFileError(f"{where}: unknown column {cell!r} in the header: expected {CSV_HEADER} "
+                                   "(in any order)")
+        if column in columns:
+            raise MissionFileError(f"{where}: column {column!r} twice in the header")
+        columns.append(column)
+    absent = [c for c in CSV_COLUMNS[:3] if c not in columns]
+    if absent:
+        raise MissionFileError(f"{where}: the header has no {', '.join(absent)} column: expected "
+                               f"{CSV_HEADER} (in any order)")
+    return tuple(columns)
+
+
 def parse_csv(text: str, name: str = "<csv>") -> MissionPlan:
     """Waypoints from ``lat,lon,depth[,speed]`` rows (see the module docstring)."""
     items: list[MissionItem] = []
     speed: float | None = None
     rows = csv.reader(io.StringIO(text))
+    columns: tuple[str, ...] = CSV_COLUMNS
+    expected = CSV_HEADER
     first_data = True
     for lineno, row in enumerate(rows, start=1):
         cells = [c.strip() for c in row]
         if not cells or not any(cells) or cells[0].startswith("#"):
             continue
-        if first_data and cells[0].lower() in ("lat", "latitude"):
+        if first_data and not _is_number(cells[0]):
             first_data = False
-            continue  # header
+            named = _csv_header(cells, f"{name}: line {lineno}")
+            if named != CSV_COLUMNS[:len(named)]:  # in the usual order the speed column stays optional
+                columns, expected = named, ",".join(named)
+            continue
         first_data = False
         while cells and cells[-1] == "" and len(cells) > 3:
             cells.pop()
-        if len(cells) not in (3, 4):
-            raise MissionFileError(f"{name}: line {lineno}: expected lat,lon,depth[,speed], got {len(cells)} "
-                                   "fields")
+        # A row may leave out the trailing cells of the optional speed column only.
+        if len(cells) > len(columns) or any(c != "speed" for c in columns[len(cells):]):
+            raise MissionFileError(f"{name}: line {lineno}: expected {expected}, got {len(cells)} fields")
+        value = dict(zip(columns, cells, strict=False))
         try:
-            lat, lon, depth = (float(c) for c in cells[:3])
-            row_speed = float(cells[3]) if len(cells) == 4 else None
+            lat, lon, depth = (float(value[c]) for c in CSV_COLUMNS[:3])
+            row_speed = float(value["speed"]) if value.get("speed") else None
         except ValueError as e:
             raise MissionFileError(f"{name}: line {lineno}: {e}") from None
         if not -90.0 <= lat <= 90.0:

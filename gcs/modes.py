@@ -3,8 +3,11 @@
 A vehicle's HEARTBEAT ``custom_mode`` is read, and DO_SET_MODE written, in one of two styles:
 
 * **ArduSub** (ArduPilot's submarine numbers; pymavlink and MAVProxy read a submarine this way):
-  STABILIZE 0, ACRO 1, ALT_HOLD 2, AUTO 3, GUIDED 4, CIRCLE 7, SURFACE 9, POSHOLD 16, MANUAL 19;
-  set with DO_SET_MODE(1, N, 0). Other ArduPilot vehicles use pymavlink's table for their type.
+  STABILIZE 0, ACRO 1, ALT_HOLD 2, AUTO 3, GUIDED 4, CIRCLE 7, SURFACE 9, POSHOLD 16, MANUAL 19,
+  MOTOR_DETECT 20, SURFTRAK 21; set with DO_SET_MODE(1, N, 0). ACRO, CIRCLE, MOTOR_DETECT and
+  SURFTRAK are ArduSub's own: only an ArduPilot submarine is offered them by name; a vehicle that
+  merely reports ArduSub numbers (GENERIC: Shoal's) flies the other seven. Other ArduPilot
+  vehicles use pymavlink's table for their type.
 * **PX4**: ``custom_mode = main << 16 | sub << 24`` with MANUAL 1, ALTCTL 2, POSCTL 3, AUTO 4
   (sub-modes READY 1, TAKEOFF 2, LOITER 3, MISSION 4, RTL 5, LAND 6), ACRO 5, OFFBOARD 6,
   STABILIZED 7; set with DO_SET_MODE(1, main, sub).
@@ -48,6 +51,8 @@ PX4_MODES: dict[str, tuple[int, int]] = {
     "AUTO.FOLLOW_TARGET": (4, 8), "AUTO.PRECLAND": (4, 9), "ACRO": (5, 0), "OFFBOARD": (6, 0),
     "STABILIZED": (7, 0),
 }
+#: The ArduSub modes a vehicle that is not ArduSub itself (autopilot GENERIC) flies: Shoal's seven.
+ARDUSUB_COMMON = ("STABILIZE", "ALT_HOLD", "AUTO", "GUIDED", "SURFACE", "POSHOLD", "MANUAL")
 _PX4_BY_NUMBER = {v: k for k, v in PX4_MODES.items()}
 _ARDUSUB_BY_NUMBER = {v: k for k, v in ARDUSUB_MODES.items()}
 
@@ -98,19 +103,23 @@ def mode_name(style: ModeStyle, custom_mode: int, base_mode: int = mavlink.MAV_M
     return _ARDUSUB_BY_NUMBER.get(custom_mode, str(custom_mode))
 
 
-def mode_names(style: ModeStyle, vehicle_type: int = mavlink.MAV_TYPE_SUBMARINE) -> list[str]:
+def mode_names(style: ModeStyle, vehicle_type: int = mavlink.MAV_TYPE_SUBMARINE,
+               autopilot: int = mavlink.MAV_AUTOPILOT_GENERIC) -> list[str]:
+    """The mode names a vehicle of ``style``, ``vehicle_type`` and ``autopilot`` is offered."""
     if style is ModeStyle.PX4:
         return list(PX4_MODES)
     if style is ModeStyle.ARDUPILOT:
         return list(_ardupilot_table(vehicle_type))
-    return list(ARDUSUB_MODES)
+    if autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
+        return list(ARDUSUB_MODES)
+    return list(ARDUSUB_COMMON)
 
 
-def mode_request(style: ModeStyle, name: str,
-                 vehicle_type: int = mavlink.MAV_TYPE_SUBMARINE) -> tuple[str, int, int]:
+def mode_request(style: ModeStyle, name: str, vehicle_type: int = mavlink.MAV_TYPE_SUBMARINE,
+                 autopilot: int = mavlink.MAV_AUTOPILOT_GENERIC) -> tuple[str, int, int]:
     """``(canonical name, param2, param3)`` of DO_SET_MODE for ``name`` in ``style``.
 
-    Raises ModeError for a name the style does not have."""
+    Raises ModeError for a name the vehicle is not offered (:func:`mode_names`)."""
     text = name.strip()
     if text.replace(":", "").isdigit() and text.count(":") <= 1:
         first, _, second = text.partition(":")
@@ -125,8 +134,10 @@ def mode_request(style: ModeStyle, name: str,
         table = _ardupilot_table(vehicle_type)
         if key in table:
             return key, table[key], 0
-    elif key in ARDUSUB_MODES:
+    elif key in mode_names(style, vehicle_type, autopilot):
         return key, ARDUSUB_MODES[key], 0
     hint = " (ArduSub has no RTL mode: use the 'rtl' command)" if key == "RTL" else ""
+    if style is ModeStyle.ARDUSUB and key in ARDUSUB_MODES:
+        hint = f" (ArduSub's own: give its number, {ARDUSUB_MODES[key]}, to send it anyway)"
     raise ModeError(f"no mode {name!r} in {style.value} style{hint}; modes: "
-                    f"{', '.join(mode_names(style, vehicle_type))}")
+                    f"{', '.join(mode_names(style, vehicle_type, autopilot))}")

@@ -173,14 +173,15 @@ def test_refusals_carry_their_names(capsys: pytest.CaptureFixture[str], tmp_path
                                  "(CRUISE_SPEED must be in [0.1, 3])\n")
     code, _, err = run(capsys, "--connect", ep, "--ack-timeout", "0.3", "--retries", "1", "param", "get",
                        "NOPE")
-    assert code == 1 and err == "shoal-gcs: error: vehicle 3 has no parameter NOPE (no parameter NOPE)\n"
+    assert code == 1 and err == "shoal-gcs: error: vehicle 3 has no parameter NOPE\n"  # said once
 
 
 def test_modes_in_the_vehicles_own_numbers(capsys: pytest.CaptureFixture[str], vehicle: FakeVehicle,
                                            px4: FakeVehicle) -> None:
     both = ["--connect", vehicle.endpoint, "--connect", px4.endpoint]
     code, out, _ = run(capsys, *both, "mode", "auto", "--all")
-    assert (code, out) == (0, "vehicle 3: mode AUTO\nvehicle 4: mode AUTO.MISSION\n")
+    assert (code, out) == (0, "vehicle 3: accepted; heartbeat shows mode AUTO\n"
+                              "vehicle 4: accepted; heartbeat shows mode AUTO.MISSION\n")
     ardusub, px4_cmd = vehicle.messages("rx", "COMMAND_LONG")[-1], px4.messages("rx", "COMMAND_LONG")[-1]
     assert (ardusub.command, ardusub.param1, ardusub.param2, ardusub.param3) == (176, 1, 3, 0)
     assert (px4_cmd.command, px4_cmd.param1, px4_cmd.param2, px4_cmd.param3) == (176, 1, 4, 4)
@@ -190,7 +191,92 @@ def test_modes_in_the_vehicles_own_numbers(capsys: pytest.CaptureFixture[str], v
     code, _, err = run(capsys, *both, "mode", "rtl", "--sysid", "3")
     assert code == 2 and err.startswith("shoal-gcs: error: no mode 'rtl' in ardusub style")
     code, _, err = run(capsys, *both, "--mode-style", "px4", "mode", "hold", "--sysid", "3")
-    assert code == 0 and vehicle.messages("rx", "COMMAND_LONG")[-1].param3 == 3  # forced PX4 numbers
+    assert vehicle.messages("rx", "COMMAND_LONG")[-1].param3 == 3  # forced PX4 numbers
+    # ... which it takes, but it reports ArduSub numbers, which PX4's reading cannot call AUTO.LOITER.
+    assert (code, err) == (1, "shoal-gcs: error: vehicle 3 accepted mode AUTO.LOITER, but its HEARTBEAT "
+                              "shows 0:0\n")
+
+
+class StuckVehicle(FakeVehicle):
+    """Acknowledges DO_SET_MODE as accepted but its heartbeat stays in MANUAL."""
+
+    def _custom_mode(self) -> int:
+        return 19
+
+
+def test_mode_reports_what_the_heartbeat_shows(capsys: pytest.CaptureFixture[str]) -> None:
+    with StuckVehicle(sysid=3) as v:
+        code, out, err = run(capsys, "--connect", v.endpoint, "mode", "poshold")
+        assert (code, out) == (1, "")
+        assert err == "shoal-gcs: error: vehicle 3 accepted mode POSHOLD, but its HEARTBEAT shows MANUAL\n"
+        code, out, err = run(capsys, "--connect", v.endpoint, "mode", "5")  # a number it has no mode for
+        assert (code, out) == (1, "")
+        assert err == ("shoal-gcs: error: vehicle 3 refused MAV_CMD_DO_SET_MODE: MAV_RESULT_DENIED "
+                       "(no such mode 5/0)\n")
+
+
+def test_modes_offered_are_the_vehicles_own(capsys: pytest.CaptureFixture[str], vehicle: FakeVehicle) -> None:
+    code, out, err = run(capsys, "--connect", vehicle.endpoint, "mode", "acro")
+    assert (code, out) == (2, "")
+    assert err == ("shoal-gcs: error: no mode 'acro' in ardusub style (ArduSub's own: give its number, 1, "
+                   "to send it anyway); modes: STABILIZE, ALT_HOLD, AUTO, GUIDED, SURFACE, POSHOLD, MANUAL\n")
+
+
+def fleet_dir(tmp_path: Path, ports: dict[int, int]) -> str:
+    (tmp_path / "fleet.json").write_text(json.dumps({"vehicles": [
+        {"sysid": s, "mavlink_port": p} for s, p in ports.items()]}))
+    return str(tmp_path)
+
+
+@pytest.mark.parametrize("command, done", [
+    (["arm"], "armed"),
+    (["disarm"], "disarmed"),
+    (["rtl"], "returning to launch"),
+    (["goto", "47.4", "8.55", "5"], "going to 47.4000000, 8.5500000 at 5 m"),
+    (["mode", "hold"], "accepted; heartbeat shows mode "),
+    (["mission", "upload", "{csv}"], "uploaded 5 items"),
+    (["mission", "clear"], "mission cleared"),
+    (["param", "set", "GAIN_P", "0.5"], "GAIN_P = 0.5"),
+    (["param", "load", "{parm}"], "loaded 1 parameters"),
+])
+def test_all_acts_on_every_vehicle_heard(capsys: pytest.CaptureFixture[str], tmp_path: Path,
+                                         vehicle: FakeVehicle, px4: FakeVehicle, command: list[str],
+                                         done: str) -> None:
+    (tmp_path / "m.csv").write_text(M_CSV)
+    (tmp_path / "p.parm").write_text("GAIN_P 0.5\n")
+    args = [a.format(csv=tmp_path / "m.csv", parm=tmp_path / "p.parm") for a in command]
+    gone, also_gone = free_udp_port(), free_udp_port()
+    fleet = fleet_dir(tmp_path, {3: vehicle.port, 4: px4.port, 7: gone, 9: also_gone})
+    code, out, err = run(capsys, "--fleet", fleet, "--timeout", "0.5", *args, "--all")
+    assert code == 1
+    assert [line.split(": ", 1)[0] for line in out.splitlines()] == ["vehicle 3", "vehicle 4"]
+    assert all(line.split(": ", 1)[1].startswith(done) for line in out.splitlines())
+    assert err == ("shoal-gcs: error: vehicle 7 unreachable: no heartbeat within 0.5 s\n"
+                   "shoal-gcs: error: vehicle 9 unreachable: no heartbeat within 0.5 s\n")
+
+
+def test_a_sysid_not_in_the_fleet_is_a_bad_argument(capsys: pytest.CaptureFixture[str],
+                                                    tmp_path: Path) -> None:
+    fleet = fleet_dir(tmp_path, {3: free_udp_port(), 7: free_udp_port()})
+    t0 = time.monotonic()
+    code, out, err = run(capsys, "--fleet", fleet, "--timeout", "3", "status", "--sysid", "9")
+    assert time.monotonic() - t0 < 3  # said at once, not after waiting for heartbeats
+    assert (code, out) == (2, "")
+    assert err == f"shoal-gcs: error: --sysid 9: the fleet of {fleet} has vehicles 3, 7\n"
+
+
+@pytest.mark.parametrize("name, text", [
+    ("m.csv", ""), ("m.csv", "lat,lon,depth,speed\n"), ("m.csv", "# nothing yet\n"),
+    ("m.waypoints", "QGC WPL 110\n"), ("m.waypoints", M_WPL.split("\n", 2)[0] + "\n" + M_WPL.split("\n")[1]),
+    ("m.plan", json.dumps({"fileType": "Plan", "mission": {"items": []}})), ("m.plan", "\n"),
+])
+def test_uploading_no_items_is_a_bad_argument(capsys: pytest.CaptureFixture[str], tmp_path: Path,
+                                              name: str, text: str) -> None:
+    path = tmp_path / name
+    path.write_text(text)
+    code, out, err = run(capsys, "--connect", "udpout:127.0.0.1:1", "mission", "upload", str(path), "--all")
+    assert (code, out) == (2, "")
+    assert err == f"shoal-gcs: error: no mission items in {path}; 'mission clear' clears the mission\n"
 
 
 def test_goto_arm_disarm_rtl_exchanges(capsys: pytest.CaptureFixture[str], vehicle: FakeVehicle) -> None:
@@ -284,8 +370,18 @@ def test_silent_mission_partner_times_out_per_the_spec(vehicle: FakeVehicle) -> 
     (["--connect", "udpout:127.0.0.1:1", "goto", "45", "8"], "the following arguments are required: DEPTH"),
     (["--connect", "udpout:127.0.0.1:1", "fly"], "argument COMMAND: invalid choice: 'fly'"),
     (["--connect", "udpout:127.0.0.1:1", "mission", "download", "--out", "m.kml"],
-     "m.kml: unknown mission format '.kml'"),
+     "m.kml: cannot write a mission as '.kml': use .plan, .waypoints or .csv"),
     (["--fleet", "/nonexistent", "status"], "/nonexistent/fleet.json: no such file"),
+    (["--connect", "udpout:127.0.0.1:1", "mission", "download", "--out", "d.txt"],
+     "d.txt: cannot write a mission as '.txt': use .plan, .waypoints or .csv"),
+    (["--connect", "udpout:127.0.0.1:1", "param", "set", "ABCDEFGHIJKLMNOPQ", "1"],
+     "argument NAME: 'ABCDEFGHIJKLMNOPQ' is not a parameter name (1 to 16 ASCII characters"),
+    (["--connect", "udpout:127.0.0.1:1", "--retries", "-1", "arm"],
+     "argument --retries: '-1' is not a count"),
+    (["--connect", "udpout:127.0.0.1:1", "--source-system", "0", "arm"],
+     "argument --source-system: '0' is not a system id (1..255)"),
+    (["--fleet", "/nonexistent", "--connect", "udpout:127.0.0.1:1", "status"],
+     "argument --connect: not allowed with argument --fleet"),
 ])
 def test_bad_arguments_one_line_and_exit_2(capsys: pytest.CaptureFixture[str], args: list[str],
                                            message: str) -> None:
@@ -320,6 +416,20 @@ def test_signing(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
         code, out, _ = run(capsys, "--connect", v.endpoint, "--signing-key-file", str(key_file), "arm")
         assert (code, out) == (0, "vehicle 5: armed\n")
         assert v.messages("rx", "COMMAND_LONG")[-1]._signed
+        # Its heartbeats, signed with another key than ours, say so rather than "unreachable".
+        wrong = tmp_path / "wrong"
+        wrong.write_text("not-the-fleet-secret\n")
+        mismatch = ("shoal-gcs: error: vehicle 5: heartbeats arrive but their signatures do not match "
+                    "the key\n")
+        for target in ([], ["--sysid", "5"]):
+            code, out, err = run(capsys, "--connect", v.endpoint, "--signing-key-file", str(wrong),
+                                 "--timeout", "0.5", "status", *target)
+            assert (code, out, err) == (1, "", mismatch)
+        with FakeVehicle(sysid=6) as other:
+            fleet = fleet_dir(tmp_path, {5: v.port, 6: other.port})
+            code, out, err = run(capsys, "--fleet", fleet, "--signing-key-file", str(wrong), "--timeout",
+                                 "0.5", "disarm", "--all")
+            assert (code, out, err) == (1, "vehicle 6: disarmed\n", mismatch)
 
 
 def test_listening_endpoint_finds_vehicles_that_call_in(capsys: pytest.CaptureFixture[str]) -> None:

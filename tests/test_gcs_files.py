@@ -25,6 +25,7 @@ from gcs.mission_files import (
     read_mission,
     renumber,
     waypoint,
+    write_mission,
 )
 from gcs.modes import ModeError, ModeStyle, detect_style, mode_name, mode_request
 from gcs.param_files import ParamFileError, read_params, write_params
@@ -110,6 +111,40 @@ def test_a_broken_csv_names_its_line(tmp_path: Path, text: str, where: str) -> N
     assert str(e.value).startswith(f"{path}: {where}")
 
 
+def test_csv_header_names_the_columns_in_any_order(tmp_path: Path) -> None:
+    plan = parse_csv(CSV)
+    reordered = ("depth,speed,lon,latitude\n5,1.5,8.5455938,47.3977419\n6.5,1.5,8.5465938,47.3987419\n"
+                 "3,1.2,8.547,47.3997\n")
+    assert parse_csv(reordered).items == plan.items
+    assert parse_csv("lon,lat,depth\n8.5,47.3,5\n").items == [waypoint(0, 47.3, 8.5, 5)]
+    path = tmp_path / "m.csv"
+    for text, message in (
+            ("x,y,z\n1,2,3\n", "line 1: unknown column 'x' in the header: expected lat,lon,depth[,speed] "
+                                "(in any order)"),
+            ("lat,lon,speed\n1,2,3\n", "line 1: the header has no depth column"),
+            ("lat,lon,lat,depth\n", "line 1: column 'lat' twice in the header"),
+            ("lon,lat,depth\n8,47,5,1\n", "line 2: expected lon,lat,depth, got 4 fields")):
+        path.write_text(text)
+        with pytest.raises(MissionFileError) as e:
+            read_mission(path)
+        assert str(e.value).startswith(f"{path}: {message}")
+
+
+def test_missions_are_written_only_as_plan_waypoints_or_csv(tmp_path: Path) -> None:
+    plan = parse_csv(CSV)
+    for name in ("m.txt", "m.json", "m"):
+        with pytest.raises(MissionFileError, match=r"cannot write a mission as .*: use \.plan, \.waypoints"):
+            write_mission(tmp_path / name, plan)
+    assert write_mission(tmp_path / "m.waypoints", plan) == "wpl"
+    assert read_mission(tmp_path / "m.waypoints").items == plan.items
+
+
+def test_an_empty_file_has_no_items(tmp_path: Path) -> None:
+    for name in ("m.plan", "m.waypoints", "m.csv"):
+        (tmp_path / name).write_text(" \n")
+        assert read_mission(tmp_path / name).items == []
+
+
 def test_a_broken_wpl_or_plan_names_its_line_or_field() -> None:
     with pytest.raises(MissionFileError, match=r"line 3: expected 12 tab-separated columns"):
         parse_wpl("QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t1\t2\t0\t1\n1\t0\t3\t16\t0\n")
@@ -178,6 +213,13 @@ def test_mode_style_detection_and_names() -> None:
     assert mode_request(ModeStyle.ARDUPILOT, "loiter", 2) == ("LOITER", 5, 0)
     with pytest.raises(ModeError, match=r"no mode 'rtl' in ardusub style \(ArduSub has no RTL mode"):
         mode_request(ModeStyle.ARDUSUB, "rtl")
+    # ArduSub's own modes are offered to ArduSub (autopilot ArduPilot) only, not to a GENERIC vehicle.
+    assert mode_request(ModeStyle.ARDUSUB, "surftrak", autopilot=3) == ("SURFTRAK", 21, 0)
+    assert mode_request(ModeStyle.ARDUSUB, "1") == ("1", 1, 0)
+    for name in ("acro", "circle", "motor_detect", "surftrak"):
+        with pytest.raises(ModeError, match=r"modes: STABILIZE, ALT_HOLD, AUTO, GUIDED, SURFACE, POSHOLD, "
+                                            r"MANUAL$"):
+            mode_request(ModeStyle.ARDUSUB, name)
 
 
 def test_integer_parameters_in_both_encodings() -> None:

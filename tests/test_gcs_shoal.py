@@ -92,14 +92,19 @@ def test_status_and_mode_encodings(capsys: pytest.CaptureFixture[str], shoal: Sh
         SYSID, "SUBMARINE", "GENERIC", "MANUAL", "ardusub", "STANDBY")
     assert r["lat"] == pytest.approx(59.9, abs=0.01) and r["depth"] == pytest.approx(5.0)
     assert r["mission_count"] is not None and r["battery"] == 100
-    assert run(capsys, *shoal.connect, "mode", "hold") == (0, "vehicle 2: mode POSHOLD\n", "")
+    assert run(capsys, *shoal.connect, "mode", "hold") == (0, "vehicle 2: accepted; heartbeat shows mode "
+                                                              "POSHOLD\n", "")
     # Shoal's vehicles switch to PX4 numbers with MAV_MODE_ENC 1; the CLI follows the heartbeat.
     assert run(capsys, *shoal.connect, "param", "set", "MAV_MODE_ENC", "1")[0] == 0
     code, out, _ = run(capsys, *shoal.connect, "status", "--json")
     assert [(x["mode"], x["mode_style"]) for x in json.loads(out)] == [("AUTO.LOITER", "px4")]
-    assert run(capsys, *shoal.connect, "mode", "depth_hold") == (0, "vehicle 2: mode ALTCTL\n", "")
+    assert run(capsys, *shoal.connect, "mode", "depth_hold") == (
+        0, "vehicle 2: accepted; heartbeat shows mode ALTCTL\n", "")
     code, out, _ = run(capsys, *shoal.connect, "status", "--json")
     assert json.loads(out)[0]["mode"] == "ALTCTL"
+    # PX4's POSCTL (3, 0) is ArduSub's AUTO to Shoal: accepted, and the heartbeat says what it became.
+    assert run(capsys, *shoal.connect, "mode", "posctl") == (
+        1, "", "shoal-gcs: error: vehicle 2 accepted mode POSCTL, but its HEARTBEAT shows AUTO.MISSION\n")
 
 
 @pytest.mark.parametrize("ext", ["csv", "plan", "waypoints"])
