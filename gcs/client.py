@@ -328,6 +328,10 @@ class GroundStation:
         self._links: list[_Link] = []
         self.mission_counts: dict[int, int] = {}
         self._bad_signatures: dict[int, str] = {}  # system -> endpoint of vehicle heartbeats failing our key
+        # A vehicle that requires signing ignores a ground station signing with another key and so
+        # never sends it a heartbeat: to us that looks like silence. Said beside every silence.
+        self._silence_hint = (" (signing: a vehicle whose key differs ignores this ground station)"
+                              if signing_key is not None else "")
         try:
             for ep in endpoints:
                 self._links.append(_Link(ep, self._open(check_endpoint(ep), signing_key)))
@@ -512,7 +516,8 @@ class GroundStation:
                    and ep in {ln.endpoint for ln in silent}}
             silent = [ln for ln in silent if ln.endpoint not in self._bad_signatures.values()]
             where = ", ".join(ln.endpoint + (f" ({ln.dead})" if ln.dead else "") for ln in silent)
-            quiet = VehicleUnreachable([], f"no heartbeat on {where} within {timeout:g} s")
+            quiet = VehicleUnreachable([], f"no heartbeat on {where} within {timeout:g} s"
+                                           f"{self._silence_hint}")
             if not bad:
                 raise quiet
             if not silent:
@@ -523,7 +528,7 @@ class GroundStation:
         """The error for the vehicles ``missing``: SigningMismatch for those heard with another key."""
         missing = set(missing)
         bad = missing & set(self._bad_signatures)
-        silent = VehicleUnreachable(missing - bad, detail)
+        silent = VehicleUnreachable(missing - bad, detail + self._silence_hint)
         if not bad:
             return silent
         if bad == missing:

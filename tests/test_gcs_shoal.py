@@ -168,3 +168,8 @@ def test_signed_fleet_needs_the_key(capsys: pytest.CaptureFixture[str], tmp_path
     key = tmp_path / "key"
     key.write_text(PASSPHRASE + "\n")
     assert run(capsys, *shoal.connect, "--signing-key-file", str(key), "arm") == (0, "vehicle 2: armed\n", "")
+    # With another key the vehicle ignores us, so we hear nothing: the error says what that may mean.
+    wrong = tmp_path / "wrong"
+    wrong.write_text("not-" + PASSPHRASE + "\n")
+    code, _, err = run(capsys, *shoal.connect, "--signing-key-file", str(wrong), "--timeout", "1", "disarm")
+    assert code == 1 and "a vehicle whose key differs ignores this ground station" in err, err

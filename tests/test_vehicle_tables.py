@@ -30,19 +30,31 @@ from vehicle.params import INT32, ParamTable, vehicle_params
     (4, 4, FlightMode.AUTO),  # MAVSDK start_mission: DO_SET_MODE(1, 4 AUTO, 4 MISSION)
     (4, 3, FlightMode.POSHOLD),  # MAVSDK hold
     (4, 5, FlightMode.GUIDED),  # PX4 AUTO.RTL
-    (1, 0, FlightMode.MANUAL), (7, 0, FlightMode.STABILIZE), (6, 0, FlightMode.GUIDED),
+    # ArduSub's ACRO, CIRCLE and an unused number: no mode of this vehicle, never read as another
+    (1, 0, None), (7, 0, None), (6, 0, None),
     (1, 4, None), (5, 0, None), (3.5, 0, None), (4, 9, None),
+    (float("nan"), 0, None), (4, float("inf"), None),
 ])
-def test_do_set_mode_in_both_spellings(param2: float, param3: float, mode: FlightMode | None) -> None:
-    assert mode_from_command(param2, param3) is mode
+def test_do_set_mode_in_ardusub_numbers(param2: float, param3: float, mode: FlightMode | None) -> None:
+    assert mode_from_command(param2, param3, ModeEncoding.ARDUSUB) is mode
+
+
+@pytest.mark.parametrize("param2, param3, mode", [
+    (1, 0, FlightMode.MANUAL), (2, 0, FlightMode.DEPTH_HOLD), (3, 0, FlightMode.POSHOLD),
+    (7, 0, FlightMode.STABILIZE), (4, 4, FlightMode.AUTO), (4, 3, FlightMode.POSHOLD),
+    (19, 0, None), (4, 9, None),
+])
+def test_do_set_mode_in_px4_numbers(param2: float, param3: float, mode: FlightMode | None) -> None:
+    # The same numbers mean other modes to a vehicle reporting PX4's: 3 is POSCTL, not AUTO.
+    assert mode_from_command(param2, param3, ModeEncoding.PX4) is mode
 
 
 def test_heartbeat_custom_mode_round_trips_through_the_command() -> None:
     for mode in FlightMode:
-        assert mode_from_command(custom_mode(mode, ModeEncoding.ARDUSUB), 0) is mode
+        assert mode_from_command(custom_mode(mode, ModeEncoding.ARDUSUB), 0, ModeEncoding.ARDUSUB) is mode
         px4 = custom_mode(mode, ModeEncoding.PX4)
         main, sub = px4 >> 16 & 0xFF, px4 >> 24 & 0xFF
-        assert mode_from_command(main, sub) is mode
+        assert mode_from_command(main, sub, ModeEncoding.PX4) is mode
     assert custom_mode(FlightMode.AUTO, ModeEncoding.PX4) == 4 << 16 | 4 << 24
     assert ARDUSUB_NUMBER[FlightMode.AUTO] == 3
 
