@@ -6,8 +6,9 @@ Two clocks (:class:`common.scenario.ClockMode`):
   tick ``k``. A vehicle silent for ``vehicle_timeout`` s of wall time while others answer (or whose
   liveliness token vanished) is declared dead and gets zero thrust, so it cannot stall the fleet;
   when it answers a current bundle again it is revived. When *no* vehicle answers, the fleet has lost
-  its link to the simulator (or is restarting): nobody is declared dead and the clock waits. Given a
-  seed the run is deterministic: the truth log is bit-identical.
+  its link to the simulator (or is restarting): nobody is declared dead and the clock waits; once
+  the first answers come back, the silent ones are given twice ``vehicle_timeout`` (restored TCP
+  links deliver seconds apart). Given a seed the run is deterministic: the truth log is bit-identical.
 * ``realtime`` -- ticks follow the wall clock times ``speed``; each vehicle's latest command is held
   for at most ``vehicle_timeout`` s of wall time, after which the vehicle is declared dead.
 
@@ -329,21 +330,25 @@ class SimServer:
                 # answer (a restored link delivers the answers one by one, not all at once).
                 started = now
             waited = now - started
-            if waited >= self.vehicle_timeout:
-                if len(pending) < len(live):
+            # After an outage (nobody answered for vehicle_timeout) the links come back one by one:
+            # TCP's retransmission back-off delivers each up to about as long after the first as the
+            # outage lasted, so the silent ones are given twice the timeout then.
+            limit = 2.0 * self.vehicle_timeout if waiting_logged else self.vehicle_timeout
+            if len(pending) < len(live):
+                if waited >= limit:
                     for v in pending:
-                        self._declare_dead(v, f"no answer to step {step} within {self.vehicle_timeout} s")
+                        self._declare_dead(v, f"no answer to step {step} within {limit:g} s")
                     return
+            elif waited >= self.vehicle_timeout and not waiting_logged:
                 # Nobody answers: a lost link or a fleet restarting, not one broken vehicle.
-                if not waiting_logged:
-                    waiting_logged = True
-                    log.warning("no vehicle answered step %d for %.1f s: the clock waits", step, waited)
+                waiting_logged = True
+                log.warning("no vehicle answered step %d for %.1f s: the clock waits", step, waited)
             if now - last_resend >= _RESEND_S:
                 # A bundle published while a link was down is gone: send it again (receivers drop
                 # the copies of a step they have), else both sides would wait for each other.
                 last_resend = now
                 self._resend(result, answered, pending)
-            self._wait(max(min(self.vehicle_timeout - waited, _RESEND_S), 0.01))
+            self._wait(max(min(limit - waited, _RESEND_S), 0.01))
 
     def _resend(self, result: TickResult, answered: int, vehicles: list[int] | set[int]) -> None:
         for b in result.bundles:

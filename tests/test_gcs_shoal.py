@@ -102,9 +102,10 @@ def test_status_and_mode_encodings(capsys: pytest.CaptureFixture[str], shoal: Sh
         0, "vehicle 2: accepted; heartbeat shows mode ALTCTL\n", "")
     code, out, _ = run(capsys, *shoal.connect, "status", "--json")
     assert json.loads(out)[0]["mode"] == "ALTCTL"
-    # PX4's POSCTL (3, 0) is ArduSub's AUTO to Shoal: accepted, and the heartbeat says what it became.
+    # PX4's POSCTL (3, 0), read in the PX4 numbering the vehicle now reports, is its position hold,
+    # which it reports as AUTO.LOITER: accepted, and the CLI says the heartbeat shows another mode.
     assert run(capsys, *shoal.connect, "mode", "posctl") == (
-        1, "", "shoal-gcs: error: vehicle 2 accepted mode POSCTL, but its HEARTBEAT shows AUTO.MISSION\n")
+        1, "", "shoal-gcs: error: vehicle 2 accepted mode POSCTL, but its HEARTBEAT shows AUTO.LOITER\n")
 
 
 @pytest.mark.parametrize("ext", ["csv", "plan", "waypoints"])
