@@ -38,6 +38,7 @@ from rich.live import Live
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 import gcs  # noqa: F401  (sets MAVLINK20 before pymavlink's mavutil is imported)
+from common.cli_args import UsageError  # a bad argument found after parsing; exit 2
 from common.shutdown import stopped_by_signals
 from gcs.client import (
     EndpointError,
@@ -62,10 +63,6 @@ EXIT_INTERRUPTED = 130
 TELEMETRY = frozenset({"GLOBAL_POSITION_INT", "SYS_STATUS", "MISSION_CURRENT"})
 STATUS_SETTLE = 1.5  # s: how long status waits for the 1 Hz telemetry of every vehicle
 WATCH_PERIOD = 0.5  # s between two refreshes of watch
-
-
-class UsageError(Exception):
-    """A bad argument found after parsing; exit 2."""
 
 
 class _Parser(argparse.ArgumentParser):
