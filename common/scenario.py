@@ -281,6 +281,20 @@ class Scenario:
             controller=replace(self.controller, seed=seed),
         )
 
+    def with_overrides(self, *, vehicles: int | None = None, seed: int | None = None,
+                       controller: ControllerKind | None = None, duration: float | None = None) -> Scenario:
+        """The scenario as a command line's ``--vehicles``, ``--seed``, ``--controller`` and
+        ``--duration`` make it (None: the scenario's own); every process of a fleet applies the same
+        ones. Raises :class:`ScenarioError` as :meth:`with_fleet_size` does."""
+        sc = self if vehicles is None else self.with_fleet_size(vehicles)
+        if seed is not None:
+            sc = sc.with_seed(seed)
+        if controller is not None:
+            sc = replace(sc, controller=replace(sc.controller, kind=controller))
+        if duration is not None:
+            sc = replace(sc, sim=replace(sc.sim, duration=duration))
+        return sc
+
     def with_fleet_size(self, n: int) -> Scenario:
         """The same scenario flown by ``n`` vehicles (``--vehicles N``): this one if it has ``n``,
         the file's ``[[vehicles]]`` if there are ``n`` of them, else generated starts.

@@ -106,16 +106,8 @@ class FleetResult:
 
 def effective_scenario(opts: FleetOptions) -> Scenario:
     """The scenario as the children run it (same overrides as their command lines)."""
-    sc = load_scenario(opts.scenario)
-    if opts.vehicles is not None:
-        sc = sc.with_fleet_size(opts.vehicles)
-    if opts.seed is not None:
-        sc = sc.with_seed(opts.seed)
-    if opts.duration is not None:
-        sc = replace(sc, sim=replace(sc.sim, duration=opts.duration))
-    if opts.controller is not None:
-        sc = replace(sc, controller=replace(sc.controller, kind=opts.controller))
-    return sc
+    return load_scenario(opts.scenario).with_overrides(vehicles=opts.vehicles, seed=opts.seed,
+                                                       controller=opts.controller, duration=opts.duration)
 
 
 def _scenario_arg(scenario: str) -> str:

@@ -112,11 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def configure(scenario: Scenario, controller: str | None, seed: int | None) -> Scenario:
-    if seed is not None:
-        scenario = scenario.with_seed(seed)
-    if controller is not None:
-        scenario = replace(scenario, controller=replace(scenario.controller, kind=ControllerKind(controller)))
-    return scenario
+    return scenario.with_overrides(seed=seed, controller=ControllerKind(controller) if controller else None)
 
 
 def _prepare_kernels(scenario: Scenario, ideal_nav: bool) -> None:

@@ -6,7 +6,6 @@ import argparse
 import logging
 import math
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 from common.cli_args import Parser, UsageError, positive, seconds
@@ -59,14 +58,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
-        scenario = load_scenario(args.scenario)
-        if args.vehicles is not None:
-            scenario = scenario.with_fleet_size(args.vehicles)
-        if args.seed is not None:
-            scenario = scenario.with_seed(args.seed)
-        if args.duration is not None or args.serve:
-            duration = args.duration if args.duration is not None else math.inf
-            scenario = replace(scenario, sim=replace(scenario.sim, duration=duration))
+        # A service runs until it is stopped, unless given a duration: not the scenario's.
+        duration = math.inf if args.serve and args.duration is None else args.duration
+        scenario = load_scenario(args.scenario).with_overrides(vehicles=args.vehicles, seed=args.seed,
+                                                               duration=duration)
         settings = zenoh_settings_from_args(args)
     except (ScenarioError, ValueError) as exc:
         print(f"shoal-sim: error: {exc}", file=sys.stderr)

@@ -392,3 +392,15 @@ def test_with_fleet_size_bounds(n: int) -> None:
         s.with_fleet_size(n)
     assert info.value.field == "fleet.count"
     assert info.value.file == str(PAPER)
+
+
+def test_overrides_are_the_command_lines_in_one_place() -> None:
+    # shoal-sim, shoal-vehicle, shoal-fleet and shoal-lab apply --vehicles/--seed/--controller/--duration
+    # through this one method: every process of a fleet must fly the same scenario from the same flags.
+    paper = load_scenario("paper")
+    assert paper.with_overrides() is paper
+    s = paper.with_overrides(vehicles=6, seed=11, controller=ControllerKind.APF, duration=42.0)
+    assert s == paper.with_fleet_size(6).with_seed(11).with_overrides(controller=ControllerKind.APF,
+                                                                      duration=42.0)
+    assert (s.n_vehicles, s.controller.kind, s.sim.duration) == (6, ControllerKind.APF, 42.0)
+    assert s.with_overrides(seed=11) == s  # re-seeding with the same seed changes nothing

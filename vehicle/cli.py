@@ -9,7 +9,7 @@ import importlib.util
 import logging
 import sys
 import types
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -173,14 +173,9 @@ def configure(argv: list[str] | None) -> VehicleConfig:
         With the one-line reason (:class:`~vehicle.mavlink_link.SigningKeyError` is a ValueError).
     """
     args = build_parser().parse_args(argv)
-    scenario = load_scenario(args.scenario)
-    if args.vehicles is not None:
-        scenario = scenario.with_fleet_size(args.vehicles)
-    if args.seed is not None:
-        scenario = scenario.with_seed(args.seed)
-    if args.controller is not None:
-        scenario = replace(scenario, controller=replace(scenario.controller,
-                                                        kind=ControllerKind(args.controller)))
+    scenario = load_scenario(args.scenario).with_overrides(
+        vehicles=args.vehicles, seed=args.seed,
+        controller=ControllerKind(args.controller) if args.controller else None)
     if not 1 <= args.id <= scenario.n_vehicles:
         raise ValueError(f"--id {args.id} out of range: {scenario.source} has "
                          f"{scenario.n_vehicles} vehicles (ids 1..{scenario.n_vehicles})")
