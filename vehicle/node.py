@@ -224,8 +224,11 @@ class VehicleNode:
                                                     self._inbox.handler(self._on_sim_alive), history=True),
             session.declare_subscriber(wire.key_fleet_mission(prefix), self._inbox.handler(self._on_mission)),
             session.declare_subscriber(wire.key_fleet_command(prefix), self._inbox.handler(self._on_command)),
-            session.declare_queryable(wire.key_fleet_mission(prefix),
-                                      self._inbox.handler(self._on_query)),  # type: ignore[arg-type]
+            # Remote queries only: this vehicle's own query for the mission (a late joiner's, made
+            # from its loop) would wait for an answer only that blocked loop could give, until the
+            # query's timeout (2 s of every rejoin).
+            session.declare_queryable(wire.key_fleet_mission(prefix), self._inbox.handler(self._on_query),  # type: ignore[arg-type]
+                                      allowed_origin=zenoh.Locality.REMOTE),
         ]
         warm_up(scenario, vehicle_id, params)  # before the token: the sim times out a slow answer
         self._token = session.liveliness().declare_token(wire.key_vehicle_alive(vehicle_id, prefix))
