@@ -59,10 +59,10 @@ class SimEngine:
         keep_out = np.concatenate([starts, np.array(scenario.mission.waypoints)])
         self.obstacles: Obstacles = build_obstacles(scenario.world, keep_out)
         wanted = scenario.world.random_obstacles
-        if wanted is not None and self.obstacles.count - len(scenario.world.obstacles) < wanted.count:
+        drawn = self.obstacles.count - len(scenario.world.obstacles)
+        if wanted is not None and drawn < wanted.count:
             log.warning("world.random_obstacles: only %d of the %d obstacles fit in the region (with their "
-                        "clearance, and away from the starts and waypoints)",
-                        self.obstacles.count - len(scenario.world.obstacles), wanted.count)
+                        "clearance, and away from the starts and waypoints)", drawn, wanted.count)
         self.current = np.asarray(scenario.world.current, dtype=float)
         self._current_rows = np.ascontiguousarray(np.broadcast_to(self.current, (self.n, 3)))
         self.tau_max = np.asarray(self.params.tau_max)
