@@ -166,11 +166,15 @@ def _signed_with(frame: bytes | bytearray, key: bytes) -> bool:
     return bool(frame[2] & 1) and hashlib.sha256(key + bytes(frame[:-6])).digest()[:6] == bytes(frame[-6:])
 
 
-def recover(link: MavlinkLink, address: Address, mav: Any, limit: int = 64) -> int:
-    """Feed HEARTBEATs from ``address`` until one parses; how many it took (``limit + 1``: never).
+#: Signed HEARTBEATs (34 bytes) fed after garbage before one parses, at most: the parser may hold a
+#: bogus frame whose header claims up to 280 bytes, and rescanning it may find another inside it that
+#: claims up to 280 more; the heartbeats that fill them wait in them until they fail, then parse.
+RECOVERY_BOUND = (280 + 280) // 34 + 1
 
-    After garbage a parser may have swallowed the start of the next frames as the rest of a bogus one
-    (up to 280 bytes), then it is in step again."""
+
+def recover(link: MavlinkLink, address: Address, mav: Any, limit: int = 64) -> int:
+    """Feed HEARTBEATs from ``address`` until one parses; how many it took (``limit + 1``: never;
+    :data:`RECOVERY_BOUND` at most)."""
     for n in range(1, limit + 1):
         if any(m.get_type() == "HEARTBEAT" for m in link.parse(address, heartbeat(mav))):
             return n
@@ -333,7 +337,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"heartbeats needed to parse again, per address: {res.recovery}; "
           f"end-to-end UDP heartbeat: {'ok' if udp_ok else 'FAILED'}; reader thread alive: {thread_alive}")
     ok = (res.exceptions == 0 and s.parser_errors == 0 and res.forged_as_signed == 0 and udp_ok
-          and thread_alive and max(res.recovery) <= 64)
+          and thread_alive and max(res.recovery) <= RECOVERY_BOUND)
     print("OK" if ok else "FAILED")
     return 0 if ok else 1
 

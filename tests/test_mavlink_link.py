@@ -59,6 +59,7 @@ def _bench_fuzz() -> ModuleType:
 _fz = _bench_fuzz()
 KEY, OTHER_KEY, Fuzzer, _cost, client_mav = _fz.KEY, _fz.OTHER_KEY, _fz.Fuzzer, _fz._cost, _fz.client_mav
 fuzz, heartbeat, pack, recover, signing_now = _fz.fuzz, _fz.heartbeat, _fz.pack, _fz.recover, _fz.signing_now
+RECOVERY_BOUND = _fz.RECOVERY_BOUND
 
 
 def wait_for(condition: Callable[[], Any], timeout: float = WAIT_S, what: str = "condition") -> Any:
@@ -291,6 +292,24 @@ def test_several_frames_in_one_datagram_and_split_across_datagrams(links) -> Non
     assert [m.get_type() for m in link.parse((LOCAL, 1), frames[50:])] == ["HEARTBEAT"]
 
 
+def test_a_parser_out_of_step_finds_the_next_frame_when_every_frame_holds_a_magic_byte(links) -> None:
+    """The CI failure of 2026-12-19. A signing timestamp whose byte 3 is 0xFD (for 167 s every 11.9 h)
+    put a magic byte at offset 25 of every signed HEARTBEAT, and the bytes after it there, read as a
+    length, carried stock pymavlink's robust parser to offset 25 of a later frame, for ever: once
+    garbage had put the parser out of step, it never parsed another frame. Here the same trap is laid
+    without a clock: custom_mode puts 0xFD, then a "length" of 21, at offset 10 of 21-byte frames."""
+    link = links()
+    mav = client_mav(201)
+    frames = [pack(mav, mav.heartbeat_encode(6, 8, 0, 0x15FD, 0)) for _ in range(21)]
+    assert all(len(f) == 21 and f[10:12] == b"\xfd\x15" for f in frames)
+    assert link.parse((LOCAL, 1), frames[0][:15]) == []  # a truncated frame: the parser is now mid-frame
+    got = [m.get_type() for f in frames[1:] for m in link.parse((LOCAL, 1), f)]
+    assert got == ["HEARTBEAT"] * 20  # none lost: the truncated frame's bytes were rescanned
+    # dropped: the truncated frame (bad CRC), the run of bytes after its magic, the bogus frame at
+    # offset 10 (message id 0x0806, unknown) and the run after its magic; then the parser is in step
+    assert link.stats.bad_frames == 4 and link.stats.unknown_ids == 1
+
+
 def test_callers_inbox_gets_tagged_datagrams_next_to_its_own_items(links, clients) -> None:
     inbox: queue.Queue[tuple[str, Any, Any]] = queue.Queue()
     inbox.put(("nav", "shoal/nav/2", b"zenoh payload"))
@@ -316,9 +335,22 @@ def test_callers_inbox_gets_tagged_datagrams_next_to_its_own_items(links, client
         link.recv()
 
 
-def test_fuzz_garbage_is_dropped_counted_and_valid_frames_parse_after_it(links) -> None:
+def _trap_clock() -> Callable[[], int]:
+    """A signing clock whose byte 3 reads 0xFD, ahead of now (the timestamps CI met on 2026-12-19)."""
+    now = signing_now()
+    stamp = (now & ~0xFFFF_FFFF) | 0xFD << 24
+    stamp += (1 << 32) if stamp < now else 0
+    start = time.monotonic_ns()
+    return lambda: stamp + (time.monotonic_ns() - start) // 10_000
+
+
+@pytest.mark.parametrize("clock", ["now", "byte 3 0xFD"])
+def test_fuzz_garbage_is_dropped_counted_and_valid_frames_parse_after_it(links, monkeypatch, clock) -> None:
     """12,000 random and mutated datagrams from four addresses (``bench.fuzz_mavlink``); the million:
-    ``python -m bench.fuzz_mavlink --frames 1000000``."""
+    ``python -m bench.fuzz_mavlink --frames 1000000``. The frames' signing timestamps come from the
+    wall clock, or from one that puts a stray magic byte in every signed frame."""
+    if clock != "now":
+        monkeypatch.setattr(_fz, "signing_now", _trap_clock())
     link = links(signing_key=KEY)
     t0 = time.perf_counter()
     res = fuzz(link, 12_000, seed=1)
@@ -328,9 +360,7 @@ def test_fuzz_garbage_is_dropped_counted_and_valid_frames_parse_after_it(links) 
     assert link.stats.bad_frames > 4000 and link.stats.unknown_ids > 300
     assert link.stats.bad_signatures > 500  # other key and replays
     assert res.delivered > 1000 and res.delivered_signed > 500  # good frames amid the garbage
-    # After garbage a parser may swallow up to 280 bytes of what follows as the rest of a bogus frame;
-    # then every frame parses again.
-    assert max(res.recovery) <= 64
+    assert max(res.recovery) <= RECOVERY_BOUND  # 17: what a bogus frame's header held waits in it
     mav = client_mav(199, 190, KEY, link_id=2)
     for k in range(4):
         assert recover(link, (LOCAL, 40000 + k), mav) == 1

@@ -18,7 +18,8 @@ Receiving without blocking the caller's loop
     Zenoh and MAVLink alike, as :mod:`common.inbox` drains it) or the link's own (:meth:`recv`). The
     loop then calls :meth:`MavlinkLink.parse` ``(address, data)``. Each address has its own pymavlink
     parser (``robust_parsing``), so frames of different clients never interleave and a frame split
-    over several datagrams is put back together. Malformed frames, bad CRCs, unknown message ids
+    over several datagrams is put back together; after a frame it rejects, the parser looks for the
+    next one from the byte after that frame's start, so garbage never puts it out of step for good. Malformed frames, bad CRCs, unknown message ids
     and truncated data are dropped and counted (:attr:`LinkStats.bad_frames`); neither
     :meth:`parse` nor the thread ever raises on what arrives (fuzzed in the tests; a million datagrams:
     ``python -m bench.fuzz_mavlink --frames 1000000``). The thread sleeps in a selector between
@@ -95,6 +96,8 @@ MAX_PEERS = 64  # addresses with a parser; beyond that the longest silent one is
 
 _SIGNING_EPOCH_10US = 1_420_070_400 * 100_000  # 2015-01-01T00:00:00Z in 10 us units since 1970
 _INVALID_SIGNATURE = "Invalid signature"  # pymavlink's MAVError text for a refused signature
+_BAD_PREFIX = "Bad prefix"  # pymavlink's reason for a run of bytes before a magic byte
+_FRAMED_REASONS = (_INVALID_SIGNATURE, _BAD_PREFIX)  # rejected data that is not to be rescanned
 _MAX_DATAGRAM = 65535
 _TLOG_STAMP = struct.Struct(">Q")
 
@@ -227,13 +230,35 @@ class _NoFile:
 
 
 class _Parser(mavlink.MAVLink):  # type: ignore[misc]
-    """pymavlink's parser, verifying a signature before it updates the stream's timestamp."""
+    """pymavlink's parser, verifying a signature before it updates the stream's timestamp, and
+    looking for the next frame inside a frame it rejects.
+
+    pymavlink's robust parser drops the whole of a frame it rejects: as many bytes as that frame's
+    length byte claims. When the frame was not one -- a stray magic byte in garbage or inside another
+    frame -- the next real frames are swallowed, and the parser can stay out of step for good: a byte
+    that is the same in every frame of a stream (a high byte of the signing timestamp, which stays
+    0xFD for 167 s every 11.9 h) reads as a magic byte whose "length" carries the parser to the same
+    place in a later frame, every time. So after a rejected frame parsing resumes one byte after its
+    magic byte, as a byte-wise resynchronising parser would; a real frame further on then always
+    parses. A frame whose CRC held but whose signature failed keeps its boundary: it was a frame.
+    """
+
+    buf: bytearray  # pymavlink's: bytes received, parsed up to buf_index
+    buf_index: int
 
     def __init__(self, signing: Any) -> None:
         super().__init__(None)
         self.robust_parsing = True
         self.signing = signing  # shared by every peer: one stream table, one clock
         self.sig_failed = False
+
+    def parse_char(self, c: bytes | bytearray) -> Any:
+        m = super().parse_char(c)
+        if isinstance(m, mavlink.MAVLink_unknown) or (
+                isinstance(m, mavlink.MAVLink_bad_data) and m.reason not in _FRAMED_REASONS):
+            self.buf = m.get_msgbuf()[1:] + self.buf[self.buf_index:]
+            self.buf_index = 0
+        return m
 
     def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
         digest = hashlib.sha256(self.signing.secret_key)
