@@ -19,8 +19,9 @@ Receiving without blocking the caller's loop
     loop then calls :meth:`MavlinkLink.parse` ``(address, data)``. Each address has its own pymavlink
     parser (``robust_parsing``), so frames of different clients never interleave and a frame split
     over several datagrams is put back together; after a frame it rejects, the parser looks for the
-    next one from the byte after that frame's start, so garbage never puts it out of step for good. Malformed frames, bad CRCs, unknown message ids
-    and truncated data are dropped and counted (:attr:`LinkStats.bad_frames`); neither
+    next one from the byte after that frame's start, so garbage never puts it out of step for good.
+    Malformed frames, bad CRCs, unknown message ids and truncated data are dropped and counted
+    (:attr:`LinkStats.bad_frames`); neither
     :meth:`parse` nor the thread ever raises on what arrives (fuzzed in the tests; a million datagrams:
     ``python -m bench.fuzz_mavlink --frames 1000000``). The thread sleeps in a selector between
     datagrams: an idle link costs no CPU. :meth:`send` and :meth:`parse` may be called from any
