@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 MAGIC = b"SH"
-VERSION = 3
+VERSION = 4
 DEFAULT_PREFIX = "shoal"
 
 _HEADER = struct.Struct("<2sBBHH")
@@ -160,12 +160,15 @@ class Clock:
 @dataclass(frozen=True)
 class SimStatus:
     """Which vehicles the simulator flies: bit ``j - 1`` of ``live`` set for a vehicle it applies
-    commands of, of ``dead`` for one it declared dead (zero thrust until it answers again)."""
+    commands of, of ``dead`` for one it declared dead (zero thrust until it answers again).
+    ``pid``: the simulator's process id on its host (the fleet launcher adopts a simulator started
+    again by hand by it)."""
 
     step: int
     t: float  # s sim time
     live: int
     dead: int
+    pid: int = 0
 
 
 @dataclass(frozen=True)
@@ -176,6 +179,7 @@ class VehicleStatus:
     state: VehicleState
     step: int
     mavlink_port: int = 0  # UDP port of its MAVLink endpoint (0: none)
+    pid: int = 0  # its process id on its host (see SimStatus.pid)
 
 
 @dataclass(frozen=True)
@@ -279,8 +283,8 @@ _NAV = struct.Struct("<Id9dI")
 _VEHICLE = struct.Struct("<H")
 _RELAYED = struct.Struct(_VEHICLE.format + _NAV.format[1:])  # vehicle, then a NavState body
 _TRUTH = struct.Struct("<IdH")
-_STATUS = struct.Struct("<IdQQ")
-_VEHICLE_STATUS = struct.Struct("<BqH")
+_STATUS = struct.Struct("<IdQQI")
+_VEHICLE_STATUS = struct.Struct("<BqHI")
 _MISSION = struct.Struct("<QI3dH")
 _COMMAND = struct.Struct("<IH7d")
 
@@ -303,7 +307,7 @@ def encode(msg: Message) -> bytes:
     if isinstance(msg, Clock):
         return _header(Kind.CLOCK, 0) + _CLOCK.pack(msg.step, msg.t, msg.running)
     if isinstance(msg, SimStatus):
-        return _header(Kind.STATUS, 0) + _STATUS.pack(msg.step, msg.t, msg.live, msg.dead)
+        return _header(Kind.STATUS, 0) + _STATUS.pack(msg.step, msg.t, msg.live, msg.dead, msg.pid)
     if isinstance(msg, FleetCommand):
         return _header(Kind.COMMAND, msg.origin) + _COMMAND.pack(msg.seq, msg.command, *msg.params)
     if isinstance(msg, FleetMission):
@@ -312,7 +316,7 @@ def encode(msg: Message) -> bytes:
                 + _MISSION.pack(msg.version, msg.current, *msg.start, items.shape[0]) + items.tobytes())
     if isinstance(msg, VehicleStatus):
         return _header(Kind.VEHICLE_STATUS, msg.vehicle) + _VEHICLE_STATUS.pack(msg.state, msg.step,
-                                                                                 msg.mavlink_port)
+                                                                                 msg.mavlink_port, msg.pid)
     if isinstance(msg, ActuatorCommand):
         out = _header(Kind.ACTUATORS, msg.vehicle) + _ACT.pack(msg.step, *msg.tau, msg.arrived,
                                                                msg.state is not None)
@@ -389,9 +393,9 @@ def decode(buf: bytes) -> Message:
         _expect_end(buf, off + _CLOCK.size)
         return Clock(step, t, bool(running))
     if kind is Kind.STATUS:
-        step, t, live, dead = _unpack(_STATUS, buf, off)
+        step, t, live, dead, pid = _unpack(_STATUS, buf, off)
         _expect_end(buf, off + _STATUS.size)
-        return SimStatus(step, t, live, dead)
+        return SimStatus(step, t, live, dead, pid)
     if kind is Kind.COMMAND:
         seq, command, *params = _unpack(_COMMAND, buf, off)
         _expect_end(buf, off + _COMMAND.size)
@@ -407,10 +411,10 @@ def decode(buf: bytes) -> Message:
             raise WireError("non-finite mission")
         return FleetMission(vehicle, version, current, (n, e, d), items.copy())
     if kind is Kind.VEHICLE_STATUS:
-        state, step, port = _unpack(_VEHICLE_STATUS, buf, off)
+        state, step, port, pid = _unpack(_VEHICLE_STATUS, buf, off)
         _expect_end(buf, off + _VEHICLE_STATUS.size)
         try:
-            return VehicleStatus(vehicle, VehicleState(state), step, port)
+            return VehicleStatus(vehicle, VehicleState(state), step, port, pid)
         except ValueError:
             raise WireError(f"unknown vehicle state {state}") from None
     if kind is Kind.ACTUATORS:

@@ -18,6 +18,7 @@ directory belongs to the run: what an earlier run left there is replaced.
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import os
@@ -41,7 +42,7 @@ from common.scenario import ClockMode, ControllerKind, Scenario, load_scenario, 
 from common.zenoh_config import DEFAULT_SIM_ENDPOINT
 from fleet.manifest import Manifest, ProcessEntry, ProcessState, VehicleEntry
 from fleet.operator import PreparationError, prepare_fleet
-from fleet.process import Child, describe_exit, stop_all
+from fleet.process import Child, command_line, describe_exit, stop_all
 from fleet.watch import FleetEvent, FleetWatch
 
 log = logging.getLogger("shoal.fleet")
@@ -291,6 +292,15 @@ class Fleet:
                     self._restart_at[child.name] = now + wait
                     self._backoff[child.name] = min(max(2.0 * wait, _RESTART_BACKOFF_S[0]),
                                                     _RESTART_BACKOFF_S[1])
+            if (self._state[child.name] is ProcessState.DEAD and not self.stopping
+                    and (pid := self.watch.pids.get(i)) and pid != child.pid and self._hand_started(i, pid)):
+                # Started again by hand with its manifest command: ours to report and to stop.
+                self._restart_at.pop(child.name, None)
+                self._exit.pop(child.name, None)
+                child.adopt(pid)
+                self._state[child.name] = ProcessState.RESTARTED
+                self._event(FleetEvent(i, f"started again by hand: pid {pid} (adopted)"))
+                changed = True
             due = self._restart_at.get(child.name)
             if due is not None and now >= due and not self.stopping:
                 del self._restart_at[child.name]
@@ -302,6 +312,20 @@ class Fleet:
         if changed and self._manifest_written:
             self.write_manifest()
         return changed
+
+    def _hand_started(self, index: int, pid: int) -> bool:
+        """Whether ``pid`` is a process on this host that we may signal and that was started as child
+        ``index`` (0: the simulator) of this fleet: it meets the fleet at its endpoint, as that
+        child's manifest command does, and is that vehicle."""
+        argv = command_line(pid)
+        if argv is None or self.endpoint not in argv:
+            return False
+        try:
+            os.kill(pid, 0)
+        except OSError:  # gone, or not ours to stop
+            return False
+        pairs = set(itertools.pairwise(argv))
+        return ("--listen", self.endpoint) in pairs if index == 0 else ("--id", str(index)) in pairs
 
     def _event(self, event: FleetEvent) -> None:
         who = "simulator" if event.vehicle == 0 else f"vehicle {event.vehicle}"

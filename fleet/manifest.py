@@ -10,7 +10,9 @@ atomically (write, then rename), so a reader never sees half a file::
                    "vehicle_state": "waiting|initialising|active|sim_lost|null",
                    "mavlink_port": null, "cmd": [...]}, ...]}
 
-``cmd`` is the argv that starts that process again, unchanged (absolute paths).
+``cmd`` is the argv that starts that process again, unchanged (absolute paths). ``restarted``:
+started again by the launcher (``--restart``), or by hand with ``cmd`` and adopted (its ``pid`` is
+then the hand-started process's).
 """
 
 from __future__ import annotations

@@ -3,13 +3,20 @@
 Children run in their own process group, so a Ctrl-C on the terminal reaches the launcher only and
 the launcher stops them in order (simulator first). Each learns the launcher's pid from
 ``SHOAL_LAUNCHER_PID`` and dies with it (:func:`common.shutdown.stop_on_signals`).
+
+A process a person started again by hand, with the manifest's command, after the launcher's own had
+died, is adopted (:meth:`Child.adopt`): watched and stopped by its pid like a child, though its exit
+status is not ours to read, its output goes where that person sent it, and it does not die with the
+launcher.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
+import threading
 import time
 from pathlib import Path
 from typing import IO
@@ -20,14 +27,67 @@ from common.shutdown import LAUNCHER_ENV
 STOP_GRACE_S = 5.0
 
 
+#: The "exit code" of an adopted process that ended: not our child, its status is unknown.
+EXIT_UNKNOWN = 256
+
+
 def describe_exit(code: int) -> str:
     """``exit status 1`` or ``killed by SIGKILL``."""
+    if code == EXIT_UNKNOWN:
+        return "exit status unknown (started by hand, not the launcher's child)"
     if code < 0:
         try:
             return f"killed by {signal.Signals(-code).name}"
         except ValueError:
             return f"killed by signal {-code}"
     return f"exit status {code}"
+
+
+class Adopted:
+    """A process that is not our child, by its pid, with the part of :class:`subprocess.Popen`'s
+    interface a :class:`Child` uses. Ended means gone, or a zombie its own parent has not reaped."""
+
+    def __init__(self, pid: int) -> None:
+        self.pid = pid
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        if self.returncode is None and not running(self.pid):
+            self.returncode = EXIT_UNKNOWN
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(self.pid, sig)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+    def wait(self, timeout: float | None = None) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        pause = threading.Event()
+        while (code := self.poll()) is None:
+            if deadline is not None and time.monotonic() >= deadline:
+                raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout or 0.0)
+            pause.wait(0.02)  # no child to wait on: look again, 50 times a second
+        return code
+
+
+def running(pid: int) -> bool:
+    """Whether process ``pid`` exists and is not a zombie."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
+def command_line(pid: int) -> list[str] | None:
+    """The argv of process ``pid`` on this host, or None if there is none we may read."""
+    try:
+        raw = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return None
+    return [a.decode(errors="replace") for a in raw.split(b"\0")[:-1]] or None
 
 
 class Child:
@@ -38,10 +98,20 @@ class Child:
         self.cmd = cmd
         self.log_path = log_path
         self.starts = 0
-        self.proc: subprocess.Popen[bytes] | None = None
+        self.proc: subprocess.Popen[bytes] | Adopted | None = None
         self._log: IO[bytes] | None = None
         if start:
             self.start()
+
+    @property
+    def adopted(self) -> bool:
+        return isinstance(self.proc, Adopted)
+
+    def adopt(self, pid: int) -> None:
+        """Watch and stop process ``pid``, started by someone else with this child's command."""
+        self.close_log()
+        self.proc = Adopted(pid)
+        self.starts += 1
 
     def start(self) -> None:
         """Start (or start again) the command."""

@@ -39,6 +39,7 @@ class FleetWatch:
         self.tokens: set[int] = set()  # vehicles whose liveliness token is up
         self.states: dict[int, wire.VehicleState] = {}
         self.mavlink_ports: dict[int, int] = {}
+        self.pids: dict[int, int] = {}  # the pid each process reports in its status (0: the simulator)
         self.declared_dead: set[int] = set()
         self._q: queue.Queue[tuple[str, str, Any]] = queue.Queue()
         self._session = ZenohSettings(connect=(endpoint,), listen=(listen,) if listen else ()).open()
@@ -93,6 +94,8 @@ class FleetWatch:
         if isinstance(msg, wire.Clock):
             self.t, self.step = msg.t, msg.step
         elif isinstance(msg, wire.SimStatus):
+            if msg.pid:
+                self.pids[0] = msg.pid
             dead = {v for v in range(1, self.n + 1) if msg.dead >> (v - 1) & 1}
             events = [FleetEvent(v, "declared dead by the simulator")
                       for v in sorted(dead - self.declared_dead)]
@@ -105,6 +108,8 @@ class FleetWatch:
             self.states[msg.vehicle] = msg.state
             if msg.mavlink_port:
                 self.mavlink_ports[msg.vehicle] = msg.mavlink_port
+            if msg.pid:
+                self.pids[msg.vehicle] = msg.pid
             if before is not None and before is not msg.state:
                 return [FleetEvent(msg.vehicle, f"{before.name.lower()} -> {msg.state.name.lower()}")]
         return []

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import threading
 import time
 from dataclasses import asdict, dataclass, field, replace
@@ -260,7 +261,8 @@ class SimServer:
         now = time.monotonic()
         if (live, dead) != self._status_sent or now - self._last_status >= _STATUS_PERIOD_S:
             self._status_sent, self._last_status = (live, dead), now
-            self._status_pub.put(wire.encode(wire.SimStatus(self.engine.step, self.engine.t, live, dead)))
+            self._status_pub.put(wire.encode(wire.SimStatus(self.engine.step, self.engine.t, live, dead,
+                                                            os.getpid())))
 
     # ---- main loop ---------------------------------------------------------------------------------
 

@@ -15,7 +15,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import IO, Any
 
@@ -143,6 +143,21 @@ def alive(pid: int) -> bool:
         return False
 
 
+def entry_of(fl: Launcher, entry: dict[str, Any]) -> dict[str, Any]:
+    """The manifest's current entry of the process that ``entry`` (an earlier one) described."""
+    m = fl.manifest()
+    return m["sim"] if "sysid" not in entry else m["vehicles"][entry["sysid"] - 1]  # type: ignore[no-any-return]
+
+
+def stop_process(proc: subprocess.Popen[bytes]) -> None:
+    """Reap ``proc`` (it should have been stopped already); kill it if it was not."""
+    try:
+        proc.wait(timeout=10.0)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
 def sim_time(run_dir: Path) -> float:
     """Sim time of the last truth row flushed to disk, s."""
     try:
@@ -197,16 +212,33 @@ def test_up_serves_until_stopped_and_leaves_no_process(tmp_path: Path, pair_scen
         os.kill(m["vehicles"][2]["pid"], signal.SIGKILL)
         fl.wait_for("vehicle 3 dead in the manifest", lambda: fl.manifest()["vehicles"][2]["state"] == "dead")
         assert fl.manifest()["vehicles"][2]["vehicle_state"] is None
-        # The pair scenario's 20 s duration does not end a service: it runs until it is stopped.
-        fl.wait_for("sim time past the scenario's duration", lambda: sim_time(run_dir) > 24.0)
-        assert fl.proc.poll() is None
-        fl.proc.send_signal(signal.SIGTERM)
-        # A clean stop is a service's clean end, whatever died before it (reported as it did).
-        assert fl.wait_exit() == 0, fl.logs()
-    assert not [p for p in pids if alive(p)], "orphan processes left"
+        # Vehicle 2, then the simulator, killed and started again by hand with their manifest
+        # commands: the launcher adopts each -- the manifest shows it, it is stopped with the rest.
+        with ExitStack() as hands:
+            for index, who in ((2, "vehicle 2"), (0, "the simulator")):
+                entry = m["sim"] if index == 0 else m["vehicles"][index - 1]
+                os.kill(entry["pid"], signal.SIGKILL)
+                fl.wait_for(f"{who} dead in the manifest", lambda e=entry: entry_of(fl, e)["state"] == "dead")
+                out = hands.enter_context(open(run_dir.parent / f"hand{index}.log", "wb"))
+                hand = subprocess.Popen(entry["cmd"], stdout=out, stderr=subprocess.STDOUT,
+                                        stdin=subprocess.DEVNULL)
+                hands.callback(stop_process, hand)
+                pids.append(hand.pid)
+                fl.wait_for(f"{who} adopted", lambda e=entry, h=hand: entry_of(fl, e)["pid"] == h.pid
+                            and entry_of(fl, e)["state"] == "restarted")
+                assert f"started again by hand: pid {hand.pid} (adopted)" in fl.output()
+            fl.wait_for("vehicle 2 flying again", lambda: fl.manifest()["vehicles"][1]["vehicle_state"] == "active")
+            # The pair scenario's 20 s duration does not end a service: it runs until it is stopped.
+            fl.wait_for("sim time past the scenario's duration", lambda: sim_time(run_dir) > 24.0)
+            assert fl.proc.poll() is None
+            fl.proc.send_signal(signal.SIGTERM)
+            # A clean stop is a service's clean end, whatever died before it (reported as it did).
+            assert fl.wait_exit() == 0, fl.logs()
+            assert not [p for p in pids if alive(p)], "orphan processes left"
     s = summary(run_dir)
     assert s["sim"]["ended_by"] == "stopped" and s["fleet"]["crashed"] == []
     assert s["fleet"]["died"] == ["vehicle3"] and s["fleet"]["interrupted"] is True
+    assert s["fleet"]["restarts"] == {"sim": 1, "vehicle2": 1}
     assert "died during the run, not started again: vehicle3" in fl.output()
     assert s["sim_time_s"] > 24.0 and s["collisions"] == 0
     assert read_truth(run_dir)["eta"].shape[1] == 3

@@ -185,6 +185,7 @@ class VehicleNode:
         self._sim_heard = 0.0  # wall time of the latest bundle or Clock
         self._lost_at = 0.0
         self._status_sent = (self.state, 0.0)
+        self._pid = os.getpid()  # in its status: a launcher adopts a vehicle started again by hand
         self._done = ""
         self._closed = False
         self._arm_on_start = arm_on_start
@@ -478,7 +479,7 @@ class VehicleNode:
         if state is not self.state or now - sent >= _STATUS_PERIOD_S:
             self._status_sent = (self.state, now)
             self._status_pub.put(wire.encode(wire.VehicleStatus(self.id, self.state, self._last_step,
-                                                                self.ops.port)))
+                                                                self.ops.port, self._pid)))
 
     # ---- control tick ------------------------------------------------------------------------------
 
