@@ -227,7 +227,8 @@ def test_up_serves_until_stopped_and_leaves_no_process(tmp_path: Path, pair_scen
                 fl.wait_for(f"{who} adopted", lambda e=entry, h=hand: entry_of(fl, e)["pid"] == h.pid
                             and entry_of(fl, e)["state"] == "restarted")
                 assert f"started again by hand: pid {hand.pid} (adopted)" in fl.output()
-            fl.wait_for("vehicle 2 flying again", lambda: fl.manifest()["vehicles"][1]["vehicle_state"] == "active")
+            fl.wait_for("vehicle 2 flying again",
+                        lambda: fl.manifest()["vehicles"][1]["vehicle_state"] == "active")
             # The pair scenario's 20 s duration does not end a service: it runs until it is stopped.
             fl.wait_for("sim time past the scenario's duration", lambda: sim_time(run_dir) > 24.0)
             assert fl.proc.poll() is None
