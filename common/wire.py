@@ -7,12 +7,15 @@ Key expressions (``P`` is the fleet prefix, default ``shoal``; ``I`` the vehicle
                                                             every 0.25 s while the clock waits
     P/sim/truth               sim -> logger   Truth         every tick, when someone subscribes
                                                             (evaluation only, never a vehicle)
-    P/sim/status              sim -> all      SimStatus     on every change of the live set, and at 1 Hz
+    P/sim/status              sim -> all      SimStatus     on every change of the live set, and every
+                                                            STATUS_PERIOD_S
     P/sim/alive               liveliness token of the simulator
     P/vehicle/I/sensors       sim -> I        SensorBundle  every tick: every sample taken in the tick
     P/vehicle/I/actuators     I -> sim        ActuatorCommand, answers the bundle of the same step,
                                                             with the vehicle's NavState of that step
-    P/vehicle/I/status        I -> all        VehicleStatus on every change of its state, and at 1 Hz
+    P/vehicle/I/status        I -> all        VehicleStatus on every change of its state, and every
+                                                            STATUS_PERIOD_S (the simulator tells
+                                                            a lost link from a silent vehicle by it)
     P/vehicle/I/alive         liveliness token of vehicle I
     P/fleet/mission           I -> fleet      FleetMission  on every accepted upload; also a queryable
                                                             (a vehicle that starts late asks for it)
@@ -42,6 +45,7 @@ from numpy.typing import NDArray
 MAGIC = b"SH"
 VERSION = 4
 DEFAULT_PREFIX = "shoal"
+STATUS_PERIOD_S = 1.0  #: s wall between the repeats of SimStatus and VehicleStatus
 
 _HEADER = struct.Struct("<2sBBHH")
 

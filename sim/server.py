@@ -3,12 +3,14 @@
 Two clocks (:class:`common.scenario.ClockMode`):
 
 * ``lockstep`` -- tick ``k`` is integrated only once every live vehicle has answered the bundle of
-  tick ``k``. A vehicle silent for ``vehicle_timeout`` s of wall time while others answer (or whose
-  liveliness token vanished) is declared dead and gets zero thrust, so it cannot stall the fleet;
-  when it answers a current bundle again it is revived. When *no* vehicle answers, the fleet has lost
-  its link to the simulator (or is restarting): nobody is declared dead and the clock waits; once
-  the first answers come back, the silent ones are given twice ``vehicle_timeout`` (restored TCP
-  links deliver seconds apart). Given a seed the run is deterministic: the truth log is bit-identical.
+  tick ``k``. A vehicle silent for ``vehicle_timeout`` s of wall time while others are heard (their
+  answers, or the status each vehicle sends every second), or whose liveliness token vanished, is
+  declared dead and gets zero thrust, so it cannot stall the fleet; when it answers a current bundle
+  again it is revived. When *no* vehicle is heard at all, the fleet has lost its link to the
+  simulator (or is restarting) -- some may have answered this tick just before it went: nobody is
+  declared dead and the clock waits; once the first words come back, the silent ones are given twice
+  ``vehicle_timeout`` (restored TCP links deliver seconds apart). Given a seed the run is
+  deterministic: the truth log is bit-identical.
 * ``realtime`` -- ticks follow the wall clock times ``speed``; each vehicle's latest command is held
   for at most ``vehicle_timeout`` s of wall time, after which the vehicle is declared dead.
 
@@ -56,7 +58,11 @@ _DATA = "data"
 
 HEARTBEAT_S = 0.25  # s wall between Clock repeats while the clock waits
 _RESEND_S = 1.0  # s wall between repeats of a bundle nobody has answered
-_STATUS_PERIOD_S = 1.0  # s wall between SimStatus repeats
+#: s wall without a word from any vehicle (each sends its status every wire.STATUS_PERIOD_S) after
+#: which the simulator takes their silence for a lost link, not for dead vehicles. Shorter than any
+#: sensible vehicle timeout, so that a cut is recognised before a vehicle is declared dead; a status
+#: late on a loaded machine only delays a declaration.
+_OUTAGE_S = 1.5 * wire.STATUS_PERIOD_S
 _LATENESS_SAMPLES = 1 << 16  # realtime tick lateness kept for the percentiles (a ring)
 #: s wall: the Clock goes out with a tick at most this often (plus the heartbeats while the clock
 #: waits, and the final one). Every vehicle receives it, yet none needs it while bundles arrive (a
@@ -131,6 +137,7 @@ class SimServer:
         self._dead: set[int] = set()
         self._commands: dict[int, wire.ActuatorCommand] = {}
         self._heard: dict[int, float] = {}  # wall time of each vehicle's latest command
+        self._last_word: dict[int, float] = {}  # wall time of each vehicle's latest command or status
         self._arrived: dict[int, bool] = {}
         self._relay: dict[int, wire.NavState] = {}  # NavStates heard since the last bundles
         self._relayed = b""  # the neighbours record of the bundles last sent (for resends)
@@ -158,7 +165,8 @@ class SimServer:
         self._truth_pub = session.declare_publisher(wire.key_truth(prefix))
         self._token = session.liveliness().declare_token(wire.key_sim_alive(prefix))
         self._subs: list[Any] = [
-            session.declare_subscriber(wire.key_actuators("*", prefix), self._inbox.handler(self._on_data)),
+            *(session.declare_subscriber(key("*", prefix), self._inbox.handler(self._on_data))
+              for key in (wire.key_actuators, wire.key_vehicle_status)),
             session.liveliness().declare_subscriber(wire.key_vehicle_alive("*", prefix),
                                                     self._inbox.handler(self._on_alive), history=True),
             # Nobody listening to the truth (the usual case: it is logged here): not even encoded.
@@ -233,6 +241,9 @@ class SimServer:
             if vid in self._dead and msg.step >= self.engine.step:
                 log.info("vehicle %d answered again: revived", vid)
                 self._dead.discard(vid)
+            self._last_word[vid] = received
+        elif isinstance(msg, wire.VehicleStatus):
+            self._last_word[vid] = received
         else:
             self.stats.dropped_payloads += 1
 
@@ -255,11 +266,11 @@ class SimServer:
         self._drain(min(timeout, HEARTBEAT_S))
 
     def _publish_status(self) -> None:
-        """SimStatus on a change of the live set, and at ``_STATUS_PERIOD_S``."""
+        """SimStatus on a change of the live set, and every ``wire.STATUS_PERIOD_S``."""
         live = sum(1 << (v - 1) for v in self._live())
         dead = sum(1 << (v - 1) for v in self._dead)
         now = time.monotonic()
-        if (live, dead) != self._status_sent or now - self._last_status >= _STATUS_PERIOD_S:
+        if (live, dead) != self._status_sent or now - self._last_status >= wire.STATUS_PERIOD_S:
             self._status_sent, self._last_status = (live, dead), now
             self._status_pub.put(wire.encode(wire.SimStatus(self.engine.step, self.engine.t, live, dead,
                                                             os.getpid())))
@@ -327,30 +338,37 @@ class SimServer:
             if not pending:
                 return
             now = time.monotonic()
-            if len(pending) == len(live) and waiting_logged:
-                # Nobody has answered yet: the time a silent vehicle is given runs from the first
-                # answer (a restored link delivers the answers one by one, not all at once).
+            # No vehicle heard at all -- no answer, and not even the status each sends every second:
+            # the link is down (or the fleet restarting), not one broken vehicle. Some may have
+            # answered this step just before the link went.
+            quiet = self._fleet_quiet(now)
+            if waiting_logged and (quiet or len(pending) == len(live)):
+                # The time a silent vehicle is given runs from the fleet's first word after the
+                # outage (a restored link delivers the vehicles' messages one by one).
                 started = now
             waited = now - started
-            # After an outage (nobody answered for vehicle_timeout) the links come back one by one:
-            # TCP's retransmission back-off delivers each up to about as long after the first as the
-            # outage lasted, so the silent ones are given twice the timeout then.
+            # After an outage the links come back one by one: TCP's retransmission back-off delivers
+            # each up to about as long after the first as the outage lasted, so the silent ones are
+            # given twice the timeout then.
             limit = 2.0 * self.vehicle_timeout if waiting_logged else self.vehicle_timeout
-            if len(pending) < len(live):
-                if waited >= limit:
-                    for v in pending:
-                        self._declare_dead(v, f"no answer to step {step} within {limit:g} s")
-                    return
-            elif waited >= self.vehicle_timeout and not waiting_logged:
-                # Nobody answers: a lost link or a fleet restarting, not one broken vehicle.
+            if len(pending) < len(live) and not quiet and waited >= limit:
+                for v in pending:
+                    self._declare_dead(v, f"no answer to step {step} within {limit:g} s")
+                return
+            if (quiet or len(pending) == len(live)) and waited >= self.vehicle_timeout and not waiting_logged:
                 waiting_logged = True
-                log.warning("no vehicle answered step %d for %.1f s: the clock waits", step, waited)
+                log.warning("step %d unanswered for %.1f s, no vehicle heard: the clock waits", step, waited)
             if now - last_resend >= _RESEND_S:
                 # A bundle published while a link was down is gone: send it again (receivers drop
                 # the copies of a step they have), else both sides would wait for each other.
                 last_resend = now
                 self._resend(result, answered, pending)
             self._wait(max(min(limit - waited, _RESEND_S), 0.01))
+
+    def _fleet_quiet(self, now: float) -> bool:
+        """Whether no live vehicle has said anything (an answer or its status) for ``_OUTAGE_S``."""
+        heard = [self._last_word.get(v, 0.0) for v in self._live()]
+        return not heard or now - max(heard) >= _OUTAGE_S
 
     def _resend(self, result: TickResult, answered: int, vehicles: list[int] | set[int]) -> None:
         for b in result.bundles:

@@ -112,6 +112,7 @@ def test_mission_round_trip_in_every_format(capsys: pytest.CaptureFixture[str], 
         download += [("rx", "MISSION_REQUEST_INT"), ("tx", "MISSION_ITEM_INT")]
     kinds = ("MISSION_COUNT", "MISSION_REQUEST_INT", "MISSION_ITEM_INT", "MISSION_ACK",
              "MISSION_REQUEST_LIST")
+    vehicle.wait_logged("rx", "MISSION_ACK")  # the ground station's last word: not answered
     assert vehicle.exchange(*kinds)[len(upload) + 1:] == [*download, ("rx", "MISSION_ACK")]
     if ext != "csv":  # the home position for the file, asked for as the vehicle had not sent it yet
         assert [m.param1 for m in vehicle.messages("rx", "COMMAND_LONG")] == [242]

@@ -116,6 +116,16 @@ class FakeVehicle:
         with self._lock:
             return [m for d, m in self.log if d == direction and m.get_type() == kind]
 
+    def wait_logged(self, direction: str, kind: str, count: int = 1, timeout: float = 10.0) -> None:
+        """Wait until ``count`` messages of ``kind`` went ``direction``: one that gets no answer (a
+        final MISSION_ACK) may still be on its way when the ground station has returned."""
+        deadline = time.monotonic() + timeout
+        pause = threading.Event()
+        while len(self.messages(direction, kind)) < count:
+            if time.monotonic() > deadline:
+                raise AssertionError(f"no {count} {kind} {direction} within {timeout} s")
+            pause.wait(0.01)
+
     # ---- the loop -----------------------------------------------------------------------------------
 
     def _run(self) -> None:

@@ -5,6 +5,7 @@ Every wait is on a condition with a timeout (process exit, a clock sample); no f
 
 from __future__ import annotations
 
+import contextlib
 import json
 import queue
 import signal
@@ -341,3 +342,95 @@ def test_a_resuming_simulator_clocks_the_resumed_step_while_it_waits(
             sim.send_signal(signal.SIGINT)
             sim.wait(timeout=30)
     assert (first.step, first.t) == (42, pytest.approx(4.2)), (tmp_path / "sim.log").read_text()
+
+
+class HandVehicles:
+    """Vehicles played by the test on its own Zenoh session: liveliness tokens, answers to the
+    simulator's bundles and statuses, each sent (or withheld) when the test says -- so that a link
+    cut can fall exactly between two vehicles' answers to one step."""
+
+    def __init__(self, endpoint: str, ids: tuple[int, ...]) -> None:
+        self.session = ZenohSettings(connect=(endpoint,)).open()
+        self.bundles: queue.Queue[tuple[int, int]] = queue.Queue()  # (vehicle, step)
+        self._subs = [self.session.declare_subscriber(wire.key_sensors(i), self._on_bundle) for i in ids]
+        self._acts = {i: self.session.declare_publisher(wire.key_actuators(i)) for i in ids}
+        self._status = {i: self.session.declare_publisher(wire.key_vehicle_status(i)) for i in ids}
+        self._tokens = [self.session.liveliness().declare_token(wire.key_vehicle_alive(i)) for i in ids]
+
+    def _on_bundle(self, sample: object) -> None:
+        msg = wire.decode(sample.payload.to_bytes())  # type: ignore[attr-defined]
+        assert isinstance(msg, wire.SensorBundle)
+        self.bundles.put((msg.vehicle, msg.step))
+
+    def answer(self, vehicle: int, step: int) -> None:
+        self._acts[vehicle].put(wire.encode(wire.ActuatorCommand(vehicle, step, (0.0,) * 5)))  # type: ignore[arg-type]
+
+    def status(self, vehicle: int, step: int) -> None:
+        self._status[vehicle].put(wire.encode(wire.VehicleStatus(vehicle, wire.VehicleState.ACTIVE, step)))
+
+    def serve(self, until: int, answering: tuple[int, ...], timeout: float = RUN_TIMEOUT_S) -> int:
+        """Answer every bundle of the vehicles ``answering``, and send their status twice a second
+        (as a vehicle does every second), until a bundle of step ``until`` arrives, which is left
+        unanswered; the others say nothing."""
+        deadline = next_status = time.monotonic()
+        deadline += timeout
+        step = -1
+        while (left := deadline - time.monotonic()) > 0:
+            if time.monotonic() >= next_status:
+                next_status += 0.5
+                for vehicle in answering:
+                    self.status(vehicle, step)
+            try:
+                vehicle, step = self.bundles.get(timeout=min(left, max(next_status - time.monotonic(), 0.0)))
+            except queue.Empty:
+                continue
+            if step >= until:
+                return step
+            if vehicle in answering:
+                self.answer(vehicle, step)
+        pytest.fail(f"no bundle of step {until} within {timeout} s")
+
+    def close(self) -> None:
+        for t in self._tokens:
+            t.undeclare()
+        self.session.close()
+
+
+def test_a_cut_between_two_answers_is_waited_out_and_a_silent_vehicle_among_talking_ones_is_not(
+        tmp_path: Path, pair_scenario: Callable[..., Path], free_endpoint: str) -> None:
+    """Lockstep: a link cut that falls after vehicle 1 answered step 10 and before vehicle 2 did. No
+    vehicle is heard at all -- no answer, no status -- so the clock waits out the cut (3 x the
+    vehicle timeout) and flies both on. Then vehicle 2 alone falls silent while vehicle 1 keeps
+    sending its status: vehicle 2 is declared dead after the timeout. (A netns test once saw the
+    first case declare vehicle 2 dead: it was told apart only when *nobody* had answered.)"""
+    timeout = 2.0
+    run_dir = tmp_path / "run"
+    with open(tmp_path / "sim.log", "wb") as out:
+        sim = subprocess.Popen([sys.executable, "-m", "sim.cli", "--scenario",
+                                str(pair_scenario(duration=60.0, vehicle_timeout=timeout)),
+                                "--clock", "lockstep", "--listen", free_endpoint, "--run-dir", str(run_dir),
+                                "--start-timeout", "60"], stdout=out, stderr=subprocess.STDOUT,
+                               stdin=subprocess.DEVNULL)
+        hands = HandVehicles(free_endpoint, (1, 2))
+        try:
+            assert hands.serve(10, (1, 2)) == 10
+            hands.answer(1, 10)  # vehicle 1 answers step 10; then the link goes: nothing either way
+            cut_until = time.monotonic() + 3 * timeout
+            while (left := cut_until - time.monotonic()) > 0:
+                with contextlib.suppress(queue.Empty):
+                    hands.bundles.get(timeout=left)  # the resent bundles of step 10, lost in the cut
+            hands.status(1, 10)  # the link is back: vehicle 1 is heard first ...
+            hands.answer(2, 10)  # ... then vehicle 2's answer to step 10
+            assert hands.serve(20, (1, 2)) == 20
+            silent_at = time.monotonic()
+            assert hands.serve(25, (1,), timeout=5 * timeout) == 25  # vehicle 2 silent, vehicle 1 talks
+            assert time.monotonic() - silent_at >= timeout
+        finally:
+            sim.send_signal(signal.SIGINT)
+            sim.wait(timeout=30)
+            hands.close()
+    log = (tmp_path / "sim.log").read_text()
+    assert "step 10 unanswered" in log and "no vehicle heard: the clock waits" in log, log
+    assert "vehicle 2 declared dead: no answer to step 20" in log, log
+    assert "step 10 within" not in log, log  # nobody was declared dead during the cut
+    assert stats(run_dir)["dead_vehicles"] == [2]

@@ -83,7 +83,6 @@ MISSION_SHIFT = 16  # bits 16..31: the formation mission's version (mod 2^16) th
 _MISSION_MASK = 0xFFFF
 
 _MAX_GAP_S = 2.0  # s of sim time: a longer gap between bundles restarts the estimator from a fix
-_STATUS_PERIOD_S = 1.0  # s wall between VehicleStatus repeats
 _ZERO_TAU = (0.0, 0.0, 0.0, 0.0, 0.0)
 
 _NAV_ROW = struct.Struct("<4d")  # t, n, e, d of the estimate
@@ -476,7 +475,7 @@ class VehicleNode:
 
     def _publish_status(self, now: float) -> None:
         state, sent = self._status_sent
-        if state is not self.state or now - sent >= _STATUS_PERIOD_S:
+        if state is not self.state or now - sent >= wire.STATUS_PERIOD_S:
             self._status_sent = (self.state, now)
             self._status_pub.put(wire.encode(wire.VehicleStatus(self.id, self.state, self._last_step,
                                                                 self.ops.port, self._pid)))
