@@ -27,6 +27,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from common.inbox import drain
 from vehicle.mavlink_link import (
+    _MAX_RESCANS,
     COMPONENT_ID,
     MAX_PEERS,
     LinkBindError,
@@ -308,6 +309,35 @@ def test_a_parser_out_of_step_finds_the_next_frame_when_every_frame_holds_a_magi
     # dropped: the truncated frame (bad CRC), the run of bytes after its magic, the bogus frame at
     # offset 10 (message id 0x0806, unknown) and the run after its magic; then the parser is in step
     assert link.stats.bad_frames == 4 and link.stats.unknown_ids == 1
+
+
+def test_a_rejected_frame_followed_by_a_frame_keeps_its_boundary(links) -> None:
+    """A frame of a message outside the dialect, or one damaged on the way, whose payload holds a
+    magic byte: the frame after it in the datagram parses at once (rescanning inside the rejected
+    one would find a bogus frame there that holds it up)."""
+    link = links()
+    mav = client_mav(202)
+    payload = bytes([0x00, 0x00, 0xFD, 0xC8, 0x01, 0x02])  # 0xFD, then a "length" of 200
+    header = bytes([0xFD, len(payload), 0, 0, 7, 202, 190]) + (60_000).to_bytes(3, "little")
+    foreign = header + payload + b"\x12\x34"  # id 60000: not in the common dialect
+    damaged = bytearray(pack(mav, mav.statustext_encode(6, b"\xfd\xc8 ok")))
+    damaged[-1] ^= 0xFF  # its CRC
+    for bad in (foreign, bytes(damaged)):
+        got = link.parse((LOCAL, 2), bad + heartbeat(mav))
+        assert [m.get_type() for m in got] == ["HEARTBEAT"]
+    assert link.stats.unknown_ids == 1 and link.stats.bad_frames == 2
+
+
+def test_rescanning_a_datagram_of_magic_bytes_is_bounded(links) -> None:
+    """64 KB of 0xFD: every byte a candidate frame start. The link drops it with at most
+    ``_MAX_RESCANS`` decodes more than stock pymavlink's robust parser (cross-checked against one)."""
+    link = links()
+    data = b"\xfd" * 65_000
+    stock = mavlink.MAVLink(None)
+    stock.robust_parsing = True
+    stock_bad = len(stock.parse_buffer(data) or [])
+    assert link.parse((LOCAL, 3), data) == []
+    assert stock_bad <= link.stats.bad_frames <= stock_bad + 2 * _MAX_RESCANS
 
 
 def test_callers_inbox_gets_tagged_datagrams_next_to_its_own_items(links, clients) -> None:

@@ -99,6 +99,8 @@ _SIGNING_EPOCH_10US = 1_420_070_400 * 100_000  # 2015-01-01T00:00:00Z in 10 us u
 _INVALID_SIGNATURE = "Invalid signature"  # pymavlink's MAVError text for a refused signature
 _BAD_PREFIX = "Bad prefix"  # pymavlink's reason for a run of bytes before a magic byte
 _FRAMED_REASONS = (_INVALID_SIGNATURE, _BAD_PREFIX)  # rejected data that is not to be rescanned
+_MAGIC = (mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2)
+_MAX_RESCANS = 32  # rejected frames rescanned per datagram (a decode each)
 _MAX_DATAGRAM = 65535
 _TLOG_STAMP = struct.Struct(">Q")
 
@@ -211,7 +213,9 @@ class LinkStats:
     datagrams_in: int = 0
     bytes_in: int = 0
     messages_in: int = 0  #: delivered by parse()
-    bad_frames: int = 0  #: dropped: garbage run, bad CRC, bad length or flags, truncated, unknown id
+    #: dropped: garbage run, bad CRC, bad length or flags, truncated, unknown id (a bogus frame found
+    #: in garbage, and the run rescanned after it, count one each)
+    bad_frames: int = 0
     unknown_ids: int = 0  #: of bad_frames: well-framed but a message id outside the common dialect
     bad_signatures: int = 0  #: signed but with another key, replayed or stale: dropped
     unsigned_rejected: int = 0  #: unsigned and refused by accept_unsigned: dropped
@@ -234,14 +238,18 @@ class _Parser(mavlink.MAVLink):  # type: ignore[misc]
     """pymavlink's parser, verifying a signature before it updates the stream's timestamp, and
     looking for the next frame inside a frame it rejects.
 
-    pymavlink's robust parser drops the whole of a frame it rejects: as many bytes as that frame's
-    length byte claims. When the frame was not one -- a stray magic byte in garbage or inside another
-    frame -- the next real frames are swallowed, and the parser can stay out of step for good: a byte
-    that is the same in every frame of a stream (a high byte of the signing timestamp, which stays
-    0xFD for 167 s every 11.9 h) reads as a magic byte whose "length" carries the parser to the same
-    place in a later frame, every time. So after a rejected frame parsing resumes one byte after its
-    magic byte, as a byte-wise resynchronising parser would; a real frame further on then always
-    parses. A frame whose CRC held but whose signature failed keeps its boundary: it was a frame.
+    pymavlink's robust parser (like the C library's) drops the whole of a frame it rejects: as many
+    bytes as that frame's length byte claims. When the frame was not one -- a stray magic byte in
+    garbage or inside another frame -- the next real frames are swallowed, and the parser can stay
+    out of step for good: a byte that is the same in every frame of a stream (a high byte of the
+    signing timestamp, which stays 0xFD for 167 s every 11.9 h) reads as a magic byte whose "length"
+    carries the parser to the same place in a later frame, every time. So when a rejected frame
+    ends neither where a frame starts (a magic byte) nor where the data received ends (a datagram
+    holds whole frames), parsing resumes one byte after its magic byte, and a real frame further on
+    then parses. A frame that does end there keeps its boundary: a frame damaged on the way, or of
+    a message outside our dialect, is dropped without holding up the frames after it. So is a frame
+    whose CRC held but whose signature failed: it was a frame. Rescanning costs a decode for each
+    candidate start, so a datagram gets :data:`_MAX_RESCANS` of them; after that, pymavlink's rule.
     """
 
     buf: bytearray  # pymavlink's: bytes received, parsed up to buf_index
@@ -252,13 +260,21 @@ class _Parser(mavlink.MAVLink):  # type: ignore[misc]
         self.robust_parsing = True
         self.signing = signing  # shared by every peer: one stream table, one clock
         self.sig_failed = False
+        self._rescans = _MAX_RESCANS
+
+    def parse_buffer(self, data: bytes | bytearray) -> Any:
+        self._rescans = _MAX_RESCANS  # a budget per datagram
+        return super().parse_buffer(data)
 
     def parse_char(self, c: bytes | bytearray) -> Any:
+        buf = self.buf  # pymavlink swaps in a new buffer once it has parsed all of this one
         m = super().parse_char(c)
-        if isinstance(m, mavlink.MAVLink_unknown) or (
-                isinstance(m, mavlink.MAVLink_bad_data) and m.reason not in _FRAMED_REASONS):
-            self.buf = m.get_msgbuf()[1:] + self.buf[self.buf_index:]
-            self.buf_index = 0
+        if (self._rescans > 0 and self.buf is buf and self.buf_index < len(buf)
+                and buf[self.buf_index] not in _MAGIC
+                and (isinstance(m, mavlink.MAVLink_unknown)
+                     or (isinstance(m, mavlink.MAVLink_bad_data) and m.reason not in _FRAMED_REASONS))):
+            self._rescans -= 1
+            self.buf_index -= len(m.get_msgbuf()) - 1  # back to the byte after the rejected magic
         return m
 
     def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
