@@ -42,7 +42,7 @@ from common.scenario import ClockMode, ControllerKind, Scenario, load_scenario, 
 from common.zenoh_config import DEFAULT_SIM_ENDPOINT
 from fleet.manifest import Manifest, ProcessEntry, ProcessState, VehicleEntry
 from fleet.operator import PreparationError, prepare_fleet
-from fleet.process import Child, command_line, describe_exit, stop_all
+from fleet.process import EXIT_UNKNOWN, Adopted, Child, command_line, describe_exit, stop_all
 from fleet.watch import FleetEvent, FleetWatch
 
 log = logging.getLogger("shoal.fleet")
@@ -218,6 +218,7 @@ class Fleet:
         self._restart_at: dict[str, float] = {}
         self._backoff: dict[str, float] = {}
         self._manifest_written = False
+        self._not_ours: set[int] = set()  # pids reported by processes that are not to be adopted
 
     @property
     def children(self) -> list[Child]:
@@ -280,7 +281,7 @@ class Fleet:
             changed |= event.vehicle > 0
         now = time.monotonic()
         for i, child in enumerate(self.children):
-            code = child.poll()
+            code = self._exit_code(child)
             if code is not None and self._state[child.name] is not ProcessState.DEAD and not self.stopping:
                 self._state[child.name] = ProcessState.DEAD
                 self._exit[child.name] = code
@@ -293,14 +294,20 @@ class Fleet:
                     self._backoff[child.name] = min(max(2.0 * wait, _RESTART_BACKOFF_S[0]),
                                                     _RESTART_BACKOFF_S[1])
             if (self._state[child.name] is ProcessState.DEAD and not self.stopping
-                    and (pid := self.watch.pids.get(i)) and pid != child.pid and self._hand_started(i, pid)):
-                # Started again by hand with its manifest command: ours to report and to stop.
-                self._restart_at.pop(child.name, None)
-                self._exit.pop(child.name, None)
-                child.adopt(pid)
-                self._state[child.name] = ProcessState.RESTARTED
-                self._event(FleetEvent(i, f"started again by hand: pid {pid} (adopted)"))
-                changed = True
+                    and (pid := self.watch.pids.get(i)) and pid != child.pid and pid not in self._not_ours):
+                # Started again by hand with its manifest command? Then ours to report and to stop.
+                # A handle first, then the identity: a pid reused in between is not taken.
+                proc = Adopted(pid)
+                if self._hand_started(i, pid):
+                    self._restart_at.pop(child.name, None)
+                    self._exit.pop(child.name, None)
+                    child.adopt(proc)
+                    self._state[child.name] = ProcessState.RESTARTED
+                    self._event(FleetEvent(i, f"started again by hand: pid {pid} (adopted)"))
+                    changed = True
+                else:
+                    proc.close()
+                    self._not_ours.add(pid)  # on another host, or another fleet's: looked at once
             due = self._restart_at.get(child.name)
             if due is not None and now >= due and not self.stopping:
                 del self._restart_at[child.name]
@@ -312,6 +319,12 @@ class Fleet:
         if changed and self._manifest_written:
             self.write_manifest()
         return changed
+
+    def _exit_code(self, child: Child) -> int | None:
+        """``child.poll()``, where an adopted process that ended after the clock stopped -- as every
+        process of a run does, the simulator first -- ended cleanly (0)."""
+        code = child.poll()
+        return 0 if code == EXIT_UNKNOWN and self.watch.clock_stopped else code
 
     def _hand_started(self, index: int, pid: int) -> bool:
         """Whether ``pid`` is a process on this host that we may signal and that was started as child
@@ -349,17 +362,19 @@ class Fleet:
         themselves, then stop whatever is left; each child's exit code (0 for one we stopped)."""
         self.stopping = True
         codes: dict[str, int | None] = {}
-        already = {c.name: c.poll() for c in self.children}
+        for event in self.watch.poll():  # the clock's stop among them, if the run ended by itself
+            self._event(event)
+        already = {c.name: self._exit_code(c) for c in self.children}
         codes.update(stop_all([self.sim]))
         deadline = time.monotonic() + _VEHICLE_GRACE_S
         for v in self.vehicles:
             v.wait(deadline - time.monotonic())
         codes.update(stop_all(self.vehicles))
         self.watch.close()
-        for name, code in codes.items():
+        for name in codes:
             # A child we had to stop did not crash; one that died by itself with an error did.
-            dead = self._exit.get(name)
-            codes[name] = dead if dead is not None else (code if already[name] is not None else 0)
+            dead, before = self._exit.get(name), already[name]
+            codes[name] = dead if dead is not None else (before if before is not None else 0)
         return codes
 
 

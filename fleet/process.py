@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import select
 import signal
 import subprocess
 import threading
@@ -44,21 +45,39 @@ def describe_exit(code: int) -> str:
 
 
 class Adopted:
-    """A process that is not our child, by its pid, with the part of :class:`subprocess.Popen`'s
-    interface a :class:`Child` uses. Ended means gone, or a zombie its own parent has not reaped."""
+    """A process that is not our child, with the part of :class:`subprocess.Popen`'s interface a
+    :class:`Child` uses. Held by a pidfd where Linux has them, so that a pid reused after the process
+    ended is never signalled; else by its pid. Ended means gone, or a zombie its own parent has not
+    reaped yet; its exit status is :data:`EXIT_UNKNOWN`."""
 
     def __init__(self, pid: int) -> None:
         self.pid = pid
         self.returncode: int | None = None
+        self._fd: int | None = None
+        with contextlib.suppress(AttributeError, OSError):
+            self._fd = os.pidfd_open(pid)
 
     def poll(self) -> int | None:
-        if self.returncode is None and not running(self.pid):
-            self.returncode = EXIT_UNKNOWN
+        if self.returncode is None:
+            gone = (select.select([self._fd], [], [], 0.0)[0] != [] if self._fd is not None
+                    else not running(self.pid))  # a pidfd is readable once its process has ended
+            if gone:
+                self.returncode = EXIT_UNKNOWN
+                self.close()
         return self.returncode
 
     def send_signal(self, sig: int) -> None:
-        with contextlib.suppress(ProcessLookupError):
-            os.kill(self.pid, sig)
+        if self.poll() is not None:
+            return
+        try:
+            if self._fd is not None:
+                signal.pidfd_send_signal(self._fd, sig)
+            else:
+                os.kill(self.pid, sig)
+        except ProcessLookupError:
+            self.returncode = EXIT_UNKNOWN
+        except PermissionError:  # the pid now names another user's process: ours is gone
+            self.returncode = EXIT_UNKNOWN
 
     def kill(self) -> None:
         self.send_signal(signal.SIGKILL)
@@ -71,6 +90,11 @@ class Adopted:
                 raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout or 0.0)
             pause.wait(0.02)  # no child to wait on: look again, 50 times a second
         return code
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 def running(pid: int) -> bool:
@@ -107,10 +131,10 @@ class Child:
     def adopted(self) -> bool:
         return isinstance(self.proc, Adopted)
 
-    def adopt(self, pid: int) -> None:
-        """Watch and stop process ``pid``, started by someone else with this child's command."""
+    def adopt(self, proc: Adopted) -> None:
+        """Watch and stop ``proc``, started by someone else with this child's command."""
         self.close_log()
-        self.proc = Adopted(pid)
+        self.proc = proc
         self.starts += 1
 
     def start(self) -> None:

@@ -36,6 +36,7 @@ class FleetWatch:
         self.t = 0.0
         self.step = 0
         self.sim_up = False
+        self.clock_stopped = False  # the simulator's last Clock said the run is over
         self.tokens: set[int] = set()  # vehicles whose liveliness token is up
         self.states: dict[int, wire.VehicleState] = {}
         self.mavlink_ports: dict[int, int] = {}
@@ -93,6 +94,7 @@ class FleetWatch:
             return []
         if isinstance(msg, wire.Clock):
             self.t, self.step = msg.t, msg.step
+            self.clock_stopped = not msg.running
         elif isinstance(msg, wire.SimStatus):
             if msg.pid:
                 self.pids[0] = msg.pid

@@ -3,8 +3,9 @@
 Two clocks (:class:`common.scenario.ClockMode`):
 
 * ``lockstep`` -- tick ``k`` is integrated only once every live vehicle has answered the bundle of
-  tick ``k``. A vehicle silent for ``vehicle_timeout`` s of wall time while others are heard (their
-  answers, or the status each vehicle sends every second), or whose liveliness token vanished, is
+  tick ``k``. A vehicle silent for ``vehicle_timeout`` s of wall time (2.5 s at least) while others
+  are heard (their answers, or the status each vehicle sends every second), or whose liveliness
+  token vanished, is
   declared dead and gets zero thrust, so it cannot stall the fleet; when it answers a current bundle
   again it is revived. When *no* vehicle is heard at all, the fleet has lost its link to the
   simulator (or is restarting) -- some may have answered this tick just before it went: nobody is
@@ -59,10 +60,12 @@ _DATA = "data"
 HEARTBEAT_S = 0.25  # s wall between Clock repeats while the clock waits
 _RESEND_S = 1.0  # s wall between repeats of a bundle nobody has answered
 #: s wall without a word from any vehicle (each sends its status every wire.STATUS_PERIOD_S) after
-#: which the simulator takes their silence for a lost link, not for dead vehicles. Shorter than any
-#: sensible vehicle timeout, so that a cut is recognised before a vehicle is declared dead; a status
-#: late on a loaded machine only delays a declaration.
+#: which the simulator takes their silence for a lost link, not for dead vehicles; a status late on
+#: a loaded machine only delays a declaration.
 _OUTAGE_S = 1.5 * wire.STATUS_PERIOD_S
+#: s wall a lockstep vehicle is given at least, whatever its vehicle_timeout: long enough for a cut
+#: right after the others' last words to be seen as one (their next status is then overdue).
+_MIN_ANSWER_WAIT_S = _OUTAGE_S + wire.STATUS_PERIOD_S
 _LATENESS_SAMPLES = 1 << 16  # realtime tick lateness kept for the percentiles (a ring)
 #: s wall: the Clock goes out with a tick at most this often (plus the heartbeats while the clock
 #: waits, and the final one). Every vehicle receives it, yet none needs it while bundles arrive (a
@@ -350,7 +353,8 @@ class SimServer:
             # After an outage the links come back one by one: TCP's retransmission back-off delivers
             # each up to about as long after the first as the outage lasted, so the silent ones are
             # given twice the timeout then.
-            limit = 2.0 * self.vehicle_timeout if waiting_logged else self.vehicle_timeout
+            limit = max(2.0 * self.vehicle_timeout if waiting_logged else self.vehicle_timeout,
+                        _MIN_ANSWER_WAIT_S)
             if len(pending) < len(live) and not quiet and waited >= limit:
                 for v in pending:
                     self._declare_dead(v, f"no answer to step {step} within {limit:g} s")

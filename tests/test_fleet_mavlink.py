@@ -59,7 +59,7 @@ def fleet(tmp_path: Path) -> Iterator[tuple[Path, subprocess.Popen[bytes]]]:
     try:
         _wait(active, START_S, "fleet up and estimating")
         yield run_dir, proc
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGTERM)  # a service manager's stop (Ctrl-C, SIGINT: tests/test_gcs_fleet.py)
         assert proc.wait(timeout=60) == 0
     finally:
         if proc.poll() is None:

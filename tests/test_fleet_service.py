@@ -192,8 +192,8 @@ def test_up_serves_until_stopped_and_leaves_no_process(tmp_path: Path, pair_scen
                                                       ) -> None:
     # Three vehicles from a two-vehicle file: the third start is generated.
     run_dir = tmp_path / "up"
-    with launcher(["up", "--scenario", str(pair_scenario()), "--vehicles", "3", "--speed", "4"],
-                  run_dir) as fl:
+    with launcher(["up", "--scenario", str(pair_scenario()), "--vehicles", "3", "--speed", "4",
+                   "--duration", "36"], run_dir) as fl:
         m = fl.wait_manifest()
         assert m["clock"] == "realtime"
         assert [v["sysid"] for v in m["vehicles"]] == [1, 2, 3]
@@ -229,19 +229,18 @@ def test_up_serves_until_stopped_and_leaves_no_process(tmp_path: Path, pair_scen
                 assert f"started again by hand: pid {hand.pid} (adopted)" in fl.output()
             fl.wait_for("vehicle 2 flying again",
                         lambda: fl.manifest()["vehicles"][1]["vehicle_state"] == "active")
-            # The pair scenario's 20 s duration does not end a service: it runs until it is stopped.
+            # The pair scenario's 20 s duration does not end a service, its --duration does: the
+            # adopted simulator ends it by itself, a clean end whatever died before it (reported as
+            # it did). (A service's stop by a signal: tests/test_fleet_mavlink.py, test_gcs_fleet.py.)
             fl.wait_for("sim time past the scenario's duration", lambda: sim_time(run_dir) > 24.0)
-            assert fl.proc.poll() is None
-            fl.proc.send_signal(signal.SIGTERM)
-            # A clean stop is a service's clean end, whatever died before it (reported as it did).
             assert fl.wait_exit() == 0, fl.logs()
             assert not [p for p in pids if alive(p)], "orphan processes left"
     s = summary(run_dir)
-    assert s["sim"]["ended_by"] == "stopped" and s["fleet"]["crashed"] == []
-    assert s["fleet"]["died"] == ["vehicle3"] and s["fleet"]["interrupted"] is True
+    assert s["sim"]["ended_by"] == "duration" and s["fleet"]["crashed"] == []
+    assert s["fleet"]["died"] == ["vehicle3"] and s["fleet"]["interrupted"] is False
     assert s["fleet"]["restarts"] == {"sim": 1, "vehicle2": 1}
     assert "died during the run, not started again: vehicle3" in fl.output()
-    assert s["sim_time_s"] > 24.0 and s["collisions"] == 0
+    assert s["sim_time_s"] == pytest.approx(36.0) and s["collisions"] == 0
     assert read_truth(run_dir)["eta"].shape[1] == 3
 
 
@@ -264,19 +263,31 @@ def test_killed_launcher_takes_its_children_along(tmp_path: Path, pair_scenario:
 @pytest.mark.parametrize("clock", ["lockstep", "realtime"])
 def test_killed_vehicle_is_dropped_restarted_and_rejoins(tmp_path: Path, long_route: Callable[..., Path],
                                                          clock: str) -> None:
+    """Realtime: started again by the launcher (``--restart``). Lockstep: by hand, with the manifest's
+    command -- adopted, and when the run ends it ends with it, cleanly (its exit status is not ours
+    to read)."""
     run_dir = tmp_path / clock
-    argv = ["run", "--scenario", str(long_route()), "--clock", clock, "--restart"]
-    if clock == "realtime":
-        argv += ["--speed", "8"]
-    with launcher(argv, run_dir) as fl:
+    argv = ["run", "--scenario", str(long_route()), "--clock", clock]
+    argv += ["--speed", "8", "--restart"] if clock == "realtime" else []
+    with launcher(argv, run_dir) as fl, open(tmp_path / "hand.log", "wb") as hand_log:
         victim = fl.wait_manifest()["vehicles"][1]
         fl.wait_for("t > 30 s", lambda: sim_time(run_dir) > 30.0)
         os.kill(victim["pid"], signal.SIGKILL)
         killed_at = sim_time(run_dir)
-        fl.wait_for("the restart", lambda: fl.manifest()["vehicles"][1]["state"] == "restarted")
-        restarted = fl.manifest()["vehicles"][1]
-        assert restarted["pid"] != victim["pid"] and restarted["cmd"] == victim["cmd"]
-        assert fl.wait_exit(240.0) == 0, fl.logs()
+        hand = None
+        if clock == "lockstep":
+            fl.wait_for("vehicle 2 dead", lambda: fl.manifest()["vehicles"][1]["state"] == "dead")
+            hand = subprocess.Popen(victim["cmd"], stdout=hand_log, stderr=subprocess.STDOUT,
+                                    stdin=subprocess.DEVNULL)
+        try:
+            fl.wait_for("the restart", lambda: fl.manifest()["vehicles"][1]["state"] == "restarted")
+            restarted = fl.manifest()["vehicles"][1]
+            assert restarted["pid"] == (hand.pid if hand else restarted["pid"]) != victim["pid"]
+            assert restarted["cmd"] == victim["cmd"]
+            assert fl.wait_exit(240.0) == 0, fl.logs()
+        finally:
+            if hand is not None:
+                stop_process(hand)
     out = fl.output()
     for event in ("vehicle 2: process", "killed by SIGKILL", "vehicle 2: started again",
                   "vehicle 2: declared dead by the simulator", "vehicle 2: rejoined"):
@@ -289,7 +300,7 @@ def test_killed_vehicle_is_dropped_restarted_and_rejoins(tmp_path: Path, long_ro
     # It navigated from its own fix after the restart, not from the scenario's start (where the
     # plant no longer was): its estimate stayed within a few metres of the truth.
     assert nav_error_after(run_dir, 2, killed_at + 1.0) < 5.0
-    log = (run_dir / "logs" / "vehicle2.log").read_text()
+    log = (tmp_path / "hand.log" if clock == "lockstep" else run_dir / "logs" / "vehicle2.log").read_text()
     assert "joining a run under way" in log and "estimating and flying from step" in log
 
 
