@@ -107,7 +107,8 @@ def test_a_mission_uploaded_to_one_vehicle_is_the_formations(
         _wait(lambda: (_manifest(run_dir) or {})["vehicles"][2]["vehicle_state"] == "active", 60.0,
               "the restarted vehicle estimating")
         gcs.wait_for(lambda vs: 3 in vs and time.monotonic() - vs[3].last_heard < 1.0, 30.0)
-        assert gcs.vehicle(3).download_mission() == route
+        # It asks when it joins, and again while a neighbour flies another mission than its own.
+        _wait(lambda: gcs.vehicle(3).download_mission() == route, 20.0, "the restarted vehicle's mission")
 
         # Fly it: every member reports its own progress along the same items.
         for i in sorted(ports):

@@ -4,6 +4,8 @@ position fix is not used, and one heard again comes back."""
 
 from __future__ import annotations
 
+import dataclasses
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -13,7 +15,7 @@ from common import wire
 from common.scenario import load_scenario
 from common.zenoh_config import ZenohSettings
 from vehicle.mavlink_link import MavlinkSettings
-from vehicle.node import _SENSORS, FLAG_NO_FIX, VehicleNode
+from vehicle.node import _SENSORS, FLAG_IN_FORMATION, FLAG_NO_FIX, MISSION_SHIFT, VehicleNode
 
 
 @pytest.fixture
@@ -62,3 +64,36 @@ def test_neighbour_without_a_fix_is_not_used(node: VehicleNode) -> None:
     assert not node._fleet_view(7).known[1]
     hear(node, 7)
     assert node._fleet_view(8).known[1]
+
+
+def test_a_member_flying_another_mission_makes_a_vehicle_ask_for_it(pair_scenario: Callable[..., Path],
+                                                                    free_endpoint: str) -> None:
+    """Vehicle 2 took a mission (uploaded to it) while vehicle 1 was not on the network: vehicle 1
+    missed its broadcast. Flying, vehicle 1 learns from vehicle 2's NavState that the formation flies
+    another mission version, and asks for it (again until it is answered) -- without its loop ever
+    waiting for the answer."""
+    scenario = load_scenario(pair_scenario())
+    s2 = ZenohSettings(listen=(free_endpoint,)).open()
+    v2 = VehicleNode(scenario, 2, s2, mavlink=MavlinkSettings(port=0, targets=()))
+    new = tuple(dataclasses.replace(it, x=it.x + 1000) for it in v2.ops.commander.mission)
+    v2._share_mission(new)
+    s1 = ZenohSettings(connect=(free_endpoint,)).open()
+    v1 = VehicleNode(scenario, 1, s1, mavlink=MavlinkSettings(port=0, targets=()))
+    try:
+        where = [(it.x, it.y) for it in new]  # (items hold NaN: compared by position)
+        assert v1._mission_version[0] == 0 and [(it.x, it.y) for it in v1.ops.commander.mission] != where
+        v1.stats.steps = 5  # flying for a while: not a late joiner
+        flags = FLAG_IN_FORMATION | (v2._mission_version[0] & 0xFFFF) << MISSION_SHIFT
+        deadline = time.monotonic() + 15.0
+        step = 5
+        while v1._mission_version[0] != v2._mission_version[0] and time.monotonic() < deadline:
+            hear(v1, step, flags)  # asks, at most every 2 s
+            step += 1
+            v2._drain(0.05)  # vehicle 2's loop answers the query
+            v1._drain(0.05)  # vehicle 1's loop takes the reply
+        assert v1._mission_version == (1, -2)
+        assert [(it.x, it.y) for it in v1.ops.commander.mission] == where
+    finally:
+        for node, session in ((v1, s1), (v2, s2)):
+            node.close()
+            session.close()

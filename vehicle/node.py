@@ -81,6 +81,7 @@ FLAG_IN_FORMATION = 1 << 3  # the sender flies the formation (armed, AUTO or GUI
 WAYPOINT_SHIFT = 8  # bits 8..15 of NavState.flags: index of the waypoint the vehicle heads for
 MISSION_SHIFT = 16  # bits 16..31: the formation mission's version (mod 2^16) that waypoint is of
 _MISSION_MASK = 0xFFFF
+_MISSION_ASK_S = 2.0  # s wall between two queries for the formation's mission (and a query's timeout)
 
 _MAX_GAP_S = 2.0  # s of sim time: a longer gap between bundles restarts the estimator from a fix
 _ZERO_TAU = (0.0, 0.0, 0.0, 0.0, 0.0)
@@ -192,7 +193,7 @@ class VehicleNode:
         self._mission_start = np.zeros(3)  # its start, NED m
         self._saved_armed = False
         self._command_seq = 0
-        self._asked_mission = False
+        self._next_mission_ask = 0.0  # wall time before which the formation's mission is not asked again
         self._state_path = None if run_dir is None else Path(run_dir) / f"state-{vehicle_id}.json"
         params_path = None if run_dir is None else Path(run_dir) / f"params-{vehicle_id}.json"
         self.ops = Operations(scenario, vehicle_id, mavlink or MavlinkSettings(), self._inbox,
@@ -320,8 +321,12 @@ class VehicleNode:
         if msg.flags & FLAG_NO_FIX:
             self._nav.pop(sender, None)  # restarted: what it said before no longer holds
             return
-        if self.stats.steps == 0 and msg.step > 0 and not self._asked_mission:
-            self._ask_for_mission()  # a formation under way: fly its mission, not the scenario's
+        # A formation under way (we just joined it), or a member flying another mission than ours
+        # (its broadcast missed us, or our first query went unanswered): ask for the formation's.
+        if ((self.stats.steps == 0 and msg.step > 0)
+                or (msg.flags & FLAG_IN_FORMATION and (msg.flags >> MISSION_SHIFT) & _MISSION_MASK
+                    != self._mission_version[0] & _MISSION_MASK)):
+            self._ask_for_mission()
         if message_lost(self._seed, sender, msg.step, self._loss):
             self.stats.comms_dropped += 1
             return
@@ -406,17 +411,22 @@ class VehicleNode:
                  len(items))
 
     def _ask_for_mission(self) -> None:
-        """A vehicle that starts late asks its neighbours for the formation's mission."""
-        self._asked_mission = True
+        """Ask the neighbours for the formation's mission (at most every ``_MISSION_ASK_S``); their
+        replies come through the inbox like a broadcast mission, the loop never waits for them."""
+        now = time.monotonic()
+        if now < self._next_mission_ask:
+            return
+        self._next_mission_ask = now + _MISSION_ASK_S
         try:
-            replies = self._session.get(wire.key_fleet_mission(self.prefix), timeout=2.0)
+            self._session.get(wire.key_fleet_mission(self.prefix),
+                              self._inbox.handler(self._on_mission_reply), timeout=_MISSION_ASK_S)
         except Exception as exc:  # zenoh's own ZError
             log.warning("could not ask for the formation's mission: %s", exc)
-            return
-        for reply in replies:
-            ok = getattr(reply, "ok", None)
-            if ok is not None:
-                self._formation_message(str(ok.key_expr), ok.payload.to_bytes())
+
+    def _on_mission_reply(self, reply: Any) -> None:
+        ok = getattr(reply, "ok", None)
+        if ok is not None:
+            self._inbox.put((_MISSION, str(ok.key_expr), ok.payload.to_bytes()))
 
     def _answer_mission_query(self, query: zenoh.Query) -> None:
         if self._mission_version[0] > 0:
