@@ -192,7 +192,7 @@ def test_up_serves_until_stopped_and_leaves_no_process(tmp_path: Path, pair_scen
                                                       ) -> None:
     # Three vehicles from a two-vehicle file: the third start is generated.
     run_dir = tmp_path / "up"
-    with launcher(["up", "--scenario", str(pair_scenario()), "--vehicles", "3", "--speed", "4",
+    with launcher(["up", "--scenario", str(pair_scenario()), "--vehicles", "3", "--speed", "8",
                    "--duration", "36"], run_dir) as fl:
         m = fl.wait_manifest()
         assert m["clock"] == "realtime"
@@ -267,7 +267,9 @@ def test_killed_vehicle_is_dropped_restarted_and_rejoins(tmp_path: Path, long_ro
     command -- adopted, and when the run ends it ends with it, cleanly (its exit status is not ours
     to read)."""
     run_dir = tmp_path / clock
-    argv = ["run", "--scenario", str(long_route()), "--clock", clock]
+    # Realtime at 8x: a shorter route, still long enough in sim time for the restart to rejoin.
+    route = long_route(north=350.0 if clock == "realtime" else 500.0)
+    argv = ["run", "--scenario", str(route), "--clock", clock]
     argv += ["--speed", "8", "--restart"] if clock == "realtime" else []
     with launcher(argv, run_dir) as fl, open(tmp_path / "hand.log", "wb") as hand_log:
         victim = fl.wait_manifest()["vehicles"][1]
