@@ -6,11 +6,11 @@ Two clocks (:class:`common.scenario.ClockMode`):
   tick ``k``. A vehicle silent for ``vehicle_timeout`` s of wall time (2.5 s at least) while others
   are heard (their answers, or the status each vehicle sends every second), or whose liveliness
   token vanished, is declared dead and gets zero thrust, so it cannot stall the fleet; when it
-  answers a current bundle again it is revived. When *no* vehicle is heard at all, the fleet has lost its link to the
-  simulator (or is restarting) -- some may have answered this tick just before it went: nobody is
-  declared dead and the clock waits; once the first words come back, the silent ones are given twice
-  ``vehicle_timeout`` (restored TCP links deliver seconds apart). Given a seed the run is
-  deterministic: the truth log is bit-identical.
+  answers a current bundle again it is revived. When *no* vehicle is heard at all, the fleet has
+  lost its link to the simulator (or is restarting) -- some may have answered this tick just before
+  it went: nobody is declared dead and the clock waits; once the first words come back, the silent
+  ones are given twice ``vehicle_timeout`` (restored TCP links deliver seconds apart). Given a seed
+  the run is deterministic: the truth log is bit-identical.
 * ``realtime`` -- ticks follow the wall clock times ``speed``; each vehicle's latest command is held
   for at most ``vehicle_timeout`` s of wall time, after which the vehicle is declared dead.
 
