@@ -36,6 +36,11 @@ def _number(kind: Callable[[str], N], text: str, what: str) -> N:
     return val
 
 
+def finite(text: str) -> float:
+    """An argparse type: any finite number (a coordinate, a parameter value)."""
+    return _number(float, text, "a finite number")
+
+
 def positive(kind: Callable[[str], N]) -> Callable[[str], N]:
     """An argparse type: a finite number > 0 of ``kind`` (``int`` or ``float``)."""
 

@@ -38,7 +38,7 @@ from rich.live import Live
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 import gcs  # noqa: F401  (sets MAVLINK20 before pymavlink's mavutil is imported)
-from common.cli_args import UsageError  # a bad argument found after parsing; exit 2
+from common.cli_args import UsageError, finite  # UsageError: a bad argument found after parsing
 from common.shutdown import stopped_by_signals
 from gcs.client import (
     EndpointError,
@@ -106,16 +106,6 @@ def _param_name(text: str) -> str:
     return text
 
 
-def _number(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description="A MAVLink ground station for Shoal's fleet and any MAVLink vehicle.")
     link = p.add_argument_group("connection")
@@ -172,9 +162,9 @@ def build_parser() -> argparse.ArgumentParser:
         msub.add_parser(name, parents=[target], help=text).set_defaults(run=fn)
 
     go = sub.add_parser("goto", parents=[target], help="go to a point (DO_REPOSITION)")
-    go.add_argument("lat", type=_number, metavar="LAT")
-    go.add_argument("lon", type=_number, metavar="LON")
-    go.add_argument("depth", type=_number, metavar="DEPTH", help="m below the surface")
+    go.add_argument("lat", type=finite, metavar="LAT")
+    go.add_argument("lon", type=finite, metavar="LON")
+    go.add_argument("depth", type=finite, metavar="DEPTH", help="m below the surface")
     go.set_defaults(run=cmd_goto)
     for name, text in (("arm", "arm"), ("disarm", "disarm"), ("rtl", "return to launch")):
         sub.add_parser(name, parents=[target], help=text).set_defaults(run=cmd_simple, action=name)
@@ -190,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
     pg.set_defaults(run=cmd_param_get)
     ps = psub.add_parser("set", parents=[target, as_json], help="set one parameter")
     ps.add_argument("name", type=_param_name, metavar="NAME")
-    ps.add_argument("value", type=_number, metavar="VALUE")
+    ps.add_argument("value", type=finite, metavar="VALUE")
     ps.set_defaults(run=cmd_param_set)
     psave = psub.add_parser("save", parents=[one], help="save every parameter to FILE (MAVProxy format)")
     psave.add_argument("file", metavar="FILE")
