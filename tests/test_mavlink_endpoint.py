@@ -82,6 +82,14 @@ def command(conn: mavutil.mavudp, cmd: int, *p: float, target: int = SYSID) -> m
     return recv(conn, "COMMAND_ACK", lambda m: m.command == cmd)
 
 
+def heartbeat_now(conn: mavutil.mavudp) -> mavlink.MAVLink_message:
+    """The vehicle's HEARTBEAT asked for (REQUEST_MESSAGE): the state after everything sent before,
+    without waiting for the 1 Hz stream (the endpoint handles a client's messages in order)."""
+    ack = command(conn, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HEARTBEAT)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    return recv(conn, "HEARTBEAT")
+
+
 def test_heartbeat_identity(vehicle: Vehicle, gcs: mavutil.mavudp) -> None:
     hb = recv(gcs, "HEARTBEAT")
     assert (hb.get_srcSystem(), hb.get_srcComponent()) == (SYSID, 1)
@@ -160,7 +168,7 @@ def test_set_mode_in_either_spelling(vehicle: Vehicle, gcs: mavutil.mavudp, p2: 
     vehicle.converged()
     ack = command(gcs, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, p2, p3)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED
-    recv(gcs, "HEARTBEAT", lambda m: m.custom_mode == custom)
+    assert heartbeat_now(gcs).custom_mode == custom
 
 
 def test_requests_intervals_and_unknown_commands(vehicle: Vehicle, gcs: mavutil.mavudp) -> None:
@@ -307,15 +315,15 @@ def test_do_set_mode_takes_only_the_modes_the_vehicle_has(vehicle: Vehicle, gcs:
     (``MAV_MODE_ENC``): the numbers the two spellings share mean different modes."""
     vehicle.converged()
     set_encoding(gcs, encoding)
-    before = recv(gcs, "HEARTBEAT").custom_mode
+    before = heartbeat_now(gcs).custom_mode
     ack = command(gcs, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, p2, p3)
     if custom is None:
         assert ack.result == DENIED
         assert recv(gcs, "STATUSTEXT").text == f"no such mode: {p2:g}/{p3:g}"
-        assert recv(gcs, "HEARTBEAT").custom_mode == before
+        assert heartbeat_now(gcs).custom_mode == before
     else:
         assert ack.result == ACCEPTED
-        recv(gcs, "HEARTBEAT", lambda m: m.custom_mode == custom)
+        assert heartbeat_now(gcs).custom_mode == custom
 
 
 def test_set_mode_message_in_either_spelling_or_refused(vehicle: Vehicle, gcs: mavutil.mavudp) -> None:
@@ -323,13 +331,13 @@ def test_set_mode_message_in_either_spelling_or_refused(vehicle: Vehicle, gcs: m
     vehicle.converged()
     custom_enabled = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     gcs.mav.set_mode_send(SYSID, custom_enabled, 16)  # ArduSub POSHOLD
-    recv(gcs, "HEARTBEAT", lambda m: m.custom_mode == 16)
+    assert heartbeat_now(gcs).custom_mode == 16
     gcs.mav.set_mode_send(SYSID, custom_enabled, PX4_MISSION)  # PX4 AUTO.MISSION
-    recv(gcs, "HEARTBEAT", lambda m: m.custom_mode == 3)
+    assert heartbeat_now(gcs).custom_mode == 3
     for base, custom in [(custom_enabled, 7), (custom_enabled, 5 << 16), (0, 16)]:
         gcs.mav.set_mode_send(SYSID, base, custom)
         assert recv(gcs, "STATUSTEXT").text.startswith("set mode refused: ")
-        assert recv(gcs, "HEARTBEAT").custom_mode == 3
+        assert heartbeat_now(gcs).custom_mode == 3
 
 
 def test_message_intervals_are_clamped_to_the_fastest_rate(vehicle: Vehicle, gcs: mavutil.mavudp) -> None:
@@ -395,10 +403,10 @@ def test_position_target_honours_type_mask_and_frame(vehicle: Vehicle, gcs: mavu
     position_target(gcs, frame, mask, lat, lon, alt)
     if refusal is None:
         assert recv(gcs, "STATUSTEXT").text.startswith("going to N ")
-        recv(gcs, "HEARTBEAT", lambda m: m.custom_mode == 4)  # GUIDED
+        assert heartbeat_now(gcs).custom_mode == 4  # GUIDED
     else:
         assert [text for _, text in reassembled(gcs, 1)] == [refusal]
-        assert recv(gcs, "HEARTBEAT").custom_mode == 19  # still MANUAL
+        assert heartbeat_now(gcs).custom_mode == 19  # still MANUAL
 
 
 def test_long_statustext_is_sent_in_chunks(vehicle: Vehicle, gcs: mavutil.mavudp) -> None:
