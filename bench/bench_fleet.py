@@ -7,6 +7,8 @@ vehicles' logs, and ``/proc`` of the running children. Each function prints its 
 
 * :func:`bench_stack_paper` -- ``stack_paper_rtf``: ``shoal-fleet run --scenario paper`` in lockstep,
   sim time over the simulator's wall time, and what a tick costs (wall and CPU);
+* :func:`bench_lockstep_floor` -- ``lockstep_floor_rtf``: the same exchange between five processes
+  with no work in them, the ceiling of ``stack_paper_rtf`` for this design on this machine;
 * :func:`bench_fleet_realtime` -- one realtime fleet of N vehicles on an open-water scenario (with
   the vehicles flying: armed at start, as ``up`` with a ground station would have them), 60 s of
   sim time at speed 1: tick lateness p50/p99, the vehicles' answer latency, CPU per vehicle, the
@@ -539,12 +541,164 @@ def bench_neighbour_latency(count: int = 2000) -> dict[str, Any]:
     return out
 
 
+# ------------------------------------------------------------------------------ lockstep floor
+
+#: One process of the lockstep floor: a ``sim`` that publishes a bundle-sized payload to each of N
+#: ``vehicle`` processes and waits for every answer before the next tick, and vehicles that answer at
+#: once, doing nothing else -- the lockstep exchange of ``shoal-fleet run`` with no simulation,
+#: estimation, control or MAVLink. ``shoal`` settings: the processes' own Zenoh settings (one runtime
+#: thread, callbacks in Zenoh's thread) and inbox; ``raw``: zenoh-python as it comes, into a queue.
+_FLOOR_CHILD = """
+import json, sys, time, queue
+mode, role, endpoint, n, ticks = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5])
+me = int(sys.argv[6]) if role == "vehicle" else 0
+BUNDLE, ANSWER, END = 1900, 160, 0xFFFFFFFF  # bytes: a paper bundle with its neighbours, an answer
+if mode == "shoal":
+    import argparse
+    from common.inbox import Inbox
+    from common.zenoh_config import add_zenoh_args, zenoh_settings_from_args
+    p = argparse.ArgumentParser()
+    add_zenoh_args(p, listen=["tcp/127.0.0.1:0"], connect=[], runtime="one")
+    settings = zenoh_settings_from_args(p.parse_args(["--listen", endpoint] if role == "sim"
+                                                     else ["--connect", endpoint]))
+    session = settings.open()
+    inbox = Inbox(direct=settings.direct_callbacks)
+    handler, put = inbox.handler, inbox.put
+    def take(timeout):
+        got = []
+        inbox.drain(got.append, timeout)
+        return got
+else:
+    import zenoh
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", '"peer"'); cfg.insert_json5("scouting/multicast/enabled", "false")
+    cfg.insert_json5("listen/endpoints" if role == "sim" else "connect/endpoints", f'["{endpoint}"]')
+    session = zenoh.open(cfg)
+    q = queue.SimpleQueue()
+    handler, put = (lambda fn: fn), q.put
+    def take(timeout):
+        try:
+            got = [q.get(timeout=max(timeout, 0.0))]
+        except queue.Empty:
+            return []
+        while True:
+            try:
+                got.append(q.get_nowait())
+            except queue.Empty:
+                return got
+step_of = lambda payload: int.from_bytes(payload[:4], "little")
+if role == "vehicle":
+    pub = session.declare_publisher(f"bench/floor/act/{me}")
+    sub = session.declare_subscriber(f"bench/floor/sensors/{me}",
+                                     handler(lambda s: put(s.payload.to_bytes())))
+    last, cpu0, done = -1, time.process_time(), False
+    while not done:
+        got = take(30.0)
+        done = not got
+        for payload in got:
+            step = step_of(payload)
+            if step == END:
+                done = True
+                break
+            if step != last or step == 0:  # tick 0 is repeated until everybody answers it at once
+                last = step
+                pub.put(payload[:4] + bytes(ANSWER - 4))
+    print("CPU", time.process_time() - cpu0, flush=True)
+else:
+    pubs = [session.declare_publisher(f"bench/floor/sensors/{i}") for i in range(1, n + 1)]
+    sub = session.declare_subscriber("bench/floor/act/*",
+                                     handler(lambda s: put((str(s.key_expr), s.payload.to_bytes()))))
+    def tick(step, timeout):
+        body = step.to_bytes(4, "little") + bytes(BUNDLE - 4)
+        for pub in pubs:
+            pub.put(body)
+        answered, deadline = set(), time.monotonic() + timeout
+        while len(answered) < n and (left := deadline - time.monotonic()) > 0:
+            for key, payload in take(left):
+                if step_of(payload) == step:
+                    answered.add(key)
+        return len(answered) == n
+    deadline = time.monotonic() + 60.0
+    while not tick(0, 0.2):  # until every vehicle's link and subscription are up
+        if time.monotonic() > deadline:
+            raise SystemExit("vehicles not up")
+    warm = min(500, ticks // 4)
+    for k in range(1, warm + 1):
+        tick(k, 5.0)
+    wall0, cpu0 = time.monotonic(), time.process_time()
+    for k in range(warm + 1, warm + ticks + 1):
+        if not tick(k, 5.0):
+            raise SystemExit(f"tick {k} unanswered")
+    wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0
+    end = END.to_bytes(4, "little")
+    for pub in pubs:
+        pub.put(end)
+    print("RESULT", json.dumps({"wall_s": wall, "cpu_s": cpu, "ticks": ticks}), flush=True)
+    time.sleep(0.2)  # the END puts leave before the session closes
+session.close()
+"""
+
+
+def _floor_run(mode: str, n: int, ticks: int) -> dict[str, float] | None:
+    from fleet.launcher import free_port  # noqa: PLC0415 -- the launcher's own port picking
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    sim = subprocess.Popen([PY, "-c", _FLOOR_CHILD, mode, "sim", endpoint, str(n), str(ticks)], cwd=REPO,
+                           env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    vehicles = [subprocess.Popen([PY, "-c", _FLOOR_CHILD, mode, "vehicle", endpoint, str(n), str(ticks),
+                                  str(i)], cwd=REPO, env=_env(), stdout=subprocess.PIPE,
+                                 stderr=subprocess.DEVNULL, text=True) for i in range(1, n + 1)]
+    try:
+        out, err = sim.communicate(timeout=600)
+        vcpu = []
+        for v in vehicles:
+            vout, _ = v.communicate(timeout=60)
+            vcpu += [float(x.split()[1]) for x in vout.splitlines() if x.startswith("CPU")]
+    finally:
+        for proc in (sim, *vehicles):
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    line = next((x for x in out.splitlines() if x.startswith("RESULT")), "")
+    if not line:
+        _say(f"lockstep floor ({mode}) failed: {err[-1500:]}")
+        return None
+    r = json.loads(line.split(" ", 1)[1])
+    return {"ms_per_tick": r["wall_s"] / r["ticks"] * 1e3,
+            "sim_cpu_ms_per_tick": r["cpu_s"] / r["ticks"] * 1e3,
+            # the vehicles' CPU includes the warm-up ticks: an upper bound
+            "vehicle_cpu_ms_per_tick": statistics.mean(vcpu) / r["ticks"] * 1e3 if vcpu else float("nan")}
+
+
+def bench_lockstep_floor(n: int = 4, ticks: int = 4000) -> dict[str, Any]:
+    """The fastest a lockstep exchange between one simulator and ``n`` vehicle processes goes over
+    zenoh-python on this machine, with no work in any process: the ceiling of ``stack_paper_rtf``
+    for the process stack's design (one process per vehicle, Zenoh between them), beside the stack's
+    own figure. RTF at the paper's 10 Hz control rate: 100 ms of sim time over the wall time of a tick."""
+    out: dict[str, Any] = {}
+    for mode in ("shoal", "raw"):
+        _say(f"lockstep floor: 1 + {n} processes, {ticks} ticks, {mode} Zenoh settings, no work ...")
+        r = _floor_run(mode, n, ticks)
+        key = "lockstep_floor" if mode == "shoal" else "lockstep_floor_raw"
+        if r is None:
+            out[f"{key}_rtf"] = None
+            continue
+        out[f"{key}_rtf"] = round(100.0 / r["ms_per_tick"], 1)
+        out[f"{key}_ms_per_tick"] = round(r["ms_per_tick"], 3)
+        out[f"{key}_sim_cpu_ms_per_tick"] = round(r["sim_cpu_ms_per_tick"], 3)
+        out[f"{key}_vehicle_cpu_ms_per_tick"] = round(r["vehicle_cpu_ms_per_tick"], 3)
+        _say(f"  {r['ms_per_tick']:.3f} ms a tick (RTF ceiling {100.0 / r['ms_per_tick']:.0f}); CPU a tick: "
+             f"sim {r['sim_cpu_ms_per_tick']:.3f} ms, vehicle {r['vehicle_cpu_ms_per_tick']:.3f} ms")
+    return out
+
+
 def run_fleet_benchmarks(report: Callable[[str, object], None] | None = None, *, quick: bool = False
                          ) -> dict[str, Any]:
     """Every fleet benchmark, in the order ``make bench`` runs them (about 10 min; ``quick``: one
     realtime fleet of 32 and fewer samples, about 4 min)."""
     results: dict[str, Any] = {}
     results.update(bench_stack_paper())
+    results.update(bench_lockstep_floor(ticks=1000 if quick else 4000))
     results["fleet_up_ready_s_n4"] = bench_up_ready(4, repeats=1 if quick else 3)
     results.update(bench_neighbour_latency(500 if quick else 2000))
     results.update(bench_realtime_max_vehicles((32,) if quick else (32, 48, 64, 24, 16),

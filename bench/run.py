@@ -11,7 +11,10 @@
 Fleet benchmarks (:mod:`bench.bench_fleet`, real processes, about 10 of the 15 minutes):
 
 * ``stack_paper_rtf``: ``shoal-fleet run --scenario paper`` in lockstep, sim time over the simulator's
-  wall time (goal >= 100), with what a tick costs in wall and CPU time
+  wall time (goal >= 100), with what a tick costs in wall and CPU time; beside it
+  ``lockstep_floor_rtf``: the same exchange of one simulator and four vehicle processes over Zenoh
+  with no work in them (and ``lockstep_floor_raw_rtf`` with zenoh-python's default settings), the
+  ceiling of this design on this machine
 * ``fleet_realtime_max_vehicles``: the largest realtime fleet (open water, flying) that holds real time
   with a p99 tick lateness under 20 ms over 60 s (goal >= 32), with lateness, answer latency and CPU
   per vehicle of every fleet flown
@@ -145,8 +148,11 @@ def main(argv: list[str] | None = None) -> int:
               f"{results['telemetry_cpu_ms_per_s']}", flush=True)
     if "stack" in only:
         results.update(bench_fleet.bench_stack_paper())
+        results.update(bench_fleet.bench_lockstep_floor())
         print(f"stack_paper_rtf: {results['stack_paper_rtf']} (ticking "
-              f"{results.get('stack_paper_rtf_ticking')})", flush=True)
+              f"{results.get('stack_paper_rtf_ticking')}); the lockstep exchange alone: "
+              f"{results.get('lockstep_floor_rtf')} (raw zenoh-python "
+              f"{results.get('lockstep_floor_raw_rtf')})", flush=True)
     if "up" in only:
         results["fleet_up_ready_s_n4"] = bench_fleet.bench_up_ready(4)
         print(f"fleet_up_ready_s_n4: {results['fleet_up_ready_s_n4']}", flush=True)
