@@ -386,10 +386,20 @@ def _has_flag(flag: str) -> bool:
 
 # ---------------------------------------------------------------------------- neighbour latency
 
+#: The child scripts' plain zenoh-python session: peer, no scouting, listening or connecting.
+_RAW_SESSION = """
+def raw_session(endpoint, listen):
+    import zenoh
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", '"peer"'); cfg.insert_json5("scouting/multicast/enabled", "false")
+    cfg.insert_json5("listen/endpoints" if listen else "connect/endpoints", f'["{endpoint}"]')
+    return zenoh.open(cfg)
+"""
+
 #: One side of the latency pair. ``shoal``: a vehicle's Zenoh settings (the vehicle command line's
 #: defaults) and inbox; it publishes encoded NavStates of its own and answers each NavState of its
 #: peer after decoding it in its loop. ``raw``: zenoh-python as it comes, echoing bytes.
-_LATENCY_CHILD = """
+_LATENCY_CHILD = _RAW_SESSION + """
 import sys, time
 from common import wire
 from common.zenoh_config import ZenohSettings, add_zenoh_args, zenoh_settings_from_args
@@ -437,11 +447,8 @@ if mode == "shoal":
         return got.pop(0) if got else None
     send = lambda step: pub.put(nav(step))
 else:
-    import queue, zenoh
-    cfg = zenoh.Config()
-    cfg.insert_json5("mode", '"peer"'); cfg.insert_json5("scouting/multicast/enabled", "false")
-    cfg.insert_json5("listen/endpoints" if role == "pong" else "connect/endpoints", f'["{endpoint}"]')
-    session = zenoh.open(cfg)
+    import queue
+    session = raw_session(endpoint, listen=role == "pong")
     q = queue.Queue()
     pub = session.declare_publisher(f"bench/raw/{me}")
     sub = session.declare_subscriber(f"bench/raw/{peer}",
@@ -548,7 +555,7 @@ def bench_neighbour_latency(count: int = 2000) -> dict[str, Any]:
 #: once, doing nothing else -- the lockstep exchange of ``shoal-fleet run`` with no simulation,
 #: estimation, control or MAVLink. ``shoal`` settings: the processes' own Zenoh settings (one runtime
 #: thread, callbacks in Zenoh's thread) and inbox; ``raw``: zenoh-python as it comes, into a queue.
-_FLOOR_CHILD = """
+_FLOOR_CHILD = _RAW_SESSION + """
 import json, sys, time, queue
 mode, role, endpoint, n, ticks = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5])
 me = int(sys.argv[6]) if role == "vehicle" else 0
@@ -569,11 +576,7 @@ if mode == "shoal":
         inbox.drain(got.append, timeout)
         return got
 else:
-    import zenoh
-    cfg = zenoh.Config()
-    cfg.insert_json5("mode", '"peer"'); cfg.insert_json5("scouting/multicast/enabled", "false")
-    cfg.insert_json5("listen/endpoints" if role == "sim" else "connect/endpoints", f'["{endpoint}"]')
-    session = zenoh.open(cfg)
+    session = raw_session(endpoint, listen=role == "sim")
     q = queue.SimpleQueue()
     handler, put = (lambda fn: fn), q.put
     def take(timeout):
