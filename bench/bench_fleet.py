@@ -560,6 +560,7 @@ import json, sys, time, queue
 mode, role, endpoint, n, ticks = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5])
 me = int(sys.argv[6]) if role == "vehicle" else 0
 BUNDLE, ANSWER, END = 1900, 160, 0xFFFFFFFF  # bytes: a paper bundle with its neighbours, an answer
+WARM = min(500, ticks // 4)  # ticks before the timed ones
 if mode == "shoal":
     import argparse
     from common.inbox import Inbox
@@ -594,7 +595,7 @@ if role == "vehicle":
     pub = session.declare_publisher(f"bench/floor/act/{me}")
     sub = session.declare_subscriber(f"bench/floor/sensors/{me}",
                                      handler(lambda s: put(s.payload.to_bytes())))
-    last, cpu0, done = -1, time.process_time(), False
+    last, cpu0, done = -1, None, False
     while not done:
         got = take(30.0)
         done = not got
@@ -605,8 +606,11 @@ if role == "vehicle":
                 break
             if step != last or step == 0:  # tick 0 is repeated until everybody answers it at once
                 last = step
+                if step == WARM + 1:  # the timed ticks begin
+                    cpu0 = time.process_time()
                 pub.put(payload[:4] + bytes(ANSWER - 4))
-    print("CPU", time.process_time() - cpu0, flush=True)
+    if cpu0 is not None:
+        print("CPU", time.process_time() - cpu0, flush=True)
 else:
     pubs = [session.declare_publisher(f"bench/floor/sensors/{i}") for i in range(1, n + 1)]
     sub = session.declare_subscriber("bench/floor/act/*",
@@ -625,11 +629,10 @@ else:
     while not tick(0, 0.2):  # until every vehicle's link and subscription are up
         if time.monotonic() > deadline:
             raise SystemExit("vehicles not up")
-    warm = min(500, ticks // 4)
-    for k in range(1, warm + 1):
+    for k in range(1, WARM + 1):
         tick(k, 5.0)
     wall0, cpu0 = time.monotonic(), time.process_time()
-    for k in range(warm + 1, warm + ticks + 1):
+    for k in range(WARM + 1, WARM + ticks + 1):
         if not tick(k, 5.0):
             raise SystemExit(f"tick {k} unanswered")
     wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0
@@ -669,7 +672,6 @@ def _floor_run(mode: str, n: int, ticks: int) -> dict[str, float] | None:
     r = json.loads(line.split(" ", 1)[1])
     return {"ms_per_tick": r["wall_s"] / r["ticks"] * 1e3,
             "sim_cpu_ms_per_tick": r["cpu_s"] / r["ticks"] * 1e3,
-            # the vehicles' CPU includes the warm-up ticks: an upper bound
             "vehicle_cpu_ms_per_tick": statistics.mean(vcpu) / r["ticks"] * 1e3 if vcpu else float("nan")}
 
 
