@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 from collections.abc import Callable
+from pathlib import Path
 from typing import NoReturn, TypeVar
 
 N = TypeVar("N", int, float)
@@ -58,3 +60,39 @@ def seconds(text: str) -> float:
     if val < 0:
         raise argparse.ArgumentTypeError(f"must be a finite number of seconds >= 0, got {text!r}")
     return val
+
+
+def seed(text: str) -> int:
+    """An argparse type: a seed for numpy's generators, a whole number >= 0."""
+    try:
+        val = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}") from None
+    if val < 0:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}")
+    return val
+
+
+def port_base(text: str) -> int:
+    """An argparse type: a UDP port base, 0 .. 65535 (the ports are base + vehicle id)."""
+    try:
+        val = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a port number 0..65535, got {text!r}") from None
+    if not 0 <= val <= 65535:
+        raise argparse.ArgumentTypeError(f"must be a port number 0..65535, got {text!r}")
+    return val
+
+
+def directory(text: str) -> Path:
+    """An argparse type: a directory to write into -- one that exists, or one that can be made in
+    its nearest existing parent (checked here; made when the run starts)."""
+    path = Path(text)
+    probe = path
+    while not probe.exists() and probe.parent != probe:
+        probe = probe.parent
+    if not probe.is_dir():
+        raise argparse.ArgumentTypeError(f"{probe} is not a directory")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise argparse.ArgumentTypeError(f"{probe} is not writable")
+    return path

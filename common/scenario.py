@@ -25,6 +25,11 @@ SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
 #: A vehicle's NavState carries the index of the waypoint it heads for in 8 bits (0..255).
 MAX_WAYPOINTS = 256
+#: Random obstacles a scenario may ask for: placing them is rejection sampling, quadratic in the count.
+MAX_RANDOM_OBSTACLES = 1000
+#: m between two explicit starts at least: a REMUS-class hull is 1.6 m long, closer starts would be
+#: a contact at t = 0.
+MIN_START_SEPARATION_M = 2.0
 
 #: A SensorBundle says which vehicles answered the last step in a 64-bit mask (``answered``).
 MAX_VEHICLES = 64
@@ -464,7 +469,8 @@ class _Reader:
             raise self.error(key, f"must be <= {hi}, got {val}")
         return val
 
-    def integer(self, key: str, default: int | None = None, *, lo: int | None = None) -> int:
+    def integer(self, key: str, default: int | None = None, *, lo: int | None = None,
+                hi: int | None = None) -> int:
         val = self.get(key, default)
         if val is None:
             raise self.error(key, "is required")
@@ -472,6 +478,8 @@ class _Reader:
             raise self.error(key, f"must be an integer, got {val!r}")
         if lo is not None and val < lo:
             raise self.error(key, f"must be >= {lo}, got {val}")
+        if hi is not None and val > hi:
+            raise self.error(key, f"must be <= {hi}, got {val}")
         return val
 
     def boolean(self, key: str, default: bool) -> bool:
@@ -560,8 +568,8 @@ def _random_obstacles(r: _Reader) -> RandomObstacles:
     if not 0 < rad[0] <= rad[1]:
         raise r.error("radius", f"must be [min, max] with 0 < min <= max, got {list(rad)}")
     out = RandomObstacles(
-        count=r.integer("count", lo=0),
-        seed=r.integer("seed", 0),
+        count=r.integer("count", lo=0, hi=MAX_RANDOM_OBSTACLES),
+        seed=r.integer("seed", 0, lo=0),
         region=(lo, hi),
         radius=rad,  # type: ignore[arg-type]
         kind=r.enum("kind", ObstacleKind, ObstacleKind.CYLINDER),
@@ -624,7 +632,7 @@ def _controller(r: _Reader) -> Controller:
         key = "lambda" if f.name == "lam" else f.name
         default = getattr(d, f.name)
         if f.name == "seed":
-            kw[f.name] = r.integer(key, default)
+            kw[f.name] = r.integer(key, default, lo=0)
         elif f.name in _DIVISOR_GAINS:
             kw[f.name] = r.number(key, default, positive=True)
         else:
@@ -641,7 +649,7 @@ def _sim(r: _Reader) -> SimSettings:
         clock=r.enum("clock", ClockMode, d.clock),
         speed=r.number("speed", d.speed, positive=True),
         duration=r.number("duration", d.duration, positive=True),
-        seed=r.integer("seed", d.seed),
+        seed=r.integer("seed", d.seed, lo=0),
         vehicle_timeout=r.number("vehicle_timeout", d.vehicle_timeout, positive=True),
     )
     ratio = out.physics_rate / out.control_rate
@@ -690,6 +698,13 @@ def parse_scenario(data: dict[str, Any], file: str = "<memory>", name: str = "sc
             raise v.error("start", f"{list(start)} is inside world.obstacles[{inside}]")
         vehicles.append(VehicleStart(start, math.radians(v.number("heading_deg", 0.0))))  # type: ignore[arg-type]
         v.finish()
+    for j, later in enumerate(vehicles):
+        for i in range(j):
+            gap = math.dist(vehicles[i].start, later.start)
+            if gap < MIN_START_SEPARATION_M:
+                raise ScenarioError(file, f"vehicles[{j}].start",
+                                    f"{gap:.2f} m from vehicles[{i}].start: starts must be at least "
+                                    f"{MIN_START_SEPARATION_M:g} m apart")
     if len(vehicles) > MAX_VEHICLES:
         raise ScenarioError(file, "vehicles", f"at most {MAX_VEHICLES} (a sensor bundle's `answered` mask "
                                               f"has one bit per vehicle), got {len(vehicles)}")
@@ -709,6 +724,9 @@ def parse_scenario(data: dict[str, Any], file: str = "<memory>", name: str = "sc
     for i, wp in enumerate(waypoints):
         if not 0.0 <= wp[2] < world.seafloor_depth:
             raise m.error(f"waypoints[{i}]", f"depth {wp[2]} m is outside the water column")
+        inside = _obstacle_holding(world, wp)
+        if inside is not None:  # nobody could ever reach it: the run would fly to its duration
+            raise m.error(f"waypoints[{i}]", f"{list(wp)} is inside world.obstacles[{inside}]")
     mission = Mission(waypoints, m.number("acceptance_radius", 5.0, positive=True),  # type: ignore[arg-type]
                       m.number("settle_time", 5.0, lo=0.0))
     m.finish()

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from rich.console import Console
 
-from common.cli_args import Parser, UsageError, positive
+from common.cli_args import Parser, UsageError, directory, port_base, positive, seed
 from common.scenario import ClockMode, ControllerKind, ScenarioError, resolve_scenario_path, shipped_scenarios
 from common.shutdown import stopped_by_signals
 from common.wire import DEFAULT_PREFIX
@@ -42,7 +42,7 @@ def _add_fleet_args(p: argparse.ArgumentParser, *, up: bool) -> None:
                    help="fleet size (default: the scenario's; starts and slots are generated for another N)")
     p.add_argument("--controller", choices=[c.value for c in ControllerKind], default=None,
                    help="apf or iapf (default: the scenario's)")
-    p.add_argument("--seed", type=int, default=None, help="re-seed every draw (default: the scenario's)")
+    p.add_argument("--seed", type=seed, default=None, help="re-seed every draw (default: the scenario's)")
     p.add_argument("--clock", choices=[c.value for c in ClockMode], default=None,
                    help="lockstep or realtime (default: " + ("realtime" if up else "the scenario's") + ")")
     p.add_argument("--speed", type=positive(float), default=None,
@@ -50,11 +50,11 @@ def _add_fleet_args(p: argparse.ArgumentParser, *, up: bool) -> None:
     p.add_argument("--duration", type=positive(float), default=None, metavar="S",
                    help="sim-time limit, s (default: " + ("none: until Ctrl-C" if up else "the scenario's")
                    + ")")
-    p.add_argument("--run-dir", type=Path, default=None,
+    p.add_argument("--run-dir", type=directory, default=None,
                    help="output directory (default: runs/<scenario>-<timestamp>)")
     p.add_argument("--prefix", type=key_prefix, default=DEFAULT_PREFIX,
                    help="Zenoh key prefix of this fleet (default: %(default)s)")
-    p.add_argument("--mavlink-port-base", type=int, default=14560, metavar="N",
+    p.add_argument("--mavlink-port-base", type=port_base, default=14560, metavar="N",
                    help="vehicle i's MAVLink UDP port is N + i; 0 for any free ports, listed in fleet.json "
                         "(default: %(default)s)")
     p.add_argument("--mavlink-out", action="append", default=None, metavar="HOST:PORT",
@@ -133,6 +133,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except PreparationError as exc:
         print(f"shoal-fleet: error: the fleet could not be readied through MAVLink: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:  # the run directory could not be made or written (/proc/x, a full disk)
+        print(f"shoal-fleet: error: {exc}", file=sys.stderr)
         return 1
     Console().print(summary_table(result.summary, f"{opts.scenario} -> {result.run_dir}"))
     if result.crashed:

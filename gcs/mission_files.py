@@ -104,6 +104,11 @@ def _same(a: float, b: float) -> bool:
     return a == b or (math.isnan(a) and math.isnan(b))
 
 
+#: MISSION_ITEM_INT's unsigned fields and their ranges (x and y: int32).
+_FIELD_RANGE = {"seq": (0, 0xFFFF), "frame": (0, 0xFF), "command": (0, 0xFFFF), "current": (0, 0xFF),
+                "autocontinue": (0, 0xFF), "mission_type": (0, 0xFF)}
+
+
 def _scale(frame: int) -> float | None:
     """Factor from a file's x/y to MISSION_ITEM_INT's integer x/y (None: integer as is)."""
     if frame in GLOBAL_FRAMES:
@@ -148,7 +153,11 @@ class MissionItem:
         for name in ("param1", "param2", "param3", "param4", "z"):
             object.__setattr__(self, name, f32(float(getattr(self, name))))
         for name in ("seq", "frame", "command", "current", "autocontinue", "x", "y", "mission_type"):
-            object.__setattr__(self, name, int(getattr(self, name)))
+            value = int(getattr(self, name))
+            lo, hi = _FIELD_RANGE.get(name, (-_INT32 - 1, _INT32))
+            if not lo <= value <= hi:  # else struct.error when the message is packed
+                raise ValueError(f"{name} {value} does not fit MISSION_ITEM_INT ({lo}..{hi})")
+            object.__setattr__(self, name, value)
 
     def _key(self) -> tuple[Any, ...]:
         return tuple(getattr(self, f.name) for f in fields(self))
@@ -381,6 +390,10 @@ def parse_plan(text: str, name: str = "<plan>") -> MissionPlan:
             raise MissionFileError(f"{where}.type: expected \"SimpleItem\", got {json.dumps(kind)}")
         command = int(_number(raw.get("command"), f"{where}.command", integer=True))
         frame = int(_number(raw.get("frame"), f"{where}.frame", integer=True))
+        for key, value in (("command", command), ("frame", frame)):
+            lo, hi = _FIELD_RANGE[key]
+            if not lo <= value <= hi:
+                raise MissionFileError(f"{where}.{key}: expected {lo}..{hi}, got {value}")
         params = raw.get("params")
         if not isinstance(params, list) or len(params) != 7:
             raise MissionFileError(f"{where}.params: expected a list of 7 numbers (null for none)")
@@ -594,7 +607,10 @@ def parse_csv(text: str, name: str = "<csv>") -> MissionPlan:
             if speed is None or f32(row_speed) != f32(speed):
                 items.append(change_speed(len(items), row_speed))
                 speed = row_speed
-        items.append(waypoint(len(items), lat, lon, depth))
+        try:
+            items.append(waypoint(len(items), lat, lon, depth))
+        except ValueError as e:  # more items than a mission's uint16 seq holds
+            raise MissionFileError(f"{name}: line {lineno}: {e}") from None
     return MissionPlan(items)
 
 

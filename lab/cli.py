@@ -33,6 +33,7 @@ from rich.markup import escape
 from rich.progress import Progress
 from rich.table import Table
 
+from common.cli_args import directory, seed
 from common.scenario import ControllerKind, Scenario, ScenarioError
 from lab.overrides import load_with_overrides
 from lab.report import write_figures
@@ -59,12 +60,12 @@ def build_parser() -> argparse.ArgumentParser:
                      help="shipped scenario name (e.g. paper, traps/line) or path to a TOML file")
     run.add_argument("--controller", choices=[k.value for k in ControllerKind], default=None,
                      help="override the scenario's [controller] kind (default: the scenario's)")
-    run.add_argument("--seed", type=int, default=None,
+    run.add_argument("--seed", type=seed, default=None,
                      help="re-seed obstacles, sensors and controller (default: the scenario's seeds)")
     run.add_argument("--vehicles", type=int, default=None, metavar="N",
                      help="fly N vehicles (1..64): the scenario's own starts if it has N, else starts "
                           "generated in its [fleet] start region (default: the scenario's fleet)")
-    run.add_argument("--run-dir", type=Path, default=None,
+    run.add_argument("--run-dir", type=directory, default=None,
                      help="output directory (default: runs/lab-<scenario>-<controller>-<seed>[-<N>v])")
     run.add_argument("--ideal-nav", action="store_true",
                      help="feed the autopilot the true state instead of the estimator's")
@@ -83,7 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f"comma-separated controller kinds (default: {kinds})")
     sw.add_argument("--jobs", type=int, default=cpus, metavar="N",
                     help=f"worker processes; 1 runs in this process (default: {cpus}, the CPU count)")
-    sw.add_argument("--run-dir", type=Path, default=None, metavar="DIR",
+    sw.add_argument("--run-dir", type=directory, default=None, metavar="DIR",
                     help="output directory; an existing runs.csv there is resumed "
                          "(default: runs/sweep-<scenario name>)")
     sw.add_argument("--ideal-nav", action="store_true",
@@ -102,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="seeds per sensitivity point (default: %(default)s)")
     st.add_argument("--jobs", type=int, default=cpus, metavar="N",
                     help=f"worker processes (default: {cpus}, the CPU count)")
-    st.add_argument("--run-dir", type=Path, default=Path("runs/study"), metavar="DIR",
+    st.add_argument("--run-dir", type=directory, default=Path("runs/study"), metavar="DIR",
                     help="output directory; finished runs there are not redone (default: %(default)s)")
     st.add_argument("--ideal-nav", action="store_true",
                     help="feed the autopilot the true state instead of the estimator's")
@@ -146,6 +147,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     fleet = "" if args.vehicles is None else f"-{scenario.n_vehicles}v"
     run_dir = args.run_dir or Path("runs") / (
         f"lab-{scenario.name}-{scenario.controller.kind.value}-{scenario.sim.seed}{fleet}")
+    try:  # before the run, not after it
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"shoal-lab: error: --run-dir: {exc}", file=sys.stderr)
+        return 2
     _prepare_kernels(scenario, args.ideal_nav)
     with Progress(transient=True) as bar:
         task = bar.add_task(f"{scenario.name} ({scenario.controller.kind.value})",

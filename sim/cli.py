@@ -6,9 +6,8 @@ import argparse
 import logging
 import math
 import sys
-from pathlib import Path
 
-from common.cli_args import Parser, UsageError, positive, seconds
+from common.cli_args import Parser, UsageError, directory, positive, seconds, seed
 from common.scenario import ClockMode, ScenarioError, load_scenario
 from common.shutdown import stop_on_signals
 from common.zenoh_config import DEFAULT_SIM_ENDPOINT, add_zenoh_args, zenoh_settings_from_args
@@ -27,11 +26,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vehicles", type=int, default=None, metavar="N",
                    help="fly the scenario with N vehicles (default: the scenario's fleet); give every "
                         "process of the fleet the same N")
-    p.add_argument("--seed", type=int, default=None,
+    p.add_argument("--seed", type=seed, default=None,
                    help="re-seed obstacles, sensors and controller (default: the scenario's seeds)")
     p.add_argument("--duration", type=positive(float), default=None,
                    help="sim-time limit in s (default: the scenario's [sim] duration)")
-    p.add_argument("--run-dir", type=Path, default=None,
+    p.add_argument("--run-dir", type=directory, default=None,
                    help="write the truth log and world here (default: no log)")
     p.add_argument("--start-timeout", type=seconds, default=30.0,
                    help="s to wait for vehicles before declaring the missing ones dead "
@@ -66,9 +65,13 @@ def main(argv: list[str] | None = None) -> int:
     except (ScenarioError, ValueError) as exc:
         print(f"shoal-sim: error: {exc}", file=sys.stderr)
         return 2
-    stop = stop_on_signals()
     if args.run_dir is not None:
-        args.run_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            args.run_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            print(f"shoal-sim: error: --run-dir: {exc}", file=sys.stderr)
+            return 2
+    stop = stop_on_signals()
     try:
         session = settings.open()
     except Exception as exc:  # zenoh raises its own ZError for bad endpoints / busy ports

@@ -356,13 +356,15 @@ def test_list_scenarios(capsys: pytest.CaptureFixture[str]) -> None:
     # The vehicles' own flags, checked as the vehicles check them before any process starts (each
     # vehicle used to exit 2 into its log while the fleet stood up with every vehicle dead).
     (["up", "--scenario", "paper", "--mavlink-port-base", "70000"],
-     "vehicle 1: MAVLink port 70001 out of range"),
+     "--mavlink-port-base: must be a port number 0..65535, got '70000'"),
     (["up", "--scenario", "paper", "--vehicles", "8", "--mavlink-port-base", "65530"],
      "vehicle 8: MAVLink port 65538 out of range"),
     (["up", "--scenario", "paper", "--mavlink-out", "nohost"], "--mavlink-out"),
     (["up", "--scenario", "paper", "--signing-key-file", "/no/such/key"], "does not exist"),
     (["up", "--scenario", "paper", "--prefix", "a*b"], "--prefix"),
     (["run", "--scenario", "paper", "--prefix", ""], "--prefix"),
+    (["run", "--scenario", "paper", "--seed", "-1"], "--seed: must be a whole number >= 0"),
+    (["up", "--scenario", "paper", "--mavlink-port-base", "-1"], "--mavlink-port-base"),
 ])
 def test_bad_command_lines_exit_2_with_one_line(argv: list[str], needle: str, tmp_path: Path,
                                                 capsys: pytest.CaptureFixture[str]) -> None:
@@ -372,6 +374,17 @@ def test_bad_command_lines_exit_2_with_one_line(argv: list[str], needle: str, tm
     err = capsys.readouterr().err
     assert needle in err and "Traceback" not in err, err
     assert len(err.strip().splitlines()) == 1, err
+
+
+@pytest.mark.parametrize("where", ["file", "file/below"])
+def test_a_run_directory_that_cannot_be_one_exits_2(where: str, tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "file").write_text("not a directory\n")
+    argv = ["up", "--scenario", "paper", "--run-dir", str(tmp_path / where)]
+    assert fleet_cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"--run-dir: {tmp_path / 'file'} is not a directory" in err and "Traceback" not in err, err
+    assert (tmp_path / "file").read_text() == "not a directory\n"  # nothing written over it
 
 
 def test_old_spelling_is_run(capsys: pytest.CaptureFixture[str]) -> None:

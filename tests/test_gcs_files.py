@@ -161,6 +161,15 @@ def test_a_broken_wpl_or_plan_names_its_line_or_field() -> None:
     bad = [{"type": "SimpleItem", "command": "16", "frame": 3, "autoContinue": True, "params": [0] * 7}]
     with pytest.raises(MissionFileError, match=r'items\[0\]\.command: expected an integer, got "16"'):
         parse_plan(plan_doc(bad))
+    # Numbers MISSION_ITEM_INT cannot carry (the upload used to end in a struct.error traceback).
+    for key, value in (("command", 99999), ("command", -1), ("frame", 256)):
+        item = {"type": "SimpleItem", "command": 16, "frame": 3, "autoContinue": True, "params": [0] * 7,
+                key: value}
+        with pytest.raises(MissionFileError, match=rf"items\[0\]\.{key}: expected 0\.\.\d+, got {value}"):
+            parse_plan(plan_doc([item]))
+    with pytest.raises(MissionFileError, match=r"line 3: command 70000 does not fit MISSION_ITEM_INT"):
+        parse_wpl("QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t1\t2\t0\t1\n"
+                  "1\t0\t3\t70000\t0\t0\t0\t0\t1\t2\t0\t1\n")
     with pytest.raises(MissionFileError, match=r"line 2: not JSON"):
         parse_plan('{\n "fileType": }')
     with pytest.raises(MissionFileError, match=r'fileType: expected "Plan"'):

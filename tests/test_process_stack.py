@@ -268,8 +268,11 @@ def test_vehicle_cli_rejects_bad_id_and_flags(pair_scenario: Callable[..., Path]
                           "--first-bundle-timeout"),
                          (["--scenario", scenario, "--id", "1", "--prefix", "a*b"], "--prefix"),
                          (["--scenario", scenario, "--id", "1", "--prefix", ""], "--prefix"),
-                         (["--scenario", scenario, "--id", "1", "--mavlink-port-base", "70000"],
-                          "out of range"),
+                         (["--scenario", scenario, "--id", "1", "--mavlink-port-base", "65535"],
+                          "MAVLink port 65536 out of range"),
+                         (["--scenario", scenario, "--id", "1", "--mavlink-port-base", "-1"],
+                          "--mavlink-port-base: must be a port number"),
+                         (["--scenario", scenario, "--id", "1", "--seed", "-1"], "--seed"),
                          (["--scenario", scenario, "--id", "1", "--signing-key-file", "/no/such/key"],
                           "does not exist"),
                          (["--scenario", "no-such-scenario", "--id", "1"], "no such file")]:
@@ -306,7 +309,9 @@ def test_lab_runner_flies_the_process_stack_bit_for_bit(tmp_path: Path,
 @pytest.mark.parametrize("flags, needle", [
     (["--speed", "-1"], "--speed"), (["--speed", "nan"], "--speed"), (["--duration", "0"], "--duration"),
     (["--duration", "inf"], "--duration"), (["--start-timeout", "-1"], "--start-timeout"),
-    (["--prefix", "fleet/*"], "--prefix"), (["--bogus"], "--bogus"),
+    (["--prefix", "fleet/*"], "--prefix"), (["--bogus"], "--bogus"), (["--seed", "-1"], "--seed"),
+    (["--run-dir", "/proc/self/status"], "--run-dir: /proc/self/status is not a directory"),
+    (["--run-dir", "/proc/shoal-no-such"], "--run-dir: [Errno 2]"),  # a directory none can make
 ])
 def test_sim_cli_rejects_bad_flags_in_one_line(flags: list[str], needle: str,
                                                capsys: pytest.CaptureFixture[str]) -> None:

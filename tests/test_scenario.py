@@ -159,6 +159,12 @@ BROKEN: list[tuple[str, str, str, str]] = [
     ("sim typo", "duration = 600.0|duraton = 600.0", "sim.duraton", "unknown field"),
     ("rate ratio", "physics_rate = 50.0|physics_rate = 25.0", "sim.physics_rate", "multiple"),
     ("integer count", "count = 6|count = 6.5", "world.random_obstacles.count", "integer"),
+    ("too many random obstacles", "count = 6|count = 100000", "world.random_obstacles.count", "<= 1000"),
+    ("negative seed", "seed = 5|seed = -1", "world.random_obstacles.seed", ">= 0"),
+    ("goal inside an obstacle", "waypoints = [[300.0, 70.0, 5.0]]|waypoints = [[150.0, 72.0, 5.0]]",
+     "mission.waypoints[0]", "inside world.obstacles[0]"),
+    ("starts on top of each other", "start = [35.0, 50.0, 5.0]|start = [0.5, 5.0, 5.0]", "vehicles[1].start",
+     "at least 2 m apart"),
 ]
 
 
@@ -271,7 +277,7 @@ def test_dvl_dropout_is_a_probability(tmp_path: Path) -> None:
 
 def test_too_many_waypoints_are_rejected() -> None:
     data = tomllib.loads(MINIMAL)
-    data["mission"]["waypoints"] = [[float(i), 0.0, 5.0] for i in range(MAX_WAYPOINTS)]
+    data["mission"]["waypoints"] = [[float(i), 20.0, 5.0] for i in range(MAX_WAYPOINTS)]
     assert len(parse_scenario(data, "mem.toml").mission.waypoints) == MAX_WAYPOINTS
     data["mission"]["waypoints"].append([0.0, 0.0, 5.0])
     with pytest.raises(ScenarioError) as info:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from common.cli_args import Parser, UsageError, seconds
+from common.cli_args import Parser, UsageError, directory, port_base, seconds, seed
 from common.scenario import ControllerKind, Scenario, ScenarioError, load_scenario
 from common.shutdown import stop_on_signals
 from common.zenoh_config import (
@@ -120,10 +120,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "process of the fleet the same N")
     p.add_argument("--controller", choices=[c.value for c in ControllerKind], default=None,
                    help="apf or iapf (default: the scenario's [controller] kind)")
-    p.add_argument("--seed", type=int, default=None,
+    p.add_argument("--seed", type=seed, default=None,
                    help="re-seed controller and comms loss (default: the scenario's seeds); "
                         "give the simulator the same one")
-    p.add_argument("--run-dir", type=Path, default=None,
+    p.add_argument("--run-dir", type=directory, default=None,
                    help="append the estimated position per tick to RUN/nav_<id>.bin (default: none)")
     p.add_argument("--sim-timeout", type=seconds, default=1.0, metavar="S",
                    help="s of wall time without a sensor bundle or clock after which the simulator is "
@@ -133,7 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "status 1 (default: %(default)s)")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     m = p.add_argument_group("mavlink")
-    m.add_argument("--mavlink-port-base", type=int, default=PORT_BASE, metavar="N",
+    m.add_argument("--mavlink-port-base", type=port_base, default=PORT_BASE, metavar="N",
                    help="the MAVLink UDP port is N + id (default: %(default)s)")
     m.add_argument("--mavlink-port", type=int, default=None, metavar="PORT",
                    help="the MAVLink UDP port itself, 0 for any free one (default: from --mavlink-port-base)")
