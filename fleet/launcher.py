@@ -42,7 +42,7 @@ from common.scenario import ClockMode, ControllerKind, Scenario, load_scenario, 
 from common.zenoh_config import DEFAULT_SIM_ENDPOINT
 from fleet.manifest import Manifest, ProcessEntry, ProcessState, VehicleEntry
 from fleet.operator import PreparationError, prepare_fleet
-from fleet.process import EXIT_UNKNOWN, Adopted, Child, command_line, describe_exit, stop_all
+from fleet.process import EXIT_UNKNOWN, Adopted, Child, command_line, describe_exit, last_line, stop_all
 from fleet.watch import FleetEvent, FleetWatch
 
 log = logging.getLogger("shoal.fleet")
@@ -285,7 +285,10 @@ class Fleet:
             if code is not None and self._state[child.name] is not ProcessState.DEAD and not self.stopping:
                 self._state[child.name] = ProcessState.DEAD
                 self._exit[child.name] = code
-                self._event(FleetEvent(i, f"process {child.pid} ended: {describe_exit(code)}"))
+                # An error exit (not a signal, not unknown): the reason is the log's last line.
+                why = last_line(child.log_path) if 0 < code < EXIT_UNKNOWN else ""
+                self._event(FleetEvent(i, f"process {child.pid} ended: {describe_exit(code)}"
+                                          + (f" ({why})" if why else "")))
                 changed = True
                 # A clean exit (0) is a process that was done (the clock stopped): not restarted.
                 if self.opts.restart and code != 0 and not self.sim_finished():
@@ -386,11 +389,25 @@ def check_commands(opts: FleetOptions, n: int) -> None:
     port): the first and the last (``n``) vehicle's stand for the rest."""
     from vehicle.cli import configure  # noqa: PLC0415 -- the vehicle's checks, not its stack
 
+    host = "127.0.0.1"
     for vid in sorted({1, n}):
         try:
-            configure(vehicle_command(opts, vid, [DEFAULT_SIM_ENDPOINT])[3:])
+            host = configure(vehicle_command(opts, vid, [DEFAULT_SIM_ENDPOINT])[3:]).mavlink.host
         except (UsageError, ValueError) as exc:
             raise ValueError(f"vehicle {vid}: {exc}") from None
+    if opts.mavlink_port_base:
+        # A port taken (another fleet on the same base) would end that vehicle at once, its reason
+        # in its log only. Checked here; a port taken between this check and the vehicle's start is
+        # still reported by the vehicle.
+        for vid in range(1, n + 1):
+            port = opts.mavlink_port_base + vid
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+                try:
+                    probe.bind((host, port))
+                except OSError as exc:
+                    raise ValueError(f"vehicle {vid}: MAVLink UDP port {host}:{port} is not free "
+                                     f"({exc.strerror}): another fleet? --mavlink-port-base 0 takes "
+                                     "free ports") from None
 
 
 def _prepare(scenario: Scenario, status: Callable[[str], None] | None) -> None:

@@ -114,6 +114,20 @@ def command_line(pid: int) -> list[str] | None:
     return [a.decode(errors="replace") for a in raw.split(b"\0")[:-1]] or None
 
 
+def last_line(path: Path, limit: int = 200) -> str:
+    """The last non-empty line of the log at ``path`` (at most ``limit`` characters; "" if none):
+    what a process that exited with an error said last, usually why."""
+    try:
+        with open(path, "rb") as fh:
+            fh.seek(0, os.SEEK_END)
+            fh.seek(max(fh.tell() - 4096, 0))
+            lines = [ln.strip() for ln in fh.read().decode(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return ""
+    text = lines[-1] if lines else ""
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
 class Child:
     """One subprocess and its log (appended to, so a restarted child keeps its predecessor's lines)."""
 

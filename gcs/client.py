@@ -59,6 +59,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from gcs.mission_files import MissionItem, f32, home_item, renumber
 from gcs.modes import ModeStyle, detect_style, mode_name, mode_request
+from gcs.statustext import StatusTextAssembler
 
 Progress = Callable[[int, int], None]
 
@@ -319,6 +320,7 @@ class GroundStation:
         self.source_component = source_component
         self.mode_style = mode_style
         self._lock = threading.Condition()
+        self._texts = StatusTextAssembler()
         self._vehicles: dict[int, VehicleInfo] = {}
         self._vehicle_links: dict[int, _Link] = {}
         self._subs: list[_Subscription] = []
@@ -442,6 +444,11 @@ class GroundStation:
                 with self._lock:
                     self._bad_signatures[sysid] = link.endpoint
             return
+        if kind == "STATUSTEXT":
+            whole = self._texts.add(msg)  # only this thread reads messages: no lock needed
+            if whole is None:
+                return  # a chunk: the text goes out whole, with its last chunk
+            msg.text = whole  # everyone downstream reads msg.text
         with self._lock:
             v = self._vehicles.get(sysid)
             if is_vehicle:

@@ -11,6 +11,7 @@ import json
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -24,6 +25,7 @@ import pytest
 
 from fleet import cli as fleet_cli
 from fleet.launcher import clear_run_dir
+from fleet.process import last_line
 from sim.truthlog import read_truth
 from vehicle.node import read_nav
 
@@ -385,6 +387,30 @@ def test_a_run_directory_that_cannot_be_one_exits_2(where: str, tmp_path: Path,
     err = capsys.readouterr().err
     assert f"--run-dir: {tmp_path / 'file'} is not a directory" in err and "Traceback" not in err, err
     assert (tmp_path / "file").read_text() == "not a directory\n"  # nothing written over it
+
+
+def test_a_mavlink_port_another_fleet_holds_is_refused_before_anything_starts(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A second fleet on the first one's port base used to stand up with vehicle 1 dead, the reason
+    in its log only."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind(("127.0.0.1", 0))
+        port = taken.getsockname()[1]
+        run_dir = tmp_path / "run"
+        argv = ["up", "--scenario", "paper", "--mavlink-port-base", str(port - 1), "--run-dir", str(run_dir)]
+        assert fleet_cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"vehicle 1: MAVLink UDP port 127.0.0.1:{port} is not free" in err, err
+    assert len(err.strip().splitlines()) == 1 and not run_dir.exists()
+
+
+def test_last_line_of_a_log_says_why_a_process_ended(tmp_path: Path) -> None:
+    log = tmp_path / "vehicle1.log"
+    assert last_line(log) == ""  # no log yet
+    log.write_text("x" * 10000 + "\nstarting\nshoal-vehicle: error: cannot open MAVLink UDP port\n\n  \n")
+    assert last_line(log) == "shoal-vehicle: error: cannot open MAVLink UDP port"
+    log.write_text("y" * 500)
+    assert last_line(log, limit=50) == "y" * 47 + "..."
 
 
 def test_old_spelling_is_run(capsys: pytest.CaptureFixture[str]) -> None:

@@ -8,6 +8,7 @@ import struct
 from pathlib import Path
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
 import gcs  # noqa: F401  (MAVLink 2 before pymavlink)
 from gcs.client import EndpointError, check_endpoint, decode_param, encode_param
@@ -30,6 +31,7 @@ from gcs.mission_files import (
 from gcs.modes import ModeError, ModeStyle, detect_style, mode_name, mode_request
 from gcs.param_files import ParamFileError, read_params, write_params
 from gcs.signing import SigningKeyError, key_from_passphrase_file
+from gcs.statustext import StatusTextAssembler
 
 CSV = "lat,lon,depth,speed\n47.3977419,8.5455938,5,1.5\n47.3987419,8.5465938,6.5,1.5\n47.3997,8.547,3,1.2\n"
 #: As MAVProxy writes it for ArduSub: home at seq 0 (current 1), the waypoints after.
@@ -275,3 +277,27 @@ def test_endpoints_are_checked() -> None:
 def test_item_from_degrees_refuses_what_int32_cannot_hold() -> None:
     with pytest.raises(ValueError, match="does not fit"):
         MissionItem.from_degrees(0, 5, 16, [0, 0, 0, 0, 300.0, 0, 0])
+
+
+def test_chunked_statustexts_are_joined_in_chunk_order() -> None:
+    def chunk(text: str, ident: int, seq: int, sysid: int = 4) -> mavlink.MAVLink_message:
+        """A STATUSTEXT as a ground station receives it from ``sysid``: packed, then parsed."""
+        msg = mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_INFO, text.encode(), ident, seq)
+        return mavlink.MAVLink(None).decode(bytearray(msg.pack(mavlink.MAVLink(None, srcSystem=sysid))))
+
+    texts = StatusTextAssembler(max_pending=2)
+    assert texts.add(chunk("one message", 0, 0)) == "one message"
+    long = "".join(chr(65 + i % 26) for i in range(120))
+    parts = [long[:50], long[50:100], long[100:]]
+    assert texts.add(chunk(parts[2], 7, 2)) is None  # out of order: the end first
+    assert texts.add(chunk(parts[0], 7, 0)) is None
+    assert texts.add(chunk(parts[1], 7, 1)) == long
+    exact = "z" * 100  # a multiple of 50: an empty chunk ends it
+    got = [texts.add(chunk(c, 9, k)) for k, c in enumerate([exact[:50], exact[50:], ""])]
+    assert got == [None, None, exact]
+    # The same id from another vehicle is another text; a text whose end was lost is given up.
+    assert texts.add(chunk("a" * 50, 4, 0, sysid=5)) is None
+    assert texts.add(chunk("b" * 50, 4, 0)) is None
+    assert texts.add(chunk("c" * 50, 5, 0)) is None  # three pending: the oldest (sysid 5's) dropped
+    assert texts.add(chunk("end", 4, 1)) == "b" * 50 + "end"
+    assert texts.add(chunk("end", 4, 1, sysid=5)) is None  # its first chunk is gone

@@ -140,6 +140,9 @@ def test_shoal_refusals_by_name(capsys: pytest.CaptureFixture[str], tmp_path: Pa
     code, _, err = run(capsys, *shoal.connect, "param", "set", "CTL_SPEED", "99")
     assert code == 1 and err.startswith("shoal-gcs: error: vehicle 2 kept CTL_SPEED = 1.5, refusing 99 "
                                         "(CTL_SPEED")
+    # A reason longer than one STATUSTEXT (50 characters) comes in chunks: shown whole, not its first 50.
+    code, _, err = run(capsys, *shoal.connect, "param", "set", "MAV_MODE_ENC", "1e10")
+    assert code == 1 and err.endswith("(MAV_MODE_ENC must be an integer in [0, 1], got 1e+10)\n"), err
     shoal.converged()
     assert run(capsys, *shoal.connect, "arm") == (0, "vehicle 2: armed\n", "")
     assert run(capsys, *shoal.connect, "goto", "59.901", "10.701", "7") == (
