@@ -80,6 +80,23 @@ def key_prefix(text: str) -> str:
     return text
 
 
+def zenoh_runtime(text: str) -> str:
+    """An argparse type: ``one``, ``default`` or a ``ZENOH_RUNTIME`` value, a RON map such as
+    ``(rx: (worker_threads: 1))``. Only its brackets are checked: Zenoh panics on a value it cannot
+    parse, with a Rust backtrace, when the first session opens."""
+    if text in ("one", "default"):
+        return text
+    depth = 0
+    for ch in text:
+        depth += {"(": 1, ")": -1}.get(ch, 0)
+        if depth < 0:
+            break
+    if not (text.startswith("(") and text.endswith(")")) or depth != 0:
+        raise argparse.ArgumentTypeError(f"must be one, default or a RON map in balanced parentheses such as "
+                                         f"'(rx: (worker_threads: 1))', got {text!r}")
+    return text
+
+
 def add_zenoh_args(parser: argparse.ArgumentParser, *, listen: list[str], connect: list[str],
                    runtime: str = "default") -> None:
     """Add the Zenoh flags, with this process's default endpoints and Zenoh runtime (``one`` or
@@ -105,7 +122,7 @@ def add_zenoh_args(parser: argparse.ArgumentParser, *, listen: list[str], connec
     g.add_argument("--zenoh-indirect-callbacks", dest="zenoh_direct_callbacks", action="store_false",
                    help="run Zenoh callbacks in zenoh-python's own Python threads instead of Zenoh's "
                         "receiving threads (default: receiving threads)")
-    g.add_argument("--zenoh-runtime", metavar="one|default|RON", default=runtime,
+    g.add_argument("--zenoh-runtime", metavar="one|default|RON", default=runtime, type=zenoh_runtime,
                    help="Zenoh's thread pools: 'one' worker thread for all, Zenoh's 'default', or a "
                         "ZENOH_RUNTIME value (default: %(default)s; a ZENOH_RUNTIME environment "
                         "variable wins)")

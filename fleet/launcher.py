@@ -238,7 +238,7 @@ class Fleet:
             # A dead process has no vehicle state (its last status would read as a live one's).
             vehicles=[VehicleEntry(pid=c.pid, state=self._state[c.name].value, cmd=c.cmd, sysid=i,
                                    vehicle_state=(states[i].name.lower() if i in states
-                                                  and self._state[c.name] is not ProcessState.DEAD
+                                                  and self._state[c.name] in _LIVE
                                                   else None),
                                    mavlink_port=self.watch.mavlink_ports.get(i))
                       for i, c in enumerate(self.vehicles, start=1)])
@@ -378,7 +378,17 @@ class Fleet:
             # A child we had to stop did not crash; one that died by itself with an error did.
             dead, before = self._exit.get(name), already[name]
             codes[name] = dead if dead is not None else (before if before is not None else 0)
+        for name, state in self._state.items():
+            # Dead stays dead: a process that ended with an error; one that ended cleanly (the
+            # clock stopped) was stopped with the fleet as much as one stopped just now.
+            if state is not ProcessState.DEAD or self._exit.get(name) == 0:
+                self._state[name] = ProcessState.STOPPED
+        if self._manifest_written:  # no process of it is running now: its pids must not read as live
+            self.write_manifest()
         return codes
+
+
+_LIVE = (ProcessState.RUNNING, ProcessState.RESTARTED)
 
 
 def check_commands(opts: FleetOptions, n: int) -> None:

@@ -4,15 +4,16 @@ Written by the launcher as soon as every child is up and rewritten on every chan
 atomically (write, then rename), so a reader never sees half a file::
 
     {"scenario": ..., "clock": ..., "run_dir": ..., "launcher_pid": ...,
-     "sim": {"pid": ..., "state": "running|dead|restarted", "cmd": [...]},
+     "sim": {"pid": ..., "state": "running|dead|restarted|stopped", "cmd": [...]},
      "zenoh": {"endpoints": [...], "prefix": ...},
-     "vehicles": [{"sysid": 1, "pid": ..., "state": "running|dead|restarted",
+     "vehicles": [{"sysid": 1, "pid": ..., "state": "running|dead|restarted|stopped",
                    "vehicle_state": "waiting|initialising|active|sim_lost|null",
                    "mavlink_port": null, "cmd": [...]}, ...]}
 
 ``cmd`` is the argv that starts that process again, unchanged (absolute paths). ``restarted``:
 started again by the launcher (``--restart``), or by hand with ``cmd`` and adopted (its ``pid`` is
-then the hand-started process's).
+then the hand-started process's). ``stopped``: stopped with the fleet, in the manifest the
+launcher writes last, once no process of the fleet runs.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ class ProcessState(Enum):
     RUNNING = "running"
     DEAD = "dead"
     RESTARTED = "restarted"
+    STOPPED = "stopped"  # stopped with the fleet: the manifest of a fleet that is no longer up
 
 
 @dataclass

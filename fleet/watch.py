@@ -114,6 +114,10 @@ class FleetWatch:
                 self.pids[msg.vehicle] = msg.pid
             if before is not None and before is not msg.state:
                 return [FleetEvent(msg.vehicle, f"{before.name.lower()} -> {msg.state.name.lower()}")]
+            if before is None and msg.state is not wire.VehicleState.WAITING:
+                # First heard already past waiting (its first status went out after the first
+                # bundle): its state, so that no vehicle's start goes unreported.
+                return [FleetEvent(msg.vehicle, msg.state.name.lower())]
         return []
 
     def close(self) -> None:

@@ -207,6 +207,9 @@ class Session:
         sysid = getattr(args, "sysid", None)
         if args.fleet:
             fleet = read_fleet(args.fleet)
+            if all(v.state in ("stopped", "dead") for v in fleet):  # the launcher's last manifest
+                raise UsageError(f"--fleet {args.fleet}: that fleet is no longer running (its fleet.json "
+                                 "lists no live vehicle)")
             self.expected = [v.sysid for v in fleet]
             endpoints = [v.endpoint for v in fleet]
             if sysid is not None and sysid not in self.expected:

@@ -240,6 +240,10 @@ def test_up_serves_until_stopped_and_leaves_no_process(tmp_path: Path, pair_scen
     s = summary(run_dir)
     assert s["sim"]["ended_by"] == "duration" and s["fleet"]["crashed"] == []
     assert s["fleet"]["died"] == ["vehicle3"] and s["fleet"]["interrupted"] is False
+    last = json.loads((run_dir / "fleet.json").read_text())  # nothing of it runs: no pid reads as live
+    states = [last["sim"]["state"], *(v["state"] for v in last["vehicles"])]
+    assert states == ["stopped", "stopped", "stopped", "dead"]
+    assert [v["vehicle_state"] for v in last["vehicles"]] == [None, None, None]
     assert s["fleet"]["restarts"] == {"sim": 1, "vehicle2": 1}
     assert "died during the run, not started again: vehicle3" in fl.output()
     assert s["sim_time_s"] == pytest.approx(36.0) and s["collisions"] == 0
@@ -293,6 +297,8 @@ def test_killed_vehicle_is_dropped_restarted_and_rejoins(tmp_path: Path, long_ro
             if hand is not None:
                 stop_process(hand)
     out = fl.output()
+    for i in (1, 2, 3):  # every vehicle's start is reported, also one first heard already flying
+        assert re.search(rf"^t=\s*[0-9.]+ s  vehicle {i}: (waiting -> )?active$", out, re.MULTILINE), out
     for event in ("vehicle 2: process", "killed by SIGKILL", "vehicle 2: started again",
                   "vehicle 2: declared dead by the simulator", "vehicle 2: rejoined"):
         assert event in out, f"{event!r} not reported:\n{fl.logs()}"

@@ -391,6 +391,16 @@ def test_bad_arguments_one_line_and_exit_2(capsys: pytest.CaptureFixture[str], a
     assert err.startswith(f"shoal-gcs: error: {message}") and err.count("\n") == 1
 
 
+def test_a_stopped_fleet_is_named_not_waited_for(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    (tmp_path / "fleet.json").write_text(json.dumps({"vehicles": [
+        {"sysid": 1, "mavlink_port": 15001, "state": "stopped"}, {"sysid": 2, "mavlink_port": 15002,
+                                                                  "state": "dead"}]}))
+    code, out, err = run(capsys, "--fleet", str(tmp_path), "status")
+    assert (code, out) == (2, "")
+    assert err == (f"shoal-gcs: error: --fleet {tmp_path}: that fleet is no longer running (its "
+                   "fleet.json lists no live vehicle)\n")
+
+
 def test_broken_files_name_their_line_exit_2(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     bad = tmp_path / "m.waypoints"
     bad.write_text(M_WPL.replace("2\t0\t3\t19\t10", "2\t0\t3\tnineteen\t10"))

@@ -312,6 +312,7 @@ def test_lab_runner_flies_the_process_stack_bit_for_bit(tmp_path: Path,
     (["--prefix", "fleet/*"], "--prefix"), (["--bogus"], "--bogus"), (["--seed", "-1"], "--seed"),
     (["--run-dir", "/proc/self/status"], "--run-dir: /proc/self/status is not a directory"),
     (["--run-dir", "/proc/shoal-no-such"], "--run-dir: [Errno 2]"),  # a directory none can make
+    (["--zenoh-runtime", "((("], "--zenoh-runtime: must be one, default or a RON map"),  # a Rust panic
 ])
 def test_sim_cli_rejects_bad_flags_in_one_line(flags: list[str], needle: str,
                                                capsys: pytest.CaptureFixture[str]) -> None:
