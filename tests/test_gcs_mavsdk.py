@@ -61,10 +61,15 @@ class MavsdkVehicle:
         self.action.set_allowable_flight_modes(AllowableFlightModes(True, True, True))
         self.action.set_flight_mode(FlightMode.HOLD)
         self.incoming: list[Any] = []
-        self.missions.subscribe_incoming_mission(lambda _r, plan, _u: self.incoming.append(plan))
+        self.mission_delivered = threading.Event()  # MAVSDK calls back after its final MISSION_ACK
+        self.missions.subscribe_incoming_mission(self._on_mission)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._publish, daemon=True)
         self._thread.start()
+
+    def _on_mission(self, _result: Any, plan: Any, _unused: Any) -> None:
+        self.incoming.append(plan)
+        self.mission_delivered.set()
 
     @property
     def endpoint(self) -> str:
@@ -112,6 +117,9 @@ def test_mission_round_trip_with_mavsdk(capsys: pytest.CaptureFixture[str], tmp_
     src.write_text(PLAN)
     code, out, err = run(capsys, "--connect", vehicle.endpoint, "mission", "upload", str(src))
     assert (code, err) == (0, "") and out.startswith("vehicle 7: uploaded 5 items")
+    # The server plugin hands the mission to its subscriber on its own thread, after the ACK that
+    # ended our upload: seen once, the CI run read the list before it had.
+    assert vehicle.mission_delivered.wait(10.0), "MAVSDK's server never delivered the uploaded mission"
     (plan,) = vehicle.incoming
     got = [(it.seq, it.current, it.x, it.z) for it in plan.mission_items]
     assert got == [(i, int(i == 0), 473977419 + 1000 * i, -3.0 - i) for i in range(5)]
