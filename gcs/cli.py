@@ -27,6 +27,7 @@ import argparse
 import json
 import math
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
@@ -353,6 +354,14 @@ def cmd_status(session: Session) -> int:
 
 
 def cmd_watch(session: Session) -> int:
+    # Ctrl-C (or SIGTERM) sets an event instead of raising KeyboardInterrupt wherever the main thread
+    # is: an exception raised inside a lock's internals (the live table's, an event's) can hang the
+    # exit. From the start: a SIGTERM while the first look waits for telemetry killed the process.
+    with stopped_by_signals() as stop:
+        return _watch(session, stop)
+
+
+def _watch(session: Session, stop: threading.Event) -> int:
     rows, _missing = _status_rows(session)
     wanted = set(session.expected or []) | {r["sysid"] for r in rows}
     if session.args.sysid is not None:
@@ -373,11 +382,7 @@ def cmd_watch(session: Session) -> int:
         return table(rs, watch=True, title=title)
 
     console = _console()
-    # Ctrl-C (or SIGTERM) sets an event instead of raising KeyboardInterrupt wherever the main thread
-    # is: an exception raised inside a lock's internals (the live table's, an event's) can hang the
-    # exit.
-    with stopped_by_signals() as stop, Live(render(), console=console, refresh_per_second=4,
-                                            transient=False) as live:
+    with Live(render(), console=console, refresh_per_second=4, transient=False) as live:
         while not stop.is_set() and time.monotonic() < stop_at:
             stop.wait(min(WATCH_PERIOD, max(stop_at - time.monotonic(), 0.0)))
             live.update(render())

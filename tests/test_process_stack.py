@@ -171,7 +171,7 @@ def test_lockstep_run_is_bit_identical(tmp_path: Path, pair_scenario: Callable[.
 @pytest.mark.slow
 def test_sim_survives_malformed_payloads(tmp_path: Path, pair_scenario: Callable[..., Path],
                                          free_endpoint: str) -> None:
-    scenario = pair_scenario(duration=40.0)
+    scenario = pair_scenario(duration=80.0)  # long enough for the garbage to arrive mid-run (see below)
     good_nav = wire.NavState(1, 3, 0.3, (0.0, 0.0, 5.0), (0.0, 0.0, 0.0), (0.0, -5.0, 0.0))
     good_act = wire.encode(wire.ActuatorCommand(1, 3, (1.0, 0.0, 0.0, 0.0, 0.0), state=good_nav))
     wrong_version = good_act[:2] + bytes([wire.VERSION + 1]) + good_act[3:]
@@ -192,7 +192,7 @@ def test_sim_survives_malformed_payloads(tmp_path: Path, pair_scenario: Callable
         assert codes == {"sim": 0, "v1": 0, "v2": 0}, s.logs()
     st = stats(tmp_path / "run")
     assert st["ended_by"] == "duration", st
-    assert st["steps"] == 400
+    assert st["steps"] == 800
     assert int(st["dropped_payloads"]) > 0  # type: ignore[call-overload]
     assert st["dead_vehicles"] == []
 
@@ -200,7 +200,9 @@ def test_sim_survives_malformed_payloads(tmp_path: Path, pair_scenario: Callable
 @pytest.mark.slow
 def test_killed_vehicle_does_not_stall_lockstep(tmp_path: Path, pair_scenario: Callable[..., Path],
                                                 free_endpoint: str) -> None:
-    scenario = pair_scenario(duration=20.0, vehicle_timeout=1.0)
+    # 600 steps: the Clock the kill waits for goes out every 0.25 s of wall time, a few hundred
+    # steps late on a fast host (at 200 steps the run once ended before the kill).
+    scenario = pair_scenario(duration=60.0, vehicle_timeout=1.0)
     watch = f"tcp/127.0.0.1:{free_port()}"
     with observer(watch) as (_, clocks), stack(scenario, free_endpoint, tmp_path / "run",
                                                observer=watch) as s:
@@ -212,7 +214,7 @@ def test_killed_vehicle_does_not_stall_lockstep(tmp_path: Path, pair_scenario: C
     st = stats(tmp_path / "run")
     assert st["ended_by"] == "duration", st
     assert st["dead_vehicles"] == [2]
-    assert st["steps"] == 200
+    assert st["steps"] == 600
 
 
 @pytest.mark.slow
