@@ -62,26 +62,21 @@ def seconds(text: str) -> float:
     return val
 
 
+def _whole(text: str, lo: int, hi: float, what: str) -> int:
+    val = _number(int, text, what)
+    if not lo <= val <= hi:
+        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
+    return val
+
+
 def seed(text: str) -> int:
     """An argparse type: a seed for numpy's generators, a whole number >= 0."""
-    try:
-        val = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}") from None
-    if val < 0:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}")
-    return val
+    return _whole(text, 0, math.inf, "a whole number >= 0")
 
 
 def port_base(text: str) -> int:
     """An argparse type: a UDP port base, 0 .. 65535 (the ports are base + vehicle id)."""
-    try:
-        val = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a port number 0..65535, got {text!r}") from None
-    if not 0 <= val <= 65535:
-        raise argparse.ArgumentTypeError(f"must be a port number 0..65535, got {text!r}")
-    return val
+    return _whole(text, 0, 65535, "a port number 0..65535")
 
 
 def directory(text: str) -> Path:

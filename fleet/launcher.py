@@ -47,6 +47,9 @@ from fleet.watch import FleetEvent, FleetWatch
 
 log = logging.getLogger("shoal.fleet")
 
+#: The manifest states of a process that runs (and so has a vehicle state to show).
+_LIVE = (ProcessState.RUNNING, ProcessState.RESTARTED)
+
 _VEHICLE_GRACE_S = 5.0  # s for vehicles to see the clock stop and exit by themselves
 _RESTART_BACKOFF_S = (1.0, 30.0)  # s: first and largest wait before starting a crashed child again
 #: What a run leaves in its directory; a new run there removes these first.
@@ -386,9 +389,6 @@ class Fleet:
         if self._manifest_written:  # no process of it is running now: its pids must not read as live
             self.write_manifest()
         return codes
-
-
-_LIVE = (ProcessState.RUNNING, ProcessState.RESTARTED)
 
 
 def check_commands(opts: FleetOptions, n: int) -> None:

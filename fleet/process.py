@@ -74,9 +74,7 @@ class Adopted:
                 signal.pidfd_send_signal(self._fd, sig)
             else:
                 os.kill(self.pid, sig)
-        except ProcessLookupError:
-            self.returncode = EXIT_UNKNOWN
-        except PermissionError:  # the pid now names another user's process: ours is gone
+        except (ProcessLookupError, PermissionError):  # gone (its pid may name another user's now)
             self.returncode = EXIT_UNKNOWN
 
     def kill(self) -> None:
