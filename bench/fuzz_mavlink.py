@@ -1,4 +1,4 @@
-"""Fuzz and cost figures of :mod:`vehicle.mavlink_link` (the MAVLink endpoint's transport).
+"""Fuzz and cost figures of :mod:`vehicle.mavlink.link` (the MAVLink endpoint's transport).
 
 ``python -m bench.fuzz_mavlink --frames 1000000``
     feeds a million random and mutated datagrams (random bytes, fake headers, bit flips, truncated
@@ -35,7 +35,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from vehicle.mavlink_link import Address, MavlinkLink, is_signed, key_from_passphrase
+from vehicle.mavlink.link import Address, MavlinkLink, is_signed, key_from_passphrase
 
 KEY = key_from_passphrase("shoal-fuzz")
 OTHER_KEY = key_from_passphrase("not-the-key")

@@ -80,7 +80,7 @@ class CommGraph(Enum):
         """The graph a fleet of ``n`` flies: ``auto`` by fleet size, any other graph as stated.
 
         A symmetrised nearest graph gives a vehicle at most ``2 degree`` links (see
-        :func:`vehicle.consensus.nearest_adjacency`), so up to ``2 degree + 1`` vehicles the complete
+        :func:`vehicle.guidance.consensus.nearest_adjacency`), so up to ``2 degree + 1`` vehicles the complete
         graph costs no more per vehicle, and its consensus is the fastest; above, it grows as ``N^2``.
         """
         if self is not CommGraph.AUTO:
@@ -176,7 +176,7 @@ class Controller:
     model_mismatch: float = 1.0  # controller's hydrodynamic coefficients / plant's
     # s an iapf vehicle may stay within 3 m of one spot with an obstacle in view, away from its
     # target and its neighbours, before it marks the spot with a virtual obstacle (Shoal's escape
-    # from concave traps, correction 4 of vehicle/autopilot.py); 0 = off, the default: it lets a
+    # from concave traps, correction 4 of vehicle/guidance/autopilot.py); 0 = off, the default: it lets a
     # lone vehicle out of a cup but disturbs a formation squeezing through a gap
     stall_escape_time: float = 0.0
     seed: int = 0
@@ -683,7 +683,7 @@ def parse_scenario(data: dict[str, Any], file: str = "<memory>", name: str = "sc
         spacing=f.number("spacing", 10.0, positive=True),
         graph=f.enum("graph", CommGraph, CommGraph.AUTO),
         # >= 2: then every slot's nearest include the slots next to it in the shape, so the nearest
-        # graph holds the chain 1-2-...-N and is connected (vehicle.consensus.nearest_adjacency)
+        # graph holds the chain 1-2-...-N and is connected (vehicle.guidance.consensus.nearest_adjacency)
         degree=f.integer("degree", 4, lo=2),
     )
     f.finish()

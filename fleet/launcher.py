@@ -148,7 +148,7 @@ def sim_command(opts: FleetOptions, endpoint: str, *, serve: bool = False) -> li
 
 
 def vehicle_command(opts: FleetOptions, vid: int, endpoints: list[str]) -> list[str]:
-    cmd = [sys.executable, "-m", "vehicle.cli", *_common_args(opts), "--id", str(vid)]
+    cmd = [sys.executable, "-m", "vehicle.process.cli", *_common_args(opts), "--id", str(vid)]
     for endpoint in endpoints:
         cmd += ["--connect", endpoint]
     if opts.mavlink_port_base == 0:
@@ -397,7 +397,7 @@ def check_commands(opts: FleetOptions, n: int) -> None:
     unreadable signing key) is a bad command line of the fleet. Raises ``ValueError`` with the
     vehicle's own one-line reason. The command lines differ only in ``--id`` (so in the MAVLink
     port): the first and the last (``n``) vehicle's stand for the rest."""
-    from vehicle.cli import configure  # noqa: PLC0415 -- the vehicle's checks, not its stack
+    from vehicle.process.cli import configure  # noqa: PLC0415 -- the vehicle's checks, not its stack
 
     host = "127.0.0.1"
     for vid in sorted({1, n}):
@@ -427,7 +427,7 @@ def _prepare(scenario: Scenario, status: Callable[[str], None] | None) -> None:
         return  # the children load them: no need to import the whole stack here first
     # The simulator's and a vehicle's whole stack, imported only for this.
     from sim.engine import warm_up as warm_sim  # noqa: PLC0415
-    from vehicle.node import warm_up as warm_vehicle  # noqa: PLC0415
+    from vehicle.process.node import warm_up as warm_vehicle  # noqa: PLC0415
 
     message = "preparing the compiled kernels (the first run after an install compiles them, ~15 s)"
     log.info(message)
@@ -538,7 +538,7 @@ def _ready_by_mavlink(fleet: Fleet, stop: threading.Event, status: Callable[[str
     if not fleet.wait_up(stop, opts.start_timeout, sim=False):
         missing = sorted(set(range(1, len(fleet.vehicles) + 1)) - set(fleet.watch.mavlink_ports))
         raise PreparationError(f"vehicles {missing} not up after {opts.start_timeout:.0f} s")
-    from vehicle.mavlink_link import key_from_passphrase_file  # noqa: PLC0415 -- pymavlink's dialect
+    from vehicle.mavlink.link import key_from_passphrase_file  # noqa: PLC0415 -- pymavlink's dialect
 
     key = key_from_passphrase_file(opts.signing_key_file) if opts.signing_key_file else None
     took = prepare_fleet(fleet.scenario, dict(fleet.watch.mavlink_ports), timeout=opts.start_timeout,
@@ -579,7 +579,7 @@ def evaluate(scenario: Scenario, run_dir: Path, wall_time_s: float, *, plots: bo
     from lab.metrics import nav_error_rms, summarize  # noqa: PLC0415
     from lab.report import write_figures  # noqa: PLC0415
     from sim.truthlog import read_contacts, read_truth, read_world  # noqa: PLC0415
-    from vehicle.node import read_nav  # noqa: PLC0415
+    from vehicle.process.node import read_nav  # noqa: PLC0415
 
     if not (run_dir / "truth" / "schema.json").exists():
         return {"success": False, "error": "no truth log (the simulator did not start)"}

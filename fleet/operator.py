@@ -29,7 +29,7 @@ def prepare_fleet(scenario: Scenario, ports: dict[int, int], *, timeout: float =
     # A ground station's client (pymavlink and its dialect), loaded only when the launcher acts as one.
     from gcs.client import GcsError, GroundStation  # noqa: PLC0415
     from gcs.mission_files import MissionItem  # noqa: PLC0415
-    from vehicle.commander import scenario_mission  # noqa: PLC0415
+    from vehicle.operator.commander import scenario_mission  # noqa: PLC0415
 
     say = report or (lambda _line: None)
     t0 = time.monotonic()

@@ -15,14 +15,15 @@ quadratic forms of the consensus. The loose notation is read as follows.
 
 Shoal's reading
 ---------------
-Shoal's law (:mod:`vehicle.autopilot`) without its caps, with constant offsets ``h_i`` and the
+Shoal's law (:mod:`vehicle.guidance.autopilot`) without its caps, with constant offsets ``h_i`` and the
 double integrator of eq. 32 is::
 
     v_dot_i = -G grad U_i - omega v_i + u_in,i,        G = omega V_c lambda^2 / kappa,
     u_in,i  = -k_p (L e)_i - k_v (L v)_i,              e_i = x_i - h_i,
 
-with ``U_i = U_att + U_req`` of :mod:`vehicle.potential_field`, ``V_c`` the cruise speed and ``L`` the
-row-normalised Laplacian of :func:`vehicle.consensus.consensus_input` (``L = I - D^-1 A``). Then::
+with ``U_i = U_att + U_req`` of :mod:`vehicle.guidance.potential_field`, ``V_c`` the cruise speed and
+``L`` the
+row-normalised Laplacian of :func:`vehicle.guidance.consensus.consensus_input` (``L = I - D^-1 A``). Then::
 
     W = sum_i |v_i|^2  +  k_p e^T (L_s (x) I_3) e  +  2 G sum_i U_i,      L_s = (L + L^T) / 2
 
@@ -77,9 +78,9 @@ from numpy.typing import NDArray
 from common.auv_model import BoolArray, FloatArray, IntArray, body_to_ned
 from common.scenario import Scenario
 from sim.world import Obstacles
-from vehicle.autopilot import field_gain, route_slots
-from vehicle.consensus import adjacency
-from vehicle.potential_field import attractive_potential, repulsive_potential
+from vehicle.guidance.autopilot import field_gain, route_slots
+from vehicle.guidance.consensus import adjacency
+from vehicle.guidance.potential_field import attractive_potential, repulsive_potential
 
 
 class TrajectoryRecord(Protocol):

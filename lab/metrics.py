@@ -13,7 +13,7 @@ import numpy as np
 from common.auv_model import FloatArray
 from common.scenario import Scenario
 from sim.world import Obstacles, obstacle_clearance
-from vehicle.autopilot import route_slots
+from vehicle.guidance.autopilot import route_slots
 
 #: A vehicle slower than this, away from its target, for ``STUCK_TIME_S``, is stuck in a local minimum.
 STUCK_SPEED = 0.1  # m/s

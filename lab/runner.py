@@ -16,15 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
+from common.acoustic import message_lost
 from common.auv_model import BoolArray, FloatArray, IntArray, VehicleParams, kinematics
 from common.kernel import kernel
 from common.scenario import Scenario
 from lab.metrics import STUCK_SPEED, STUCK_TIME_S, rms_distance, summarize
 from sim.engine import SimEngine
 from sim.truthlog import write_world
-from vehicle.autopilot import AutopilotOutput, FleetView, FormationAutopilot
-from vehicle.comms import message_lost
-from vehicle.navigation import VehicleNav
+from vehicle.guidance.autopilot import AutopilotOutput, FleetView, FormationAutopilot
+from vehicle.navigation.front_end import VehicleNav
 
 STALL_END_S = 3.0 * STUCK_TIME_S  # s every unarrived vehicle must sit still before a run is ended
 

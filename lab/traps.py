@@ -75,7 +75,7 @@ def run_traps(names: list[str] | None = None, ideal_nav: bool = True) -> list[di
 
 
 def run_escapes(rows: list[dict[str, object]], ideal_nav: bool = True) -> list[dict[str, object]]:
-    """Fly again, with the stall escape on (correction 4 of :mod:`vehicle.autopilot`,
+    """Fly again, with the stall escape on (correction 4 of :mod:`vehicle.guidance.autopilot`,
     ``stall_escape_time = ESCAPE_TIME``), every trap of ``rows`` the improved field failed.
 
     Whether memory gets the vehicles out tells the two kinds of failure apart: a true minimum of the

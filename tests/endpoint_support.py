@@ -12,7 +12,7 @@ from typing import Any
 import pytest
 from pymavlink import mavutil
 
-from vehicle.mavlink_endpoint import MavlinkEndpoint
+from vehicle.mavlink.endpoint import MavlinkEndpoint
 
 Datagrams = queue.Queue[tuple[str, tuple[str, int], bytes]]
 

@@ -9,7 +9,8 @@
         pytest.skip(reason)
     with NetnsPair() as net:                    # namespaces shoal-<pid>-<n>-a and -b
         sim = net.run("a", [sys.executable, "-m", "sim.cli", ..., "--listen", net.endpoint("a", 7447)])
-        auv = net.run("b", [sys.executable, "-m", "vehicle.cli", ..., "--connect", net.endpoint("a", 7447),
+        auv = net.run("b", [sys.executable, "-m", "vehicle.process.cli", ...,
+                            "--connect", net.endpoint("a", 7447),
                             "--listen", net.endpoint("b", 0)])
         wait_for(lambda: net.listening("a", 7447), 10.0, "the simulator to listen")
         net.cut()                               # the hosts lose each other ...

@@ -10,7 +10,7 @@ import numpy as np
 from common.auv_model import VehicleParams, kinematics
 from common.scenario import load_scenario
 from sim.dynamics import PlantState, integrate, saturate
-from vehicle.autopilot import FleetView, FormationAutopilot, Route
+from vehicle.guidance.autopilot import FleetView, FormationAutopilot, Route
 
 P = VehicleParams.from_toml()
 

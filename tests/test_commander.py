@@ -9,11 +9,18 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from common.scenario import load_scenario
-from vehicle.autopilot import Route, formation_slots
-from vehicle.commander import Commander, Failsafe, NavSnapshot, Severity, mission_route, scenario_mission
-from vehicle.mission import MissionItem
-from vehicle.modes import FlightMode
-from vehicle.params import ParamTable, vehicle_params
+from vehicle.guidance.autopilot import Route, formation_slots
+from vehicle.mavlink.mission_server import MissionItem
+from vehicle.operator.commander import (
+    Commander,
+    Failsafe,
+    NavSnapshot,
+    Severity,
+    mission_route,
+    scenario_mission,
+)
+from vehicle.operator.modes import FlightMode
+from vehicle.operator.params import ParamTable, vehicle_params
 
 SC = load_scenario("paper")
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from common.scenario import CommGraph, Controller, FormationShape
-from vehicle.consensus import (
+from vehicle.guidance.consensus import (
     adjacency,
     consensus_input,
     formation_error,

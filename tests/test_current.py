@@ -9,8 +9,8 @@ import numpy as np
 from common.auv_model import VehicleParams, accelerations, kinematics
 from common.scenario import parse_scenario
 from sim.dynamics import PlantState, rk4_step, saturate
-from vehicle.autopilot import FleetView, FormationAutopilot
-from vehicle.feedback_linearisation import linearising_thrust, output_rate_bias
+from vehicle.guidance.autopilot import FleetView, FormationAutopilot
+from vehicle.guidance.feedback_linearisation import linearising_thrust, output_rate_bias
 
 P = VehicleParams.from_toml()
 

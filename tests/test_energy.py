@@ -13,9 +13,9 @@ from common.auv_model import FloatArray
 from common.scenario import Scenario, parse_scenario
 from lab.energy import EnergySeries, energy_check, energy_series, plot_energy
 from sim.world import Obstacles
-from vehicle.autopilot import field_gain
-from vehicle.consensus import adjacency, consensus_input, formation_offsets
-from vehicle.potential_field import attractive_gradient
+from vehicle.guidance.autopilot import field_gain
+from vehicle.guidance.consensus import adjacency, consensus_input, formation_offsets
+from vehicle.guidance.potential_field import attractive_gradient
 
 
 @dataclass

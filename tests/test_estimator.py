@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from common.auv_model import body_to_ned, ned_to_body
 from common.scenario import SensorNoise, Sensors
 from common.wire import SensorBundle
-from vehicle.estimator import (
+from vehicle.navigation.estimator import (
     BIAS_WANDER_TIME,
     GRAVITY,
     INITIAL_VELOCITY_STD,

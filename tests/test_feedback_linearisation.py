@@ -9,7 +9,7 @@ import pytest
 
 from common.auv_model import VehicleParams, accelerations, kinematics
 from sim.dynamics import PlantState, rk4_step, saturate
-from vehicle.feedback_linearisation import (
+from vehicle.guidance.feedback_linearisation import (
     attitude_acceleration,
     desired_body_acceleration,
     linearising_thrust,

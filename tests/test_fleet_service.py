@@ -27,7 +27,7 @@ from fleet import cli as fleet_cli
 from fleet.launcher import clear_run_dir
 from fleet.process import last_line
 from sim.truthlog import read_truth
-from vehicle.node import read_nav
+from vehicle.process.node import read_nav
 
 WAIT_S = 90.0  # wall s for any one condition, generous for a loaded 2-core machine
 
@@ -206,7 +206,7 @@ def test_up_serves_until_stopped_and_leaves_no_process(tmp_path: Path, pair_scen
         pids = [m["sim"]["pid"], *(v["pid"] for v in m["vehicles"])]
         assert all(alive(p) for p in pids)
         for v in m["vehicles"]:  # a command that starts the vehicle again, from anywhere
-            assert v["cmd"][:3] == [sys.executable, "-m", "vehicle.cli"]
+            assert v["cmd"][:3] == [sys.executable, "-m", "vehicle.process.cli"]
             assert Path(v["cmd"][v["cmd"].index("--run-dir") + 1]).is_absolute()
             assert v["cmd"][v["cmd"].index("--id") + 1] == str(v["sysid"])
         # A vehicle killed without --restart stays dead: the manifest says so (and no longer

@@ -26,7 +26,7 @@ from common.scenario import (
 from lab.cli import main
 from lab.metrics import time_series
 from lab.runner import LabResult, run_lab
-from vehicle.autopilot import route_slots
+from vehicle.guidance.autopilot import route_slots
 
 #: Open water, no obstacles: a fleet of any size from a generated grid, 200 m to the goal.
 OPEN_WATER = """\

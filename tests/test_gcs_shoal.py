@@ -1,4 +1,4 @@
-"""``shoal-gcs`` against Shoal's own vehicle side: a :class:`vehicle.mavlink_endpoint.MavlinkEndpoint` on a
+"""``shoal-gcs`` against Shoal's own vehicle side: a :class:`vehicle.mavlink.endpoint.MavlinkEndpoint` on a
 real UDP socket driven by a thread, as ``tests/test_mavlink_endpoint.py`` drives it (this test module imports
 both sides; ``gcs/`` itself never imports ``vehicle/``)."""
 
@@ -19,11 +19,11 @@ import gcs  # noqa: F401
 from common.scenario import load_scenario
 from gcs.cli import main
 from gcs.mission_files import read_mission, renumber
-from vehicle.battery import Battery
-from vehicle.commander import Commander
-from vehicle.mavlink_endpoint import MavlinkEndpoint, Telemetry
-from vehicle.mavlink_link import MavlinkLink, key_from_passphrase
-from vehicle.params import ParamTable, vehicle_params
+from vehicle.mavlink.endpoint import MavlinkEndpoint, Telemetry
+from vehicle.mavlink.link import MavlinkLink, key_from_passphrase
+from vehicle.operator.battery import Battery
+from vehicle.operator.commander import Commander
+from vehicle.operator.params import ParamTable, vehicle_params
 
 SYSID = 2
 PASSPHRASE = "shoal-fleet-key"

@@ -33,7 +33,7 @@ What the clients do with Shoal (the findings the tests pin down):
 * MAVSDK flies a one-vehicle fleet here, so that the progress is the vehicle's own: in a formation a
   mission uploaded while the vehicles fly another one starts at the old one's waypoint index (a
   NavState's waypoint carries no mission identity and the law follows the most advanced
-  neighbour), skipping its first items -- a vehicle/node.py matter, not the clients'.
+  neighbour), skipping its first items -- a vehicle/process/node.py matter, not the clients'.
 
 Every wait is on a condition with a timeout; polling intervals are not waits for an outcome.
 """

@@ -22,11 +22,11 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from common.scenario import load_scenario
 from tests.endpoint_support import recv, serve
-from vehicle.battery import Battery
-from vehicle.commander import Commander
-from vehicle.mavlink_endpoint import CAPABILITIES, MavlinkEndpoint, Telemetry
-from vehicle.mavlink_link import MavlinkLink, key_from_passphrase
-from vehicle.params import ParamTable, vehicle_params
+from vehicle.mavlink.endpoint import CAPABILITIES, MavlinkEndpoint, Telemetry
+from vehicle.mavlink.link import MavlinkLink, key_from_passphrase
+from vehicle.operator.battery import Battery
+from vehicle.operator.commander import Commander
+from vehicle.operator.params import ParamTable, vehicle_params
 
 SYSID = 3
 

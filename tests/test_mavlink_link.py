@@ -1,4 +1,4 @@
-"""vehicle.mavlink_link: one vehicle's MAVLink 2 endpoint over UDP (real sockets, 127.0.0.1 only)."""
+"""vehicle.mavlink.link: one vehicle's MAVLink 2 endpoint over UDP (real sockets, 127.0.0.1 only)."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from common.inbox import drain
-from vehicle.mavlink_link import (
+from vehicle.mavlink.link import (
     _MAX_RESCANS,
     COMPONENT_ID,
     MAX_PEERS,
@@ -598,7 +598,7 @@ def test_tlog_holds_both_directions_with_increasing_timestamps(links, clients, t
 
 _LOGGING_CHILD = """
 import sys
-from vehicle.mavlink_link import MavlinkLink
+from vehicle.mavlink.link import MavlinkLink
 link = MavlinkLink(5, "127.0.0.1", 0, targets=[], tlog_path=sys.argv[1])
 for _ in range(10):
     link.send(link.mav.heartbeat_encode(12, 0, 1, 0, 4))

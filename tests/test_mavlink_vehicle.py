@@ -17,11 +17,11 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from common.scenario import load_scenario
 from tests.endpoint_support import recv, serve
-from vehicle.battery import Battery
-from vehicle.commander import Commander
-from vehicle.mavlink_endpoint import MavlinkEndpoint, Telemetry
-from vehicle.mavlink_link import MavlinkLink
-from vehicle.params import ParamTable, vehicle_params
+from vehicle.mavlink.endpoint import MavlinkEndpoint, Telemetry
+from vehicle.mavlink.link import MavlinkLink
+from vehicle.operator.battery import Battery
+from vehicle.operator.commander import Commander
+from vehicle.operator.params import ParamTable, vehicle_params
 
 SYSID = 2
 

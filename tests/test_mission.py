@@ -1,4 +1,4 @@
-"""The vehicle side of the MAVLink mission protocol (vehicle/mission.py): exact exchanges.
+"""The vehicle side of the MAVLink mission protocol (vehicle/mavlink/mission_server.py): exact exchanges.
 
 Every message a test sends is packed by a GCS-side ``mavlink.MAVLink`` and decoded by a vehicle-side
 one (so the header carries the GCS's system and component ids), and every message the server sends is
@@ -16,7 +16,7 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from vehicle.mission import (
+from vehicle.mavlink.mission_server import (
     BROADCAST,
     DEFAULT_COMMANDS,
     NO_MISSION_TOTAL,

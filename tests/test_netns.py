@@ -55,7 +55,7 @@ def test_a_five_second_cut_between_simulator_and_vehicles(tmp_path: Path,
                                 "--start-timeout", "60", "--no-stop-when-arrived"], stdout=log("sim"),
                                stderr=subprocess.STDOUT)
             wait_for(lambda: net.listening("a", 7447), 60.0, "the simulator to listen")
-            vehicles = [net.run("b", [sys.executable, "-m", "vehicle.cli", *common, "--id", str(i),
+            vehicles = [net.run("b", [sys.executable, "-m", "vehicle.process.cli", *common, "--id", str(i),
                                       "--connect", sim_ep, "--listen", net.endpoint("b", 0),
                                       "--mavlink-port", "0", "--no-mavlink-out", "--arm-on-start"],
                                 stdout=log(f"vehicle{i}"), stderr=subprocess.STDOUT) for i in (1, 2)]

@@ -14,8 +14,8 @@ import pytest
 from common import wire
 from common.scenario import load_scenario
 from common.zenoh_config import ZenohSettings
-from vehicle.mavlink_link import MavlinkSettings
-from vehicle.node import _SENSORS, FLAG_IN_FORMATION, FLAG_NO_FIX, MISSION_SHIFT, VehicleNode
+from vehicle.mavlink.link import MavlinkSettings
+from vehicle.process.node import _SENSORS, FLAG_IN_FORMATION, FLAG_NO_FIX, MISSION_SHIFT, VehicleNode
 
 
 @pytest.fixture

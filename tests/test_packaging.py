@@ -28,7 +28,7 @@ import pytest
 
 from common.scenario import load_scenario, shipped_scenarios
 from sim.truthlog import read_truth
-from vehicle.node import read_nav
+from vehicle.process.node import read_nav
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ["paper", "traps/line", "traps/narrow_gap", "traps/neighbour_path", "traps/u_shape"]
@@ -172,7 +172,8 @@ def _no_process_left(venv: Venv, grace: float = 20.0) -> Iterator[None]:
 
 def test_installed_copy_lists_and_loads_the_shipped_scenarios(venv: Venv, tmp_path: Path) -> None:
     # Loading every listed scenario fails the process (a ScenarioError) if one is missing or unreadable.
-    code = ("import json, sys, common.scenario as s, fleet.cli, gcs.cli, lab.cli, sim.cli, vehicle.cli; "
+    code = ("import json, sys, common.scenario as s, fleet.cli, gcs.cli, lab.cli, sim.cli, "
+            "vehicle.process.cli; "
             "names = s.shipped_scenarios(); [s.load_scenario(n) for n in names]; "
             "ours = [m.__file__ for k, m in sys.modules.items() "
             "        if k.split('.')[0] in ('common', 'fleet', 'gcs', 'lab', 'sim', 'vehicle')]; "
@@ -241,7 +242,7 @@ def test_installed_fleet_cli_runs_the_paper_as_processes(venv: Venv, tmp_path: P
     manifest = json.loads((out / "fleet.json").read_text())
     for entry in [manifest["sim"], *manifest["vehicles"]]:
         assert entry["cmd"][:3] in ([str(venv.python), "-m", "sim.cli"],
-                                    [str(venv.python), "-m", "vehicle.cli"]), entry["cmd"]
+                                    [str(venv.python), "-m", "vehicle.process.cli"]), entry["cmd"]
     assert [v["sysid"] for v in manifest["vehicles"]] == [1, 2, 3, 4]
     world = json.loads((out / "world.json").read_text())
     assert Path(world["scenario"]) == venv.purelib / "common" / "scenarios" / "paper.toml"

@@ -9,7 +9,7 @@ import pytest
 
 from common.auv_model import body_to_ned
 from common.scenario import Sonar
-from vehicle.perception import (
+from vehicle.navigation.perception import (
     _ATAN_POLY_ERROR,
     _NEAR_BOUNDARY,
     ObstacleMemory,

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from common.scenario import Controller
-from vehicle.potential_field import (
+from vehicle.guidance.potential_field import (
     attractive_gradient,
     attractive_potential,
     auxiliary_direction,

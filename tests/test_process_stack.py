@@ -51,7 +51,7 @@ class Stack:
         self.sim = self._start([sys.executable, "-m", "sim.cli", *common, "--listen", endpoint, *to_observer,
                                 "--run-dir", str(run_dir), "--start-timeout", "20"], logs / "sim.log")
         self.vehicles = [
-            self._start([sys.executable, "-m", "vehicle.cli", *common, "--id", str(i), "--connect",
+            self._start([sys.executable, "-m", "vehicle.process.cli", *common, "--id", str(i), "--connect",
                          endpoint, "--run-dir", str(run_dir), "--first-bundle-timeout", "30",
                          "--mavlink-port", "0", "--no-mavlink-out", "--arm-on-start"],
                         logs / f"vehicle{i}.log")

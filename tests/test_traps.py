@@ -76,7 +76,7 @@ def test_u_shape_cup_holds_both_fields_and_the_stall_escape_lets_the_improved_on
 def test_stand_off_is_where_the_repulsion_stops_outweighing_the_attraction() -> None:
     c = Controller()
     d = stand_off(c)
-    assert 11.0 < d < 13.0  # the ~12 m of the corrected repulsion (vehicle/potential_field.py)
+    assert 11.0 < d < 13.0  # the ~12 m of the corrected repulsion (vehicle/guidance/potential_field.py)
 
     def push(x: float) -> float:
         return c.gamma**2 * c.repulsion_scale * c.repulsion_k * x * math.exp(-0.5 * c.repulsion_k * x * x)

@@ -10,8 +10,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from common.scenario import load_scenario
-from vehicle.battery import Battery
-from vehicle.modes import (
+from vehicle.operator.battery import Battery
+from vehicle.operator.modes import (
     ARDUSUB_NUMBER,
     FlightMode,
     ModeEncoding,
@@ -20,7 +20,7 @@ from vehicle.modes import (
     mode_from_command,
     mode_from_name,
 )
-from vehicle.params import INT32, ParamTable, vehicle_params
+from vehicle.operator.params import INT32, ParamTable, vehicle_params
 
 
 @pytest.mark.parametrize("param2, param3, mode", [
@@ -128,9 +128,9 @@ def test_a_parameter_set_retunes_the_autopilot_at_once(tmp_path: Path) -> None:
     import queue  # noqa: PLC0415 -- this test only
 
     from common.auv_model import VehicleParams  # noqa: PLC0415
-    from vehicle.autopilot import FormationAutopilot  # noqa: PLC0415
-    from vehicle.mavlink_link import MavlinkSettings  # noqa: PLC0415
-    from vehicle.operations import Operations  # noqa: PLC0415
+    from vehicle.guidance.autopilot import FormationAutopilot  # noqa: PLC0415
+    from vehicle.mavlink.link import MavlinkSettings  # noqa: PLC0415
+    from vehicle.process.operations import Operations  # noqa: PLC0415
 
     sc = load_scenario("paper")
     ops = Operations(sc, 1, MavlinkSettings(port=0, targets=()), queue.Queue(),

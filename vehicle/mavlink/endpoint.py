@@ -1,10 +1,10 @@
 """The MAVLink face of one vehicle: what it reports and what it takes from a ground station.
 
-A thin edge: it maps received messages to the vehicle's :class:`~vehicle.commander.Commander`,
-:class:`~vehicle.params.ParamTable` and :class:`~vehicle.mission.MissionServer`, and turns the
-vehicle's own state (:class:`Telemetry`: the estimator's, never the truth) into telemetry. The
-transport is :class:`~vehicle.mavlink_link.MavlinkLink`; the vehicle's loop calls :meth:`handle`
-for every received message, :meth:`update` once per control tick and :meth:`poll` whenever it
+A thin edge: it maps received messages to the vehicle's :class:`~vehicle.operator.commander.Commander`,
+:class:`~vehicle.operator.params.ParamTable` and :class:`~vehicle.mavlink.mission_server.MissionServer`,
+and turns the vehicle's own state (:class:`Telemetry`: the estimator's, never the truth) into
+telemetry. The transport is :class:`~vehicle.mavlink.link.MavlinkLink`; the vehicle's loop calls
+:meth:`handle` for every received message, :meth:`update` once per control tick and :meth:`poll` whenever it
 wakes (message rates run on the wall clock; time fields carry sim time).
 
 Identity: system id = vehicle id, component 1, MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_GENERIC (the
@@ -44,7 +44,7 @@ it is a number of something) or the command is DENIED; NaN is taken only where M
 meaning (DO_REPOSITION: yaw and altitude unchanged); parameters a command does not read are ignored,
 NaN or not. Unknown commands are UNSUPPORTED.
 
-DO_SET_MODE and SET_MODE take only the modes this vehicle has (:mod:`vehicle.modes`); SET_MODE has no
+DO_SET_MODE and SET_MODE take only the modes this vehicle has (:mod:`vehicle.operator.modes`); SET_MODE has no
 ACK, so a refused one is answered with a STATUSTEXT. SET_POSITION_TARGET_GLOBAL_INT is a position
 setpoint, flown as DO_REPOSITION: ``type_mask`` must leave latitude and longitude in (velocity and
 acceleration setpoints are refused), with Z ignored the depth is kept; the frame must be
@@ -73,12 +73,12 @@ import pymap3d
 from pymavlink.dialects.v20 import common as mavlink
 
 from common.scenario import Scenario
-from vehicle.battery import Battery
-from vehicle.commander import RATED_DEPTH_M, SUPPORTED_COMMANDS, Commander, NavSnapshot, Severity
-from vehicle.mavlink_link import Address, MavlinkLink, addressed_to_us, is_signed
-from vehicle.mission import BROADCAST, MissionItem, MissionLimits, MissionServer
-from vehicle.modes import ModeEncoding, base_mode, custom_mode, mode_from_command, mode_from_custom
-from vehicle.params import INT32, ParamTable
+from vehicle.mavlink.link import Address, MavlinkLink, addressed_to_us, is_signed
+from vehicle.mavlink.mission_server import BROADCAST, MissionItem, MissionLimits, MissionServer
+from vehicle.operator.battery import Battery
+from vehicle.operator.commander import RATED_DEPTH_M, SUPPORTED_COMMANDS, Commander, NavSnapshot, Severity
+from vehicle.operator.modes import ModeEncoding, base_mode, custom_mode, mode_from_command, mode_from_custom
+from vehicle.operator.params import INT32, ParamTable
 
 FIRMWARE_VERSION = 0x00010000  # 0.1.0, as AUTOPILOT_VERSION's flight_sw_version major.minor.patch.type
 MISSION_CAPACITY = 256  # items: a vehicle's NavState carries its route waypoint in 8 bits

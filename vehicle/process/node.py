@@ -2,14 +2,14 @@
 
 Per sensor bundle of step ``k`` the node
 
-1. feeds the bundle to its :class:`~vehicle.estimator.NavigationEstimator` and its sonar fan to its
-   :class:`~vehicle.perception.ObstacleMemory` (the vehicle knows the world only through these),
-2. builds a :class:`~vehicle.autopilot.FleetView` from its neighbours' :class:`~common.wire.NavState`
+1. feeds the bundle to its :class:`~vehicle.navigation.estimator.NavigationEstimator` and its sonar fan to its
+   :class:`~vehicle.navigation.perception.ObstacleMemory` (the vehicle knows the world only through these),
+2. builds a :class:`~vehicle.guidance.autopilot.FleetView` from its neighbours' :class:`~common.wire.NavState`
    of step ``k - 1`` -- the one-tick communication delay of the lab runner. They come in the bundle
    itself (``SensorBundle.neighbours``): the simulator plays the acoustic medium and relays every
    answer of step ``k - 1`` with the bundles of step ``k``, so a lockstep run is deterministic
    however loaded the machine is, with nothing to wait for,
-3. runs :class:`~vehicle.autopilot.FormationAutopilot` for its own fleet row and answers with its
+3. runs :class:`~vehicle.guidance.autopilot.FormationAutopilot` for its own fleet row and answers with its
    ActuatorCommand of step ``k``, which carries its NavState of step ``k`` for the simulator to relay.
 
 Faults (:class:`~common.wire.VehicleState`, published as ``VehicleStatus``):
@@ -48,22 +48,17 @@ import numpy as np
 import zenoh
 
 from common import wire
+from common.acoustic import message_lost
 from common.auv_model import FloatArray, VehicleParams
 from common.inbox import Inbox
 from common.scenario import Scenario
-from vehicle.cli import lean_filterpy
-
-# Before anything imports filterpy (vehicle.navigation does): a process that imports this module --
-# a vehicle, the launcher -- gets filterpy's filters without scipy.stats (see lean_filterpy).
-lean_filterpy()
-from vehicle.autopilot import FleetView, FormationAutopilot  # noqa: E402
-from vehicle.commander import NavSnapshot  # noqa: E402
-from vehicle.comms import message_lost  # noqa: E402
-from vehicle.mavlink_link import MavlinkSettings  # noqa: E402
-from vehicle.mission import MissionItem  # noqa: E402
-from vehicle.modes import FlightMode  # noqa: E402
-from vehicle.navigation import LAUNCH_POSITION_STD, NavOutput, VehicleNav  # noqa: E402
-from vehicle.operations import MAVLINK_TAG, Operations  # noqa: E402
+from vehicle.guidance.autopilot import FleetView, FormationAutopilot
+from vehicle.mavlink.link import MavlinkSettings
+from vehicle.mavlink.mission_server import MissionItem
+from vehicle.navigation.front_end import LAUNCH_POSITION_STD, NavOutput, VehicleNav
+from vehicle.operator.commander import NavSnapshot
+from vehicle.operator.modes import FlightMode
+from vehicle.process.operations import MAVLINK_TAG, Operations
 
 log = logging.getLogger("shoal.vehicle")
 

@@ -1,7 +1,7 @@
 """A vehicle as its operators see it: the MAVLink endpoint, the commander, the parameters and the
 battery, and what they decide at each control tick.
 
-:class:`Operations` is what the vehicle loop (:mod:`vehicle.node`) holds besides its estimator and
+:class:`Operations` is what the vehicle loop (:mod:`vehicle.process.node`) holds besides its estimator and
 autopilot. The loop feeds it the datagrams of the MAVLink socket (:meth:`Operations.receive`), wakes
 it for telemetry (:meth:`Operations.poll`) and asks it, every tick, what to fly
 (:meth:`Operations.control`): the autopilot's route and formation flag follow the commander's
@@ -20,15 +20,15 @@ import numpy as np
 from common.auv_model import FloatArray
 from common.scenario import Scenario
 from common.wire import SensorBundle
-from vehicle.autopilot import AutopilotOutput, FleetView, FormationAutopilot
-from vehicle.battery import Battery
-from vehicle.commander import Commander, NavSnapshot
-from vehicle.mavlink_endpoint import MavlinkEndpoint, Telemetry
-from vehicle.mavlink_link import Address, Inbox, MavlinkLink, MavlinkSettings, default_port
-from vehicle.mission import MissionItem
-from vehicle.modes import FlightMode
-from vehicle.navigation import NavOutput
-from vehicle.params import SHAPES, ParamTable, vehicle_params
+from vehicle.guidance.autopilot import AutopilotOutput, FleetView, FormationAutopilot
+from vehicle.mavlink.endpoint import MavlinkEndpoint, Telemetry
+from vehicle.mavlink.link import Address, Inbox, MavlinkLink, MavlinkSettings, default_port
+from vehicle.mavlink.mission_server import MissionItem
+from vehicle.navigation.front_end import NavOutput
+from vehicle.operator.battery import Battery
+from vehicle.operator.commander import Commander, NavSnapshot
+from vehicle.operator.modes import FlightMode
+from vehicle.operator.params import SHAPES, ParamTable, vehicle_params
 
 MAVLINK_TAG = "mavlink"  # inbox tag of the MAVLink socket's datagrams
 

@@ -5,7 +5,7 @@ flies, each seeing the others only through the fleet view):
 
 1. field force ``F_i = u_t + u_o + u_in`` (eq. 31): attraction to the vehicle's own slot at the
    current waypoint (eq. 29), repulsion from its sonar reference points (eq. 24, corrected as in
-   :mod:`vehicle.potential_field`), the auxiliary field (``iapf`` only) and a short-range
+   :mod:`vehicle.guidance.potential_field`), the auxiliary field (``iapf`` only) and a short-range
    repulsion from neighbours (the ``F_in`` of section 3.1);
 2. corrected desired offset ``h_i = delta_i + c_F F_obstacle,i`` (``H = D + F``, section 3.3);
 3. double-integrator input (eq. 32/33)::
@@ -33,9 +33,9 @@ import numpy as np
 from common.auv_model import BoolArray, FloatArray, IntArray, ModelCoefficients, VehicleParams, derivative_1
 from common.kernel import kernel
 from common.scenario import Controller, ControllerKind, Scenario
-from vehicle.consensus import adjacency, consensus_input_1, formation_offsets
-from vehicle.feedback_linearisation import attitude_acceleration_1, linearising_thrust_1
-from vehicle.potential_field import (
+from vehicle.guidance.consensus import adjacency, consensus_input_1, formation_offsets
+from vehicle.guidance.feedback_linearisation import attitude_acceleration_1, linearising_thrust_1
+from vehicle.guidance.potential_field import (
     attractive_gradient_1,
     auxiliary_field_1,
     auxiliary_side_1,

@@ -1,9 +1,9 @@
 """What a vehicle flies: arming, flight mode, the mission as a route, and the failsafes.
 
-The commander turns ground-station commands (through :mod:`vehicle.mavlink_endpoint`), the
-formation's shared mission and commands (over Zenoh, :mod:`vehicle.node`) and the vehicle's own
+The commander turns ground-station commands (through :mod:`vehicle.mavlink.endpoint`), the
+formation's shared mission and commands (over Zenoh, :mod:`vehicle.process.node`) and the vehicle's own
 state (:class:`NavSnapshot`: the estimator, never the truth) into what the autopilot should do:
-a :class:`~vehicle.autopilot.Route`, whether the formation flies together (consensus on), and
+a :class:`~vehicle.guidance.autopilot.Route`, whether the formation flies together (consensus on), and
 which thrust channels the mode uses. No I/O: it is driven by method calls and returns its
 decisions; what the operator must hear is queued in :attr:`Commander.messages`.
 
@@ -32,11 +32,11 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from common.auv_model import FloatArray
 from common.scenario import Scenario
-from vehicle.autopilot import Route
-from vehicle.consensus import formation_offsets
-from vehicle.mission import MissionItem
-from vehicle.modes import FlightMode
-from vehicle.params import ParamTable
+from vehicle.guidance.autopilot import Route
+from vehicle.guidance.consensus import formation_offsets
+from vehicle.mavlink.mission_server import MissionItem
+from vehicle.operator.modes import FlightMode
+from vehicle.operator.params import ParamTable
 
 #: Mission commands a Shoal vehicle flies (MissionLimits.commands).
 SUPPORTED_COMMANDS = frozenset({

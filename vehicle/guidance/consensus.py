@@ -13,7 +13,7 @@ as the force decays.
 
 *Correction.* Eq. (33) writes ``+K_1 (D_i - H_i)``; a positive gain on the deviation from the desired
 state is unstable, and an absolute desired state contradicts the central function ``C(t)``. Shoal's
-``K_1`` term is the velocity damping ``-omega v`` (see :mod:`vehicle.autopilot`), and the position
+``K_1`` term is the velocity damping ``-omega v`` (see :mod:`vehicle.guidance.autopilot`), and the position
 agreement is the neighbour sum above, the form of eq. (30) that section 4's Laplacian argument uses.
 Weights are row-normalised (``w_ij = a_ij / sum_j a_ij``) so the gains do not depend on fleet size.
 """

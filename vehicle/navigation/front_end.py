@@ -1,6 +1,6 @@
 """A vehicle's navigation and perception front end: the estimator and the sonar obstacle memory.
 
-Both the vehicle process (:mod:`vehicle.node`) and the lab runner feed each sensor bundle through
+Both the vehicle process (:mod:`vehicle.process.node`) and the lab runner feed each sensor bundle through
 :meth:`VehicleNav.update`; the lab may pass the true state instead of estimating ("ideal
 navigation"), a vehicle process never can.
 
@@ -20,8 +20,8 @@ import pymap3d
 from common.auv_model import FloatArray
 from common.scenario import Scenario
 from common.wire import SensorBundle
-from vehicle.estimator import NavigationEstimator, to_eta_nu
-from vehicle.perception import ObstacleMemory
+from vehicle.navigation.estimator import NavigationEstimator, to_eta_nu
+from vehicle.navigation.perception import ObstacleMemory
 
 #: m, 1-sigma of a vehicle's planned launch point, where its estimator starts a run
 LAUNCH_POSITION_STD = 1.0
