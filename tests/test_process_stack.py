@@ -27,7 +27,7 @@ from fleet.launcher import FleetOptions, free_port, run_fleet
 from lab.runner import run_lab
 from sim import cli as sim_cli
 from sim.truthlog import TruthLog, read_truth
-from vehicle import cli as vehicle_cli
+from vehicle.process import cli as vehicle_cli
 
 #: Summary keys that differ between any two runs: wall time, and what is made of it.
 _WALL = {"wall_time_s", "real_time_factor", "sim", "fleet"}
