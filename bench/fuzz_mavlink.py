@@ -35,7 +35,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from vehicle.mavlink.link import Address, MavlinkLink, is_signed, key_from_passphrase
+from common.mavlink.signing import key_from_passphrase
+from vehicle.mavlink.link import Address, MavlinkLink, is_signed
 
 KEY = key_from_passphrase("shoal-fuzz")
 OTHER_KEY = key_from_passphrase("not-the-key")

@@ -38,6 +38,7 @@ from rich.table import Table
 from common import wire
 from common.cli_args import UsageError
 from common.kernel import kernels_compiled, mark_kernels_compiled
+from common.mavlink.signing import key_from_passphrase_file
 from common.scenario import ClockMode, ControllerKind, Scenario, load_scenario, resolve_scenario_path
 from common.zenoh_config import DEFAULT_SIM_ENDPOINT
 from fleet.manifest import Manifest, ProcessEntry, ProcessState, VehicleEntry
@@ -538,8 +539,6 @@ def _ready_by_mavlink(fleet: Fleet, stop: threading.Event, status: Callable[[str
     if not fleet.wait_up(stop, opts.start_timeout, sim=False):
         missing = sorted(set(range(1, len(fleet.vehicles) + 1)) - set(fleet.watch.mavlink_ports))
         raise PreparationError(f"vehicles {missing} not up after {opts.start_timeout:.0f} s")
-    from vehicle.mavlink.link import key_from_passphrase_file  # noqa: PLC0415 -- pymavlink's dialect
-
     key = key_from_passphrase_file(opts.signing_key_file) if opts.signing_key_file else None
     took = prepare_fleet(fleet.scenario, dict(fleet.watch.mavlink_ports), timeout=opts.start_timeout,
                          signing_key=key, report=status)

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from common.mavlink.mission_item import MissionItem
 from common.scenario import load_scenario
 from vehicle.guidance.autopilot import Route, formation_slots
-from vehicle.mavlink.mission_server import MissionItem
 from vehicle.operator.commander import (
     Commander,
     Failsafe,
@@ -109,7 +109,8 @@ def test_mission_items_become_the_route() -> None:
     np.testing.assert_array_equal(r.hold, [20.0, 30.0, 0.0])
     radius = SC.mission.acceptance_radius
     np.testing.assert_array_equal(r.acceptance, [3.0, radius, radius])
-    np.testing.assert_array_equal(r.speed, [np.nan, 0.9, 0.9])  # NaN: the controller's cruise speed
+    # NaN: the controller's cruise speed; 0.9 as the wire's float32 carries it
+    np.testing.assert_array_equal(r.speed, [np.nan, np.float32(0.9), np.float32(0.9)])
     c = commander()
     c.set_mission(items, np.zeros(3))
     assert c.waypoint_of(1) == 1 and c.seq_of(1) == 2 and c.waypoint_of(3) == 2

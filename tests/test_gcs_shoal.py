@@ -16,11 +16,12 @@ import numpy as np
 import pytest
 
 import gcs  # noqa: F401
+from common.mavlink.signing import key_from_passphrase
 from common.scenario import load_scenario
 from gcs.cli import main
 from gcs.mission_files import read_mission, renumber
 from vehicle.mavlink.endpoint import MavlinkEndpoint, Telemetry
-from vehicle.mavlink.link import MavlinkLink, key_from_passphrase
+from vehicle.mavlink.link import MavlinkLink
 from vehicle.operator.battery import Battery
 from vehicle.operator.commander import Commander
 from vehicle.operator.params import ParamTable, vehicle_params

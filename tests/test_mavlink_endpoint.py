@@ -20,10 +20,11 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from common.mavlink.signing import key_from_passphrase
 from common.scenario import load_scenario
 from tests.endpoint_support import recv, serve
 from vehicle.mavlink.endpoint import CAPABILITIES, MavlinkEndpoint, Telemetry
-from vehicle.mavlink.link import MavlinkLink, key_from_passphrase
+from vehicle.mavlink.link import MavlinkLink
 from vehicle.operator.battery import Battery
 from vehicle.operator.commander import Commander
 from vehicle.operator.params import ParamTable, vehicle_params

@@ -26,18 +26,16 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from common.inbox import drain
+from common.mavlink.signing import SigningKeyError, key_from_passphrase, key_from_passphrase_file
 from vehicle.mavlink.link import (
     _MAX_RESCANS,
     COMPONENT_ID,
     MAX_PEERS,
     LinkBindError,
     MavlinkLink,
-    SigningKeyError,
     addressed_to_us,
     default_port,
     is_signed,
-    key_from_passphrase,
-    key_from_passphrase_file,
     target_system,
 )
 

@@ -16,15 +16,14 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from common.mavlink.mission_item import MissionItem, has_location
 from vehicle.mavlink.mission_server import (
     BROADCAST,
     DEFAULT_COMMANDS,
     NO_MISSION_TOTAL,
-    MissionItem,
     MissionLimits,
     MissionRejectedError,
     MissionServer,
-    has_location,
     item_reached_message,
     mission_current_message,
     mission_to_route,
@@ -801,10 +800,10 @@ def test_validate_item_limits_and_representability() -> None:
     assert validate_item(wp(0, depth=5.0), shallow) == M.MAV_MISSION_ACCEPTED
     assert validate_item(wp(0, depth=5.5), shallow) == M.MAV_MISSION_INVALID_PARAM7
     assert validate_item(replace(wp(0), mission_type=1), LIMITS) == M.MAV_MISSION_UNSUPPORTED
-    assert validate_item(replace(speed(0), param4=1e39), LIMITS) == M.MAV_MISSION_INVALID_PARAM4
-    assert validate_item(replace(speed(0), x=2**31), LIMITS) == M.MAV_MISSION_INVALID_PARAM5_X
-    assert validate_item(replace(speed(0), y=-(2**31) - 1), LIMITS) == M.MAV_MISSION_INVALID_PARAM6_Y
-    assert validate_item(replace(speed(0), z=-1e39), LIMITS) == M.MAV_MISSION_INVALID_PARAM7
+    # What MISSION_ITEM_INT cannot carry is no MissionItem at all: refused when it is made.
+    for bad in ({"param4": 1e39}, {"x": 2**31}, {"y": -(2**31) - 1}, {"z": -1e39}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            replace(speed(0), **bad)
     assert validate_item(replace(speed(0), z=math.nan), LIMITS) == M.MAV_MISSION_ACCEPTED  # reserved
 
 

@@ -9,12 +9,11 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from common.mavlink.modes import ModeEncoding
 from common.scenario import load_scenario
 from vehicle.operator.battery import Battery
 from vehicle.operator.modes import (
-    ARDUSUB_NUMBER,
     FlightMode,
-    ModeEncoding,
     base_mode,
     custom_mode,
     mode_from_command,
@@ -56,7 +55,7 @@ def test_heartbeat_custom_mode_round_trips_through_the_command() -> None:
         main, sub = px4 >> 16 & 0xFF, px4 >> 24 & 0xFF
         assert mode_from_command(main, sub, ModeEncoding.PX4) is mode
     assert custom_mode(FlightMode.AUTO, ModeEncoding.PX4) == 4 << 16 | 4 << 24
-    assert ARDUSUB_NUMBER[FlightMode.AUTO] == 3
+    assert custom_mode(FlightMode.AUTO, ModeEncoding.ARDUSUB) == 3
 
 
 def test_base_mode_flags_are_true_to_the_state() -> None:

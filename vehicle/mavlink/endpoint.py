@@ -37,7 +37,7 @@ small whole numbers, exact in a float; the table still refuses a fraction): the 
 integer type in PARAM_VALUE's float is read differently by each client for a GENERIC autopilot --
 MAVProxy C-casts (bytewise only for PX4), MAVSDK reads bytewise (C-cast only for ArduPilot) -- and
 a REAL32 value reads the same to both. A PARAM_SET of an integer type is taken in either encoding
-(a NaN or subnormal float is an integer packed bytewise).
+(a NaN or subnormal float is an integer packed bytewise: :mod:`common.mavlink.params`).
 
 Command parameters are wire floats: one the command reads must be a finite number (whole where
 it is a number of something) or the command is DENIED; NaN is taken only where MAVLink gives it a
@@ -63,7 +63,6 @@ unsigned SET_MODE: a STATUSTEXT; an unsigned SET_POSITION_TARGET_GLOBAL_INT is i
 from __future__ import annotations
 
 import math
-import struct
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -72,12 +71,14 @@ import numpy as np
 import pymap3d
 from pymavlink.dialects.v20 import common as mavlink
 
+from common.mavlink.modes import ModeEncoding
+from common.mavlink.params import decode_param_set, param_id
 from common.scenario import Scenario
 from vehicle.mavlink.link import Address, MavlinkLink, addressed_to_us, is_signed
 from vehicle.mavlink.mission_server import BROADCAST, MissionItem, MissionLimits, MissionServer
 from vehicle.operator.battery import Battery
 from vehicle.operator.commander import RATED_DEPTH_M, SUPPORTED_COMMANDS, Commander, NavSnapshot, Severity
-from vehicle.operator.modes import ModeEncoding, base_mode, custom_mode, mode_from_command, mode_from_custom
+from vehicle.operator.modes import base_mode, custom_mode, mode_from_command, mode_from_custom
 from vehicle.operator.params import INT32, ParamTable
 
 FIRMWARE_VERSION = 0x00010000  # 0.1.0, as AUTOPILOT_VERSION's flight_sw_version major.minor.patch.type
@@ -477,7 +478,7 @@ class MavlinkEndpoint:
             self._param_value(i, address)
 
     def _on_param_read(self, msg: Any, address: Address, now: float) -> None:
-        name = _param_name(msg.param_id)
+        name = param_id(msg.param_id)
         index = msg.param_index if msg.param_index >= 0 else self.params.index.get(name, -1)
         if 0 <= index < len(self.params):
             self._param_value(index, address)
@@ -485,12 +486,12 @@ class MavlinkEndpoint:
             self.statustext(Severity.WARNING, f"no parameter {name or msg.param_index}")
 
     def _on_param_set(self, msg: Any, address: Address, now: float) -> None:
-        name = _param_name(msg.param_id)
+        name = param_id(msg.param_id)
         index = self.params.index.get(name)
         if self.signing_required and not is_signed(msg):
             why: str | None = f"{name} not set: unsigned"
         else:
-            value = _set_value(msg.param_value, msg.param_type)
+            value = decode_param_set(msg.param_value, msg.param_type)
             if index is not None and self.params.specs[index].kind == INT32 and math.isfinite(value):
                 value = float(round(value)) if abs(value - round(value)) < 1e-6 else value
             why = self.params.set(name, value)
@@ -636,30 +637,6 @@ def _whole(value: float) -> int | None:
 
 def _cm(v: float) -> int:
     return round(float(v) * 100.0)
-
-
-_INT_TYPES = {mavlink.MAV_PARAM_TYPE_INT8: "<b", mavlink.MAV_PARAM_TYPE_UINT8: "<B",
-              mavlink.MAV_PARAM_TYPE_INT16: "<h", mavlink.MAV_PARAM_TYPE_UINT16: "<H",
-              mavlink.MAV_PARAM_TYPE_INT32: "<i", mavlink.MAV_PARAM_TYPE_UINT32: "<I"}
-_FLT_MIN = 1.1754943508222875e-38  # smallest normal float32
-
-
-def _set_value(raw: float, param_type: int) -> float:
-    """The value of a PARAM_SET: C-cast as a rule; an integer type whose float is NaN or subnormal
-    (never a C-cast whole number) was packed bytewise, PX4-style, and is unpacked."""
-    value = float(raw)
-    fmt = _INT_TYPES.get(param_type)
-    if fmt is None or not (math.isnan(value) or 0.0 < abs(value) < _FLT_MIN):
-        return value
-    size = struct.calcsize(fmt)
-    return float(struct.unpack(fmt, struct.pack("<f", value)[:size])[0])
-
-
-def _param_name(raw: Any) -> str:
-    """A PARAM_* ``param_id`` (16 bytes, NUL-padded; pymavlink gives str or bytes) as text."""
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", errors="replace")
-    return str(raw).split("\x00", 1)[0].strip()
 
 
 class _AnchoredGeodetic:

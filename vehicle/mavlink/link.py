@@ -31,8 +31,9 @@ Addressing
     The link does not filter on ``target_system``: the caller does, with :func:`addressed_to_us`
     (``target_system`` 0 or our id; a message without target fields is a broadcast).
 
-Signing (MAVLink 2, ``signing_key``: 32 bytes, e.g. :func:`key_from_passphrase_file`, the key that
-MAVProxy's ``signing setup PASSPHRASE`` derives)
+Signing (MAVLink 2, ``signing_key``: 32 bytes, e.g.
+:func:`common.mavlink.signing.key_from_passphrase_file`, the key that MAVProxy's ``signing setup
+PASSPHRASE`` derives)
     Everything sent is signed: link id ``link_id``, timestamp in 10 us units since 2015-01-01 UTC,
     never behind the wall clock, one more per message. On reception pymavlink's rules apply -- per
     (link id, system, component) stream a timestamp not newer than the last is a replay, a new stream
@@ -135,52 +136,7 @@ class LinkBindError(OSError):
         return str(self.strerror)
 
 
-class SigningKeyError(ValueError):
-    """A signing passphrase file is missing, unreadable, empty or not what MAVProxy could type."""
-
-
-# ---- signing keys and message helpers ---------------------------------------------------------------
-
-
-def key_from_passphrase(passphrase: str) -> bytes:
-    """The 32-byte signing key of ``passphrase``: SHA-256 of its ASCII bytes, as MAVProxy's
-    ``signing setup PASSPHRASE`` / ``signing key PASSPHRASE`` derive it (``passphrase_to_key`` in
-    MAVProxy/modules/mavproxy_signing.py). Raises :class:`SigningKeyError` for non-ASCII text
-    (MAVProxy would fail to encode it)."""
-    try:
-        raw = passphrase.encode("ascii")
-    except UnicodeEncodeError as e:
-        raise SigningKeyError("a signing passphrase must be ASCII (MAVProxy encodes it as ASCII)") from e
-    return hashlib.sha256(raw).digest()
-
-
-def key_from_passphrase_file(path: str | Path) -> bytes:
-    """The signing key of the passphrase stored in ``path``.
-
-    The file holds the passphrase as it would be typed after ``signing setup`` in MAVProxy: leading
-    and trailing whitespace (the newline) is dropped, as MAVProxy strips its command line; whitespace
-    inside is refused, since MAVProxy's command line would split it into several words (and quoting
-    makes the quotes part of the passphrase). Raises :class:`SigningKeyError` with the path for a
-    missing, unreadable or empty file, whitespace inside or non-ASCII text.
-    """
-    path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError as e:
-        raise SigningKeyError(f"signing passphrase file {path} does not exist") from e
-    except OSError as e:
-        raise SigningKeyError(f"cannot read signing passphrase file {path}: {e.strerror}") from e
-    try:
-        text = raw.decode("ascii").strip()
-    except UnicodeDecodeError as e:
-        raise SigningKeyError(f"signing passphrase file {path} is not ASCII "
-                              "(MAVProxy encodes the passphrase as ASCII)") from e
-    if not text:
-        raise SigningKeyError(f"signing passphrase file {path} is empty")
-    if any(c.isspace() for c in text):
-        raise SigningKeyError(f"the passphrase in {path} contains whitespace: MAVProxy's "
-                              "'signing setup PASSPHRASE' takes a single word")
-    return key_from_passphrase(text)
+# ---- message helpers ----------------------------------------------------------------------------------
 
 
 def is_signed(msg: Any) -> bool:
@@ -347,7 +303,8 @@ class MavlinkLink:
         Where the reader thread puts ``(tag, (host, port), data)``; None: the link's own queue,
         read by :meth:`recv`.
     signing_key : bytes or None
-        32-byte MAVLink 2 signing key (:func:`key_from_passphrase_file`); None: no signing.
+        32-byte MAVLink 2 signing key (:func:`common.mavlink.signing.key_from_passphrase_file`);
+        None: no signing.
     link_id : int
         The link id in our signatures.
     accept_unsigned : callable(msgid) -> bool, optional

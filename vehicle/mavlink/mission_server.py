@@ -11,7 +11,8 @@ Upload
     MISSION_COUNT(count) -> MISSION_REQUEST_INT(0) -> MISSION_ITEM_INT(0) -> ... ->
     MISSION_REQUEST_INT(count - 1) -> MISSION_ITEM_INT(count - 1) -> MISSION_ACK(ACCEPTED).
     Requests go to the uploader's ``srcSystem``/``srcComponent``. A float MISSION_ITEM is accepted as
-    well (a position's x/y in degrees, converted to degE7 by rounding half away from zero); requests
+    well (a position's x/y in degrees, converted to degE7 by
+    :meth:`~common.mavlink.mission_item.MissionItem.from_message`); requests
     are always MISSION_REQUEST_INT (MAVSDK answers a MISSION_REQUEST with UNSUPPORTED). An item with
     an unexpected ``seq`` (out of order, or a repeat of the previous item because our request was
     lost) is dropped and the expected item re-requested. Each item is validated on arrival
@@ -74,8 +75,10 @@ Choices where the spec and the flight stacks differ (sources read: mavlink-devgu
 * Global frames: GLOBAL (0), GLOBAL_RELATIVE_ALT (3), GLOBAL_INT (5), GLOBAL_RELATIVE_ALT_INT (6). In a
   MISSION_ITEM_INT the x/y of all four are degE7 (PX4 reads them so, and MAVProxy sends a file's
   frame-3 items so; the spec admits "in practice, many systems will assume you have encoded the
-  value"); in a float MISSION_ITEM they are degrees. ``z`` is metres above the sea surface, negative
-  below it (depth = -z), in both the MSL and the home-relative frames: home is at the surface. The
+  value"); in a float MISSION_ITEM they are degrees (the conversions are
+  :mod:`common.mavlink.mission_item`'s). ``z`` is metres above the sea surface, negative below it
+  (depth = -z), in both the MSL and the home-relative frames: home is at the surface. The terrain
+  frames (10, 11) are refused with UNSUPPORTED_FRAME: their z is a height above the seafloor. The
   frame is stored and returned as received.
 
 Units: x/y degE7 (int), z m (up positive), hold and loiter times s, radii m, speeds m/s.
@@ -91,17 +94,23 @@ from typing import Final
 import pymap3d
 from pymavlink.dialects.v20 import common as mavlink
 
+from common.mavlink.mission_item import GLOBAL_FRAMES as ALL_GLOBAL_FRAMES
+from common.mavlink.mission_item import (
+    LAT_E7_MAX,
+    LON_E7_MAX,
+    TERRAIN_FRAMES,
+    MissionItem,
+    MissionItemError,
+)
+
 #: The ``client`` that :class:`MissionServer` hands to ``send`` for a broadcast (MISSION_CURRENT,
 #: MISSION_ITEM_REACHED, STATUSTEXT): send to every client.
 BROADCAST: Final = None
 
-#: Frames with latitude/longitude/altitude positions that this vehicle accepts.
-GLOBAL_FRAMES: Final = frozenset({
-    mavlink.MAV_FRAME_GLOBAL,
-    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-    mavlink.MAV_FRAME_GLOBAL_INT,
-    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-})
+#: Global frames this vehicle flies: z is above the sea surface (MSL and home are both the surface).
+#: The terrain frames are refused: their z is a height above the seafloor, which no mission item
+#: can promise the vehicle knows.
+GLOBAL_FRAMES: Final = ALL_GLOBAL_FRAMES - TERRAIN_FRAMES
 
 #: The commands a Shoal vehicle executes: go to, hold at a point for a time, change speed, return home.
 DEFAULT_COMMANDS: Final = frozenset({
@@ -114,10 +123,6 @@ DEFAULT_COMMANDS: Final = frozenset({
 #: MISSION_CURRENT.total when the vehicle holds no mission (message definition).
 NO_MISSION_TOTAL: Final = 0xFFFF
 
-_LAT_MAX: Final = 900_000_000    # degE7
-_LON_MAX: Final = 1_800_000_000  # degE7
-_INT32_MAX: Final = 2**31 - 1
-_FLT_MAX: Final = 3.4028234663852886e38
 _MISSIONPLANNER: Final = mavlink.MAV_COMP_ID_MISSIONPLANNER
 _OTHER_TYPES: Final = frozenset({mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY})
 _ITEM_MESSAGES: Final = (mavlink.MAVLink_mission_item_int_message, mavlink.MAVLink_mission_item_message)
@@ -131,7 +136,7 @@ _PARAM_RESULTS: Final = (
 )
 
 
-class MissionRejectedError(ValueError):
+class MissionRejectedError(MissionItemError):
     """A mission or mission item that this vehicle refuses.
 
     Attributes
@@ -139,115 +144,6 @@ class MissionRejectedError(ValueError):
     result : int
         The MAV_MISSION_RESULT a MISSION_ACK would carry.
     """
-
-    def __init__(self, result: int, message: str) -> None:
-        super().__init__(message)
-        self.result = result
-
-
-def has_location(command: int) -> bool:
-    """Whether MAV_CMD ``command`` carries a position in x/y/z (``hasLocation`` in common.xml)."""
-    entry = mavlink.enums["MAV_CMD"].get(command)
-    return bool(entry is not None and entry.has_location)
-
-
-def _round_half_away(value: float) -> int:
-    return int(math.copysign(math.floor(abs(value) + 0.5), value))
-
-
-def _float_to_int_param(value: float, position: bool, result: int, name: str) -> int:
-    """x or y of a float MISSION_ITEM as the int of MISSION_ITEM_INT: degE7 for a position, else as is."""
-    scaled = value * 1e7 if position else value
-    if not math.isfinite(scaled) or abs(scaled) > _INT32_MAX + 0.5:
-        raise MissionRejectedError(result, f"{name} = {value} cannot be stored as an int32")
-    return _round_half_away(scaled)
-
-
-@dataclass(frozen=True)
-class MissionItem:
-    """One mission item as stored: the fields of MISSION_ITEM_INT.
-
-    Attributes
-    ----------
-    seq : int
-        Index in the mission, from 0.
-    frame : int
-        MAV_FRAME of x/y/z (one of :data:`GLOBAL_FRAMES`, or MAV_FRAME_MISSION for a command without
-        a position).
-    command : int
-        MAV_CMD.
-    current : int
-        1 if the uploader marked this item as the one to start from, else 0 (as uploaded; a download
-        reports the vehicle's current item instead).
-    autocontinue : int
-        1 to go on to the next item when this one completes.
-    param1, param2, param3, param4 : float
-        Command parameters 1-4, in the units of the MAV_CMD definition.
-    x : int
-        Latitude, degE7, for global frames (otherwise parameter 5 as an integer).
-    y : int
-        Longitude, degE7, for global frames (otherwise parameter 6 as an integer).
-    z : float
-        Altitude, m, negative below the sea surface (depth = -z) (otherwise parameter 7).
-    mission_type : int
-        MAV_MISSION_TYPE; this vehicle stores MAV_MISSION_TYPE_MISSION (0) only.
-    """
-
-    seq: int
-    frame: int
-    command: int
-    current: int
-    autocontinue: int
-    param1: float
-    param2: float
-    param3: float
-    param4: float
-    x: int
-    y: int
-    z: float
-    mission_type: int = 0
-
-    @classmethod
-    def from_message(cls, msg: mavlink.MAVLink_message) -> MissionItem:
-        """The item of a MISSION_ITEM_INT, or of a float MISSION_ITEM.
-
-        A float item's x/y are latitude/longitude in degrees when its command has a position and its
-        frame is global: they become degE7, rounded half away from zero. Otherwise they are parameters
-        5/6 and are rounded to integers unscaled (as MAVProxy's ``wp_to_mission_item_int`` does).
-
-        Raises
-        ------
-        MissionRejectedError
-            For a float MISSION_ITEM whose x (INVALID_PARAM5_X) or y (INVALID_PARAM6_Y) is NaN,
-            infinite or beyond int32 once scaled; no MISSION_ITEM_INT can carry it.
-        TypeError
-            For any other message.
-        """
-        if isinstance(msg, mavlink.MAVLink_mission_item_int_message):
-            x, y = int(msg.x), int(msg.y)
-        elif isinstance(msg, mavlink.MAVLink_mission_item_message):
-            position = has_location(msg.command) and msg.frame in GLOBAL_FRAMES
-            x = _float_to_int_param(msg.x, position, mavlink.MAV_MISSION_INVALID_PARAM5_X, "x")
-            y = _float_to_int_param(msg.y, position, mavlink.MAV_MISSION_INVALID_PARAM6_Y, "y")
-        else:
-            raise TypeError(f"not a mission item: {msg.get_type()}")
-        return cls(seq=msg.seq, frame=msg.frame, command=msg.command, current=msg.current,
-                   autocontinue=msg.autocontinue, param1=msg.param1, param2=msg.param2,
-                   param3=msg.param3, param4=msg.param4, x=x, y=y, z=msg.z,
-                   mission_type=msg.mission_type)
-
-    def to_message(self, target_system: int,
-                   target_component: int) -> mavlink.MAVLink_mission_item_int_message:
-        """This item as a MISSION_ITEM_INT addressed to ``target_system``/``target_component``."""
-        return mavlink.MAVLink_mission_item_int_message(
-            target_system, target_component, self.seq, self.frame, self.command, self.current,
-            self.autocontinue, self.param1, self.param2, self.param3, self.param4, self.x, self.y,
-            self.z, self.mission_type)
-
-    @property
-    def has_location(self) -> bool:
-        """Whether the command uses x/y/z as a position (see :func:`has_location`)."""
-        return has_location(self.command)
 
 
 @dataclass(frozen=True)
@@ -343,11 +239,14 @@ def validate_item(item: MissionItem, limits: MissionLimits) -> int:
        hold time >= 0 s, acceptance radius >= 0 m, pass radius finite, yaw finite or NaN;
        NAV_LOITER_TIME time >= 0 s, radius finite, xtrack/yaw finite or NaN; NAV_LOITER_UNLIM radius
        finite, yaw finite or NaN; DO_CHANGE_SPEED a SPEED_TYPE, speed > 0 m/s or -1 (no change) or -2
-       (default), throttle in [0, 100] % or -1 or -2. Any parameter must fit a float32.
-    5. x and y fit an int32 (INVALID_PARAM5_X / INVALID_PARAM6_Y); with a position, latitude in
-       [-90, 90] deg and longitude in [-180, 180] deg.
+       (default), throttle in [0, 100] % or -1 or -2.
+    5. With a position, latitude in [-90, 90] deg (INVALID_PARAM5_X) and longitude in [-180, 180]
+       deg (INVALID_PARAM6_Y).
     6. With a position, z (MAV_MISSION_INVALID_PARAM7): finite, not above the surface (z <= 0) and
        not deeper than ``limits.max_depth`` (-z <= max_depth).
+
+    That every field fits its MISSION_ITEM_INT type (int32 x/y, float32 parameters) holds for every
+    :class:`~common.mavlink.mission_item.MissionItem`: it refuses anything else when it is made.
 
     Parameters
     ----------
@@ -368,18 +267,13 @@ def validate_item(item: MissionItem, limits: MissionLimits) -> int:
     if item.frame not in frames:
         return mavlink.MAV_MISSION_UNSUPPORTED_FRAME
     params = (item.param1, item.param2, item.param3, item.param4)
-    for value, result in zip(params, _PARAM_RESULTS, strict=True):
-        if math.isfinite(value) and abs(value) > _FLT_MAX:
-            return result
     check = _PARAM_CHECKS.get(item.command)
     if check is not None and (result := check(params)) != mavlink.MAV_MISSION_ACCEPTED:
         return result
-    if abs(item.x) > _INT32_MAX or (positional and abs(item.x) > _LAT_MAX):
+    if positional and abs(item.x) > LAT_E7_MAX:
         return mavlink.MAV_MISSION_INVALID_PARAM5_X
-    if abs(item.y) > _INT32_MAX or (positional and abs(item.y) > _LON_MAX):
+    if positional and abs(item.y) > LON_E7_MAX:
         return mavlink.MAV_MISSION_INVALID_PARAM6_Y
-    if math.isfinite(item.z) and abs(item.z) > _FLT_MAX:
-        return mavlink.MAV_MISSION_INVALID_PARAM7
     if positional and not (math.isfinite(item.z) and item.z <= 0.0 and -item.z <= limits.max_depth):
         return mavlink.MAV_MISSION_INVALID_PARAM7
     return mavlink.MAV_MISSION_ACCEPTED
@@ -668,7 +562,7 @@ class MissionServer:
             return
         try:
             item = MissionItem.from_message(msg)
-        except MissionRejectedError as e:
+        except MissionItemError as e:
             result = e.result
         else:
             result = validate_item(item, self.limits)
@@ -691,7 +585,7 @@ class MissionServer:
         if self._completed is not None and self._completed[0] == partner:
             try:
                 item = MissionItem.from_message(msg)
-            except MissionRejectedError:
+            except MissionItemError:
                 item = None
             if item == self._completed[1]:
                 self._ack(partner, mavlink.MAV_MISSION_ACCEPTED)

@@ -31,10 +31,10 @@ import pymap3d
 from pymavlink.dialects.v20 import common as mavlink
 
 from common.auv_model import FloatArray
+from common.mavlink.mission_item import MissionItem
 from common.scenario import Scenario
 from vehicle.guidance.autopilot import Route
 from vehicle.guidance.consensus import formation_offsets
-from vehicle.mavlink.mission_server import MissionItem
 from vehicle.operator.modes import FlightMode
 from vehicle.operator.params import ParamTable
 

@@ -1,11 +1,10 @@
 """Flight modes of a Shoal vehicle and how MAVLink clients spell them.
 
-Clients read a vehicle's ``custom_mode`` in one of two ways (``../shared/reference``):
-
-* ArduSub numbers (pymavlink and MAVProxy name a submarine's modes this way): STABILIZE 0,
-  ALT_HOLD 2, AUTO 3, GUIDED 4, SURFACE 9, POSHOLD 16, MANUAL 19;
-* PX4's ``custom_mode = main_mode << 16 | sub_mode << 24`` (MAVSDK): MANUAL 1, ALTCTL 2, POSCTL 3,
-  AUTO 4 (sub-modes LOITER 3, MISSION 4, RTL 5, LAND 6), OFFBOARD 6, STABILIZED 7.
+Clients read a vehicle's ``custom_mode`` in one of two spellings, ArduSub's numbers or PX4's
+``main << 16 | sub << 24`` (the tables and encodings: :mod:`common.mavlink.modes`). Each mode of
+this vehicle has a name in both (:data:`ARDUSUB_NAME`, :data:`PX4_NAME`): ArduSub's STABILIZE,
+ALT_HOLD, AUTO, GUIDED, SURFACE, POSHOLD and MANUAL; PX4's STABILIZED, ALTCTL, AUTO.MISSION,
+OFFBOARD, AUTO.LAND, AUTO.LOITER and MANUAL.
 
 A vehicle reports one of them in its HEARTBEAT (:class:`ModeEncoding`, parameter ``MAV_MODE_ENC``).
 DO_SET_MODE's ``param2`` alone is read in that encoding (the two spellings share numbers: 1 is PX4's
@@ -28,9 +27,11 @@ SURFACE     rises to the surface where it is, on its own
 
 from __future__ import annotations
 
-from enum import Enum, IntEnum
+from enum import Enum
+from typing import Final
 
-from pymavlink.dialects.v20 import common as mavlink
+from common.mavlink import modes as spelling
+from common.mavlink.modes import ModeEncoding
 
 
 class FlightMode(Enum):
@@ -43,58 +44,41 @@ class FlightMode(Enum):
     SURFACE = "surface"
 
 
-class ModeEncoding(IntEnum):
-    """How the HEARTBEAT spells ``custom_mode``."""
-
-    ARDUSUB = 0
-    PX4 = 1
-
-
-ARDUSUB_NUMBER: dict[FlightMode, int] = {
-    FlightMode.STABILIZE: 0, FlightMode.DEPTH_HOLD: 2, FlightMode.AUTO: 3, FlightMode.GUIDED: 4,
-    FlightMode.SURFACE: 9, FlightMode.POSHOLD: 16, FlightMode.MANUAL: 19,
+#: Each mode by ArduSub's name for it (its number: :data:`common.mavlink.modes.ARDUSUB_MODES`).
+ARDUSUB_NAME: Final[dict[FlightMode, str]] = {
+    FlightMode.STABILIZE: "STABILIZE", FlightMode.DEPTH_HOLD: "ALT_HOLD", FlightMode.AUTO: "AUTO",
+    FlightMode.GUIDED: "GUIDED", FlightMode.SURFACE: "SURFACE", FlightMode.POSHOLD: "POSHOLD",
+    FlightMode.MANUAL: "MANUAL",
 }
-_ARDUSUB_MODE = {v: k for k, v in ARDUSUB_NUMBER.items()}
-
-_PX4_MAIN_MANUAL, _PX4_MAIN_ALTCTL, _PX4_MAIN_POSCTL, _PX4_MAIN_AUTO = 1, 2, 3, 4
-_PX4_MAIN_OFFBOARD, _PX4_MAIN_STABILIZED = 6, 7
-_PX4_AUTO_LOITER, _PX4_AUTO_MISSION, _PX4_AUTO_RTL, _PX4_AUTO_LAND = 3, 4, 5, 6
-
-PX4_MODE: dict[FlightMode, tuple[int, int]] = {
-    FlightMode.MANUAL: (_PX4_MAIN_MANUAL, 0), FlightMode.STABILIZE: (_PX4_MAIN_STABILIZED, 0),
-    FlightMode.DEPTH_HOLD: (_PX4_MAIN_ALTCTL, 0), FlightMode.POSHOLD: (_PX4_MAIN_AUTO, _PX4_AUTO_LOITER),
-    FlightMode.AUTO: (_PX4_MAIN_AUTO, _PX4_AUTO_MISSION), FlightMode.GUIDED: (_PX4_MAIN_OFFBOARD, 0),
-    FlightMode.SURFACE: (_PX4_MAIN_AUTO, _PX4_AUTO_LAND),
+#: Each mode by the PX4 mode the HEARTBEAT reports it as (:data:`common.mavlink.modes.PX4_MODES`).
+PX4_NAME: Final[dict[FlightMode, str]] = {
+    FlightMode.MANUAL: "MANUAL", FlightMode.STABILIZE: "STABILIZED", FlightMode.DEPTH_HOLD: "ALTCTL",
+    FlightMode.POSHOLD: "AUTO.LOITER", FlightMode.AUTO: "AUTO.MISSION", FlightMode.GUIDED: "OFFBOARD",
+    FlightMode.SURFACE: "AUTO.LAND",
 }
-_PX4_BY_MAIN = {_PX4_MAIN_MANUAL: FlightMode.MANUAL, _PX4_MAIN_ALTCTL: FlightMode.DEPTH_HOLD,
-                _PX4_MAIN_POSCTL: FlightMode.POSHOLD, _PX4_MAIN_OFFBOARD: FlightMode.GUIDED,
-                _PX4_MAIN_STABILIZED: FlightMode.STABILIZE}
-_PX4_BY_AUTO_SUB = {_PX4_AUTO_LOITER: FlightMode.POSHOLD, _PX4_AUTO_MISSION: FlightMode.AUTO,
-                    _PX4_AUTO_RTL: FlightMode.GUIDED, _PX4_AUTO_LAND: FlightMode.SURFACE}
+_BY_ARDUSUB_NUMBER = {spelling.ARDUSUB_MODES[name]: mode for mode, name in ARDUSUB_NAME.items()}
+#: The PX4 main modes (no sub-mode) and AUTO sub-modes a DO_SET_MODE may name, as this vehicle's.
+_PX4_BY_MAIN = {spelling.PX4_MAIN_MANUAL: FlightMode.MANUAL, spelling.PX4_MAIN_ALTCTL: FlightMode.DEPTH_HOLD,
+                spelling.PX4_MAIN_POSCTL: FlightMode.POSHOLD, spelling.PX4_MAIN_OFFBOARD: FlightMode.GUIDED,
+                spelling.PX4_MAIN_STABILIZED: FlightMode.STABILIZE}
+_PX4_BY_AUTO_SUB = {spelling.PX4_AUTO_LOITER: FlightMode.POSHOLD, spelling.PX4_AUTO_MISSION: FlightMode.AUTO,
+                    spelling.PX4_AUTO_RTL: FlightMode.GUIDED, spelling.PX4_AUTO_LAND: FlightMode.SURFACE}
 
 
 def custom_mode(mode: FlightMode, encoding: ModeEncoding) -> int:
     """The HEARTBEAT ``custom_mode`` of ``mode``."""
-    if encoding is ModeEncoding.PX4:
-        main, sub = PX4_MODE[mode]
-        return main << 16 | sub << 24
-    return ARDUSUB_NUMBER[mode]
+    name = PX4_NAME[mode] if encoding is ModeEncoding.PX4 else ARDUSUB_NAME[mode]
+    return spelling.custom_mode_of(encoding, name)
 
 
 def base_mode(mode: FlightMode, armed: bool) -> int:
     """The HEARTBEAT ``base_mode`` flags true to ``mode`` and the arming state."""
-    flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-    if armed:
-        flags |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-    if mode is not FlightMode.MANUAL:
-        flags |= mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
-    if mode in (FlightMode.MANUAL, FlightMode.STABILIZE, FlightMode.DEPTH_HOLD):
-        flags |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-    if mode is FlightMode.AUTO:
-        flags |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED
-    if mode in (FlightMode.GUIDED, FlightMode.POSHOLD, FlightMode.SURFACE):
-        flags |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-    return flags
+    return spelling.base_mode(
+        armed=armed,
+        manual_input=mode in (FlightMode.MANUAL, FlightMode.STABILIZE, FlightMode.DEPTH_HOLD),
+        stabilize=mode is not FlightMode.MANUAL,
+        guided=mode in (FlightMode.GUIDED, FlightMode.POSHOLD, FlightMode.SURFACE),
+        auto=mode is FlightMode.AUTO)
 
 
 def mode_from_command(param2: float, param3: float, encoding: ModeEncoding) -> FlightMode | None:
@@ -106,20 +90,20 @@ def mode_from_command(param2: float, param3: float, encoding: ModeEncoding) -> F
         return None
     main, sub = int(param2), int(param3)
     if sub != 0:
-        return _PX4_BY_AUTO_SUB.get(sub) if main == _PX4_MAIN_AUTO else None
+        return _PX4_BY_AUTO_SUB.get(sub) if main == spelling.PX4_MAIN_AUTO else None
     if encoding is ModeEncoding.PX4:
         return _PX4_BY_MAIN.get(main)
-    return _ARDUSUB_MODE.get(main)
+    return _BY_ARDUSUB_NUMBER.get(main)
 
 
 def mode_from_custom(custom: int) -> FlightMode | None:
-    """The mode a SET_MODE ``custom_mode`` names, in either spelling (unambiguous here: every PX4
-    ``main << 16 | sub << 24`` is above 0xFFFF with the low 16 bits clear, every ArduSub number
-    below); None if none."""
+    """The mode a SET_MODE ``custom_mode`` names, in either spelling (unambiguous:
+    :func:`common.mavlink.modes.is_px4_custom_mode`); None if none."""
     if custom > 0xFFFF:
-        if custom & 0xFFFF:
+        if not spelling.is_px4_custom_mode(custom):
             return None
-        return mode_from_command(custom >> 16 & 0xFF, custom >> 24 & 0xFF, ModeEncoding.PX4)
+        main, sub = spelling.px4_main_sub(custom)
+        return mode_from_command(main, sub, ModeEncoding.PX4)
     return mode_from_command(custom, 0, ModeEncoding.ARDUSUB)
 
 

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from common.cli_args import Parser, UsageError, directory, port_base, seconds, seed
+from common.mavlink.signing import key_from_passphrase_file
 from common.scenario import ControllerKind, Scenario, ScenarioError, load_scenario
 from common.shutdown import stop_on_signals
 from common.zenoh_config import (
@@ -18,13 +19,7 @@ from common.zenoh_config import (
     add_zenoh_args,
     zenoh_settings_from_args,
 )
-from vehicle.mavlink.link import (
-    DEFAULT_TARGETS,
-    PORT_BASE,
-    LinkBindError,
-    MavlinkSettings,
-    key_from_passphrase_file,
-)
+from vehicle.mavlink.link import DEFAULT_TARGETS, PORT_BASE, LinkBindError, MavlinkSettings
 
 
 def _host_port(text: str) -> tuple[str, int]:
@@ -95,7 +90,7 @@ def configure(argv: list[str] | None) -> VehicleConfig:
     Raises
     ------
     UsageError, ScenarioError, ValueError
-        With the one-line reason (:class:`~vehicle.mavlink.link.SigningKeyError` is a ValueError).
+        With the one-line reason (:class:`~common.mavlink.signing.SigningKeyError` is a ValueError).
     """
     args = build_parser().parse_args(argv)
     scenario = load_scenario(args.scenario).with_overrides(

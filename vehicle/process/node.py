@@ -51,10 +51,10 @@ from common import wire
 from common.acoustic import message_lost
 from common.auv_model import FloatArray, VehicleParams
 from common.inbox import Inbox
+from common.mavlink.mission_item import MissionItem
 from common.scenario import Scenario
 from vehicle.guidance.autopilot import FleetView, FormationAutopilot
 from vehicle.mavlink.link import MavlinkSettings
-from vehicle.mavlink.mission_server import MissionItem
 from vehicle.navigation.front_end import LAUNCH_POSITION_STD, NavOutput, VehicleNav
 from vehicle.operator.commander import NavSnapshot
 from vehicle.operator.modes import FlightMode

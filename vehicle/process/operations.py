@@ -18,12 +18,12 @@ from pathlib import Path
 import numpy as np
 
 from common.auv_model import FloatArray
+from common.mavlink.mission_item import MissionItem
 from common.scenario import Scenario
 from common.wire import SensorBundle
 from vehicle.guidance.autopilot import AutopilotOutput, FleetView, FormationAutopilot
 from vehicle.mavlink.endpoint import MavlinkEndpoint, Telemetry
 from vehicle.mavlink.link import Address, Inbox, MavlinkLink, MavlinkSettings, default_port
-from vehicle.mavlink.mission_server import MissionItem
 from vehicle.navigation.front_end import NavOutput
 from vehicle.operator.battery import Battery
 from vehicle.operator.commander import Commander, NavSnapshot
