@@ -3,6 +3,7 @@
 ::
 
     from tests.netns import NetnsPair, can_create
+    from tests.waiting import wait_for
 
     reason = can_create()
     if reason:
@@ -12,7 +13,7 @@
         auv = net.run("b", [sys.executable, "-m", "vehicle.process.cli", ...,
                             "--connect", net.endpoint("a", 7447),
                             "--listen", net.endpoint("b", 0)])
-        wait_for(lambda: net.listening("a", 7447), 10.0, "the simulator to listen")
+        wait_for("the simulator listening", lambda: net.listening("a", 7447), 10.0)
         net.cut()                               # the hosts lose each other ...
         ...
         net.restore()                           # ... and find each other again
@@ -48,7 +49,7 @@ test process that was itself killed are swept the next time a pair is created (t
 pid of the process that made them).
 
 Everything runs ``ip``/``tc`` as root; :func:`can_create` tells a test why it has to skip. No fixed
-sleeps: :func:`wait_for` polls a condition until a deadline.
+sleeps: :func:`tests.waiting.wait_for` polls a condition until a deadline.
 """
 
 from __future__ import annotations
@@ -64,11 +65,12 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["NetnsError", "NetnsPair", "can_create", "sweep_stale", "wait_for"]
+from tests.waiting import wait_for
+
+__all__ = ["NetnsError", "NetnsPair", "can_create", "sweep_stale"]
 
 NAME_PREFIX = "shoal-"
 DEV = "veth0"
@@ -90,20 +92,6 @@ def _cmd(*argv: str, check: bool = True, timeout: float = 10.0) -> subprocess.Co
     if check and proc.returncode != 0:
         raise NetnsError(f"{' '.join(argv)}: exit {proc.returncode}: {proc.stderr.strip()}")
     return proc
-
-
-def wait_for(condition: Callable[[], Any], timeout: float, what: str = "condition",
-             interval: float = 0.05) -> Any:
-    """Poll ``condition()`` until it returns something truthy and return that; raise ``TimeoutError``
-    naming ``what`` after ``timeout`` s."""
-    deadline = time.monotonic() + timeout
-    while True:
-        value = condition()
-        if value:
-            return value
-        if time.monotonic() >= deadline:
-            raise TimeoutError(f"timed out after {timeout:.1f} s waiting for {what}")
-        time.sleep(min(interval, max(deadline - time.monotonic(), 0.0)))
 
 
 def _namespaces() -> list[str]:
@@ -129,7 +117,7 @@ def _kill_all_in(ns: str, timeout: float = 10.0) -> None:
                 os.kill(pid, signal.SIGKILL)
         return not pids
 
-    wait_for(empty, timeout, f"the processes in namespace {ns} to die")
+    wait_for(f"end of the processes in namespace {ns}", empty, timeout)
 
 
 def _delete(ns: str) -> None:
@@ -246,8 +234,8 @@ class NetnsPair:
                 _cmd("ip", "-n", ns, "link", "set", "lo", "up")
                 _cmd("ip", "-n", ns, "addr", "add", f"{self.addr[side]}/30", "dev", DEV)
                 _cmd("ip", "-n", ns, "link", "set", DEV, "up")
-            wait_for(lambda: all(self._operstate(s) == "UP" for s in _SIDES), 5.0,
-                     f"{DEV} to come up in {self.ns['a']} and {self.ns['b']}")
+            wait_for(f"{DEV} up in {self.ns['a']} and {self.ns['b']}",
+                     lambda: all(self._operstate(s) == "UP" for s in _SIDES), 5.0)
         except BaseException:
             self.close()
             raise

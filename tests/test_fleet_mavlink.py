@@ -20,6 +20,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from fleet.launcher import free_port
 from gcs.client import GroundStation
 from gcs.mission_files import MissionItem
+from tests.waiting import ended, wait_for
 
 START_S = 120.0
 
@@ -30,14 +31,6 @@ def _manifest(run_dir: Path) -> dict[str, Any] | None:
     except (OSError, ValueError):
         return None
     return doc
-
-
-def _wait(cond: Any, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            pytest.fail(f"no {what} within {timeout} s")
-        time.sleep(0.1)  # polling interval of the condition
 
 
 @pytest.fixture
@@ -57,7 +50,7 @@ def fleet(tmp_path: Path) -> Iterator[tuple[Path, subprocess.Popen[bytes]]]:
                                      for v in m["vehicles"])
 
     try:
-        _wait(active, START_S, "fleet up and estimating")
+        wait_for("fleet up and estimating", active, START_S, interval=0.1, abort=ended(proc, "shoal-fleet"))
         yield run_dir, proc
         proc.send_signal(signal.SIGTERM)  # a service manager's stop (Ctrl-C, SIGINT: tests/test_gcs_fleet.py)
         assert proc.wait(timeout=60) == 0
@@ -98,17 +91,20 @@ def test_a_mission_uploaded_to_one_vehicle_is_the_formations(
         def everyone_has_it() -> bool:
             return all(gcs.vehicle(i).download_mission() == route for i in sorted(ports))
 
-        _wait(everyone_has_it, 20.0, "mission on every vehicle")
+        wait_for("mission on every vehicle", everyone_has_it, 20.0, interval=0.1)
 
         # Vehicle 3 dies and is started again (--restart): it asks its neighbours for the mission.
         victim = next(v for v in (_manifest(run_dir) or {})["vehicles"] if v["sysid"] == 3)
         os.kill(victim["pid"], signal.SIGKILL)
-        _wait(lambda: (_manifest(run_dir) or {})["vehicles"][2]["state"] == "restarted", 30.0, "restart")
-        _wait(lambda: (_manifest(run_dir) or {})["vehicles"][2]["vehicle_state"] == "active", 60.0,
-              "the restarted vehicle estimating")
+        wait_for("restart", lambda: (_manifest(run_dir) or {})["vehicles"][2]["state"] == "restarted", 30.0,
+                 interval=0.1)
+        wait_for("the restarted vehicle estimating",
+                 lambda: (_manifest(run_dir) or {})["vehicles"][2]["vehicle_state"] == "active", 60.0,
+                 interval=0.1)
         gcs.wait_for(lambda vs: 3 in vs and time.monotonic() - vs[3].last_heard < 1.0, 30.0)
         # It asks when it joins, and again while a neighbour flies another mission than its own.
-        _wait(lambda: gcs.vehicle(3).download_mission() == route, 20.0, "the restarted vehicle's mission")
+        wait_for("the restarted vehicle's mission", lambda: gcs.vehicle(3).download_mission() == route, 20.0,
+                 interval=0.1)
 
         # Fly it: every member reports its own progress along the same items.
         for i in sorted(ports):

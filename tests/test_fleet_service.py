@@ -14,7 +14,6 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
@@ -27,6 +26,7 @@ from fleet import cli as fleet_cli
 from fleet.launcher import clear_run_dir
 from fleet.process import last_line
 from sim.truthlog import read_truth
+from tests.waiting import ended, wait_for
 from vehicle.process.node import read_nav
 
 WAIT_S = 90.0  # wall s for any one condition, generous for a loaded 2-core machine
@@ -98,14 +98,7 @@ class Launcher:
         return json.loads((self.run_dir / "fleet.json").read_text())  # type: ignore[no-any-return]
 
     def wait_for(self, what: str, cond: Callable[[], bool], timeout: float = WAIT_S) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if cond():
-                return
-            if self.proc.poll() is not None and not cond():
-                pytest.fail(f"launcher ended ({self.proc.returncode}) before {what}:\n{self.logs()}")
-            time.sleep(0.05)  # polling interval of the condition, not a wait for an outcome
-        pytest.fail(f"no {what} within {timeout} s:\n{self.logs()}")
+        wait_for(what, cond, timeout, abort=ended(self.proc, "launcher"), logs=self.logs)
 
     def wait_manifest(self) -> dict[str, Any]:
         self.wait_for("fleet.json", (self.run_dir / "fleet.json").exists)
@@ -259,10 +252,8 @@ def test_killed_launcher_takes_its_children_along(tmp_path: Path, pair_scenario:
         pids = [m["sim"]["pid"], *(v["pid"] for v in m["vehicles"])]
         fl.proc.kill()
         fl.proc.wait()
-        deadline = time.monotonic() + 30.0
-        while [p for p in pids if alive(p)] and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert not [p for p in pids if alive(p)], "children outlived a SIGKILLed launcher"
+        wait_for("the children's end after the launcher's SIGKILL", lambda: not [p for p in pids if alive(p)],
+                 30.0)
 
 
 @pytest.mark.slow

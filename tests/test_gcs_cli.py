@@ -22,6 +22,7 @@ from gcs.cli import main
 from gcs.client import GroundStation, NoReply
 from gcs.mission_files import read_mission, renumber, waypoint
 from gcs.signing import key_from_passphrase
+from tests.waiting import ended, wait_for
 
 M_CSV = "lat,lon,depth,speed\n47.3977419,8.5455938,5,1.5\n47.3987419,8.5465938,6.5,1.5\n47.3997,8.547,3,1.2\n"
 M_WPL = ("QGC WPL 110\n"
@@ -477,10 +478,8 @@ def test_watch_exits_cleanly_on_ctrl_c_or_sigterm(tmp_path: Path, vehicle: FakeV
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
     try:
         # The CLI is up once its GCS heartbeat made it a client of the vehicle.
-        deadline = time.monotonic() + 20
-        while not vehicle.conn.clients and proc.poll() is None and time.monotonic() < deadline:
-            vehicle._stop.wait(0.05)
-        assert vehicle.conn.clients
+        wait_for("the CLI as a client of the vehicle", lambda: vehicle.conn.clients, 20.0,
+                 abort=ended(proc, "shoal-gcs watch"))
         proc.send_signal(sig)
         _out, err = proc.communicate(timeout=20)
     finally:

@@ -9,7 +9,6 @@ import json
 import signal
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -21,6 +20,7 @@ from gcs.cli import main
 from gcs.client import GroundStation, VehicleInfo
 from gcs.fleet_file import read_fleet
 from gcs.mission_files import read_mission, renumber
+from tests.waiting import ended, wait_for
 
 START_S = 120.0  # first run on a fresh checkout compiles the kernels
 ROUTE = "lat,lon,depth,speed\n59.9015,10.7012,5,1.5\n59.9027,10.7012,5,1.5\n"
@@ -48,11 +48,8 @@ def fleet(tmp_path: Path) -> Iterator[Path]:
                              "--run-dir", str(run_dir), "--mavlink-port-base", "0", "--no-mavlink-out",
                              "--no-plots"], stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
     try:
-        deadline = time.monotonic() + START_S
-        while not _manifest_ready(run_dir):
-            if proc.poll() is not None or time.monotonic() > deadline:
-                pytest.fail(f"fleet not up ({proc.poll()}):\n{(tmp_path / 'fleet.out').read_text()[-3000:]}")
-            time.sleep(0.1)  # polling interval of the condition
+        wait_for("the fleet up", lambda: _manifest_ready(run_dir), START_S, interval=0.1,
+                 abort=ended(proc, "shoal-fleet"), logs=lambda: (tmp_path / "fleet.out").read_text()[-3000:])
         yield run_dir
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=60) == 0

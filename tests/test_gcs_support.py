@@ -22,6 +22,8 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from tests.waiting import wait_for
+
 M = mavlink
 ARDUSUB = {0: "STABILIZE", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 9: "SURFACE", 16: "POSHOLD", 19: "MANUAL"}
 PX4 = {(1, 0): "MANUAL", (2, 0): "ALT_HOLD", (4, 3): "POSHOLD", (4, 4): "AUTO", (6, 0): "GUIDED",
@@ -119,12 +121,8 @@ class FakeVehicle:
     def wait_logged(self, direction: str, kind: str, count: int = 1, timeout: float = 10.0) -> None:
         """Wait until ``count`` messages of ``kind`` went ``direction``: one that gets no answer (a
         final MISSION_ACK) may still be on its way when the ground station has returned."""
-        deadline = time.monotonic() + timeout
-        pause = threading.Event()
-        while len(self.messages(direction, kind)) < count:
-            if time.monotonic() > deadline:
-                raise AssertionError(f"no {count} {kind} {direction} within {timeout} s")
-            pause.wait(0.01)
+        wait_for(f"{count} {kind} {direction}", lambda: len(self.messages(direction, kind)) >= count, timeout,
+                 interval=0.01)
 
     # ---- the loop -----------------------------------------------------------------------------------
 

@@ -60,6 +60,8 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from tests.waiting import ended, wait_for
+
 WAIT_S = 60.0  # wall s for a fleet to come up on a loaded 2-core machine
 STEP_S = 20.0  # wall s for any one exchange or state change
 ORIGIN = (59.9, 10.7)  # the paper scenario's [world] origin
@@ -91,20 +93,19 @@ class Fleet:
 
     def ports(self) -> list[int]:
         """The vehicles' MAVLink ports, in sysid order, once every vehicle runs."""
-        deadline = time.monotonic() + WAIT_S
         path = self.run_dir / "fleet.json"
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                pytest.fail(f"shoal-fleet ended ({self.proc.returncode}) before the fleet was up:\n"
-                            f"{self.logs()}")
+
+        def running() -> list[int]:
             try:
                 vehicles = json.loads(path.read_text())["vehicles"]
             except (OSError, ValueError, KeyError):
                 vehicles = []
             if vehicles and all(v["state"] == "running" and v["mavlink_port"] for v in vehicles):
                 return [int(v["mavlink_port"]) for v in sorted(vehicles, key=lambda v: v["sysid"])]
-            time.sleep(0.1)  # polling interval of the manifest
-        pytest.fail(f"no running fleet in {WAIT_S} s:\n{self.logs()}")
+            return []
+
+        return wait_for("running fleet", running, WAIT_S, interval=0.1, abort=ended(self.proc, "shoal-fleet"),
+                        logs=self.logs)
 
     def close(self) -> None:
         if self.proc.poll() is None:
@@ -350,10 +351,8 @@ def test_mavproxy_loads_lists_sets_mode_and_arms(tmp_path: Path) -> None:
                 # Independently: the vehicle holds exactly these four, and so does the formation.
                 assert obs.download(1) == expected
                 assert obs.recv("MISSION_CURRENT").total == 4
-                deadline = time.monotonic() + STEP_S
-                while (shared := obs2.download(2)) != expected and time.monotonic() < deadline:
-                    obs2.recv("HEARTBEAT")  # the next look, a heartbeat later
-                assert shared == expected
+                wait_for("the mission on vehicle 2", lambda: obs2.download(2) == expected, STEP_S,
+                         interval=1.0)  # the next look, a heartbeat later
 
                 mp.send("mode AUTO")
                 assert mp.expect("Got COMMAND_ACK: DO_SET_MODE").endswith("DO_SET_MODE: ACCEPTED")
@@ -362,14 +361,14 @@ def test_mavproxy_loads_lists_sets_mode_and_arms(tmp_path: Path) -> None:
                 assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 
                 # Arming waits for the estimator; an operator tries again.
-                deadline = time.monotonic() + WAIT_S
-                while True:
+                def arm() -> bool:
                     mp.send("arm throttle")
-                    ack = mp.expect("Got COMMAND_ACK: COMPONENT_ARM_DISARM")
-                    if ack.endswith("ACCEPTED") or time.monotonic() > deadline:
-                        break
+                    if mp.expect("Got COMMAND_ACK: COMPONENT_ARM_DISARM").endswith("ACCEPTED"):
+                        return True
                     obs.recv("HEARTBEAT")  # again at the next heartbeat
-                assert ack.endswith("COMPONENT_ARM_DISARM: ACCEPTED"), mp.output()
+                    return False
+
+                wait_for("COMPONENT_ARM_DISARM: ACCEPTED", arm, WAIT_S, interval=0.0, logs=mp.output)
                 mp.expect("ARMED")
                 hb = obs.recv("HEARTBEAT", lambda m: m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
                 assert (hb.type, hb.autopilot, hb.base_mode, hb.custom_mode, hb.system_status) == (
@@ -396,16 +395,6 @@ def _mavsdk() -> Any:
     except ImportError as exc:  # not installed, or its bundled C++ library does not load here
         pytest.skip(f"MAVSDK-Python cannot be imported: {exc}")
     return mavsdk
-
-
-def until(what: str, value: Callable[[], Any], timeout: float = STEP_S) -> Any:
-    """Poll ``value()`` until it is truthy (MAVSDK's getters return the latest value received)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if got := value():
-            return got
-        time.sleep(0.05)  # polling interval of the client's latest value
-    pytest.fail(f"no {what} within {timeout} s")
 
 
 def fields(item: Any) -> tuple[Any, ...]:
@@ -453,7 +442,7 @@ def test_mavsdk_connects_uploads_arms_and_flies_the_mission(tmp_path: Path) -> N
                 def fix() -> Any:
                     p = tel.position()
                     return None if math.isnan(p.latitude_deg) else p
-                pos = until("position", fix)
+                pos = wait_for("position", fix, STEP_S)
                 lat0, lon0 = geodetic(25.0, 70.0)
                 assert abs(pos.latitude_deg * 1e7 - lat0) < 100 and abs(pos.longitude_deg * 1e7 - lon0) < 200
                 assert pos.relative_altitude_m <= 0.05  # at or below the surface (a disarmed AUV rises)
@@ -472,20 +461,23 @@ def test_mavsdk_connects_uploads_arms_and_flies_the_mission(tmp_path: Path) -> N
                 missions.upload_mission(items)
                 assert [fields(i) for i in missions.download_mission()] == [fields(i) for i in items]
                 assert [fields(_Item(*i)) for i in obs.download(1)] == [fields(i) for i in items]
-                until("mission progress 0 of 3", lambda: (missions.mission_progress().current,
-                                                          missions.mission_progress().total) == (0, 3))
+                wait_for("mission progress 0 of 3", lambda: (missions.mission_progress().current,
+                                                             missions.mission_progress().total) == (0, 3),
+                         STEP_S)
 
                 # Arming needs the estimator converged: try until it is.
-                deadline = time.monotonic() + WAIT_S
-                while True:
+                def arm() -> bool:
                     try:
                         action.arm()
-                        break
                     except ActionError as exc:
-                        if exc.result != ActionResult.COMMAND_DENIED or time.monotonic() > deadline:
+                        if exc.result != ActionResult.COMMAND_DENIED:
                             raise
-                    obs.recv("HEARTBEAT")  # again at the next heartbeat
-                until("armed telemetry", tel.armed)
+                        obs.recv("HEARTBEAT")  # again at the next heartbeat
+                        return False
+                    return True
+
+                wait_for("arming accepted", arm, WAIT_S, interval=0.0)
+                wait_for("armed telemetry", tel.armed, STEP_S)
 
                 missions.start_mission()  # DO_SET_MODE(1, 4 AUTO, 4 MISSION): PX4 spelling, taken
                 hb = obs.recv("HEARTBEAT", lambda m: m.custom_mode == 3)  # AUTO, reported in ArduSub numbers
@@ -500,19 +492,20 @@ def test_mavsdk_connects_uploads_arms_and_flies_the_mission(tmp_path: Path) -> N
                 obs.recv("MISSION_ITEM_REACHED", lambda m: m.seq == 1, timeout=WAIT_S)
                 assert obs.reached == [0, 1]
                 assert obs.recv("MISSION_CURRENT", lambda m: m.seq == 2).total == 3
-                until("mission progress 2 of 3", lambda: (missions.mission_progress().current,
-                                                          missions.mission_progress().total) == (2, 3))
+                wait_for("mission progress 2 of 3", lambda: (missions.mission_progress().current,
+                                                             missions.mission_progress().total) == (2, 3),
+                         STEP_S)
                 assert tel.position().relative_altitude_m < -2.0  # below the surface, at the mission's depth
 
                 # PX4 numbers in the heartbeat: MAVSDK names the modes.
                 params.set_param_float("MAV_MODE_ENC", 1.0)
                 obs.recv("HEARTBEAT", lambda m: m.custom_mode == 4 << 16 | 4 << 24)  # AUTO.MISSION
-                until("flight mode MISSION", lambda: tel.flight_mode() == FlightMode.MISSION)
+                wait_for("flight mode MISSION", lambda: tel.flight_mode() == FlightMode.MISSION, STEP_S)
                 action.hold()  # DO_SET_MODE(1, 4, 3): POSHOLD
                 obs.recv("HEARTBEAT", lambda m: m.custom_mode == 4 << 16 | 3 << 24)
-                until("flight mode HOLD", lambda: tel.flight_mode() == FlightMode.HOLD)
+                wait_for("flight mode HOLD", lambda: tel.flight_mode() == FlightMode.HOLD, STEP_S)
                 action.disarm()
-                until("disarmed telemetry", lambda: tel.armed() is False)
+                wait_for("disarmed telemetry", lambda: tel.armed() is False, STEP_S)
                 hb = obs.recv("HEARTBEAT", lambda m: not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
                 assert hb.system_status == mavlink.MAV_STATE_STANDBY
         finally:

@@ -14,7 +14,6 @@ import socket
 import struct
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -26,6 +25,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from common.inbox import drain
+from tests.waiting import wait_for
 from vehicle.mavlink.link import (
     _MAX_RESCANS,
     COMPONENT_ID,
@@ -61,19 +61,6 @@ _fz = _bench_fuzz()
 KEY, OTHER_KEY, Fuzzer, _cost, client_mav = _fz.KEY, _fz.OTHER_KEY, _fz.Fuzzer, _fz._cost, _fz.client_mav
 fuzz, heartbeat, pack, recover, signing_now = _fz.fuzz, _fz.heartbeat, _fz.pack, _fz.recover, _fz.signing_now
 RECOVERY_BOUND = _fz.RECOVERY_BOUND
-
-
-def wait_for(condition: Callable[[], Any], timeout: float = WAIT_S, what: str = "condition") -> Any:
-    """Poll ``condition`` until it is truthy (its value is returned) or fail after ``timeout`` s."""
-    deadline = time.monotonic() + timeout
-    pause = threading.Event()
-    while True:
-        value = condition()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        pause.wait(0.005)
 
 
 class Client:
@@ -239,7 +226,7 @@ def test_silent_client_is_dropped_and_stops_receiving_then_comes_back(links, cli
         link.recv(timeout=0.02)
         return a.address not in link.clients()
 
-    wait_for(a_gone, what="the silent client to be dropped")
+    wait_for("drop of the silent client", a_gone, WAIT_S)
     assert b.address in link.clients()
     assert link.stats.clients_dropped == 1
     assert link.send(telemetry(link)) == 1
@@ -255,7 +242,7 @@ def test_garbage_alone_does_not_make_a_client(links, clients) -> None:
     link = links()
     c = clients()
     c.send_frame(b"\x00hello", link.address)
-    wait_for(lambda: link.recv() or link.stats.bad_frames, what="the garbage to be parsed")
+    wait_for("parse of the garbage", lambda: link.recv() or link.stats.bad_frames, WAIT_S)
     assert link.clients() == []
     assert link.stats.bad_frames == 1
 
@@ -359,7 +346,7 @@ def test_callers_inbox_gets_tagged_datagrams_next_to_its_own_items(links, client
         drain(inbox, handle, 0.05)
         return len(got) == 2
 
-    wait_for(both, what="both items")
+    wait_for("both items", both, WAIT_S)
     assert got == [("nav", "shoal/nav/2"), ("HEARTBEAT", c.address)]
     with pytest.raises(RuntimeError, match="parse"):
         link.recv()
@@ -419,7 +406,7 @@ def test_fuzz_through_the_socket_does_not_stop_the_reader_thread(links, clients)
         c.send_frame(heartbeat(mav), link.address)
         return any(m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 198 for m, _ in link.recv(0.1))
 
-    wait_for(heartbeat_back, what="a heartbeat to parse after the fuzz")
+    wait_for("a heartbeat parsed after the fuzz", heartbeat_back, WAIT_S)
 
 
 # ---- addressing ------------------------------------------------------------------------------------
@@ -494,7 +481,7 @@ def test_message_signed_with_another_key_is_rejected(links, clients) -> None:
     link = links(signing_key=KEY)
     c = clients(key=OTHER_KEY)
     c.hello(link)
-    wait_for(lambda: link.recv() or link.stats.bad_signatures, what="the bad signature to be counted")
+    wait_for("the bad signature counted", lambda: link.recv() or link.stats.bad_signatures, WAIT_S)
     assert link.stats.bad_signatures == 1 and link.stats.messages_in == 0
     assert link.clients() == []
 
@@ -506,7 +493,7 @@ def test_replayed_and_stale_signatures_are_rejected(links, clients) -> None:
     collect(link, lambda g: len(g) == 1)
     c.send_frame(frame, link.address)  # the same frame again: its timestamp is not newer
     eve.send_frame(frame, link.address)  # ... nor from another address
-    wait_for(lambda: link.recv() or link.stats.bad_signatures == 2, what="two replays to be refused")
+    wait_for("two replays refused", lambda: link.recv() or link.stats.bad_signatures == 2, WAIT_S)
     assert link.stats.messages_in == 1
 
     old = client_mav(210, 190, KEY)
@@ -620,7 +607,7 @@ def test_killed_process_has_flushed_its_tlog_within_a_second(tmp_path, monkeypat
         assert child.stdout.readline() == b"sent\n"
         sent = time.monotonic()
         assert path.stat().st_size < 10 * record  # still in the buffer
-        wait_for(lambda: path.stat().st_size == 10 * record, timeout=1.0, what="the flush")
+        wait_for("the flush", lambda: path.stat().st_size == 10 * record, 1.0, interval=0.005)
         flushed = time.monotonic() - sent
         child.send_signal(signal.SIGKILL)
         child.wait(timeout=10)

@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import queue
 import threading
-import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pytest
@@ -17,6 +17,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from common.scenario import load_scenario
 from tests.endpoint_support import recv, serve
+from tests.waiting import wait_for
 from vehicle.mavlink.endpoint import MavlinkEndpoint, Telemetry
 from vehicle.mavlink.link import MavlinkLink
 from vehicle.operator.battery import Battery
@@ -95,13 +96,13 @@ def test_ten_thousand_bad_frames_leave_the_vehicle_answering_with_its_mission(
     # Still there: an answer to a request, a heartbeat, the same mission. The parser of our address
     # may still be inside a garbage frame's declared length and swallow a few frames: a ground
     # station repeats an unanswered command, and so does this one.
-    deadline = time.monotonic() + 30.0
-    ack = None
-    while ack is None and time.monotonic() < deadline:
+    def ask() -> Any:
         gcs.mav.command_long_send(SYSID, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
                                   mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
-        ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5)
-    assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+        return gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5)
+
+    ack = wait_for("a COMMAND_ACK to REQUEST_MESSAGE after the garbage", ask, 30.0, interval=0.0)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
     recv(gcs, "HEARTBEAT")
     assert vehicle.endpoint.commander.mission == mission
     assert vehicle.endpoint.params.get("CTL_SPEED") == 1.5

@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 from sim.truthlog import read_truth
-from tests.netns import NetnsPair, can_create, wait_for
+from tests.netns import NetnsPair, can_create
+from tests.waiting import wait_for
 
 CUT_S = 5.0
 
@@ -54,15 +55,15 @@ def test_a_five_second_cut_between_simulator_and_vehicles(tmp_path: Path,
             sim = net.run("a", [sys.executable, "-m", "sim.cli", *common, "--listen", sim_ep,
                                 "--start-timeout", "60", "--no-stop-when-arrived"], stdout=log("sim"),
                                stderr=subprocess.STDOUT)
-            wait_for(lambda: net.listening("a", 7447), 60.0, "the simulator to listen")
+            wait_for("the simulator listening", lambda: net.listening("a", 7447), 60.0)
             vehicles = [net.run("b", [sys.executable, "-m", "vehicle.process.cli", *common, "--id", str(i),
                                       "--connect", sim_ep, "--listen", net.endpoint("b", 0),
                                       "--mavlink-port", "0", "--no-mavlink-out", "--arm-on-start"],
                                 stdout=log(f"vehicle{i}"), stderr=subprocess.STDOUT) for i in (1, 2)]
-            wait_for(lambda: _rows(run_dir) > 0, 120.0, "the run under way (its first truth rows)")
+            wait_for("the run under way (its first truth rows)", lambda: _rows(run_dir) > 0, 120.0)
             net.cut()
             cut_at = time.monotonic()
-            wait_for(lambda: time.monotonic() - cut_at >= CUT_S, CUT_S + 5.0, "the cut to last 5 s")
+            wait_for("the cut lasting 5 s", lambda: time.monotonic() - cut_at >= CUT_S, CUT_S + 5.0)
             net.restore()
             assert sim.wait(timeout=180) == 0
             assert [v.wait(timeout=60) for v in vehicles] == [0, 0]

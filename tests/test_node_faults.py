@@ -5,7 +5,7 @@ position fix is not used, and one heard again comes back."""
 from __future__ import annotations
 
 import dataclasses
-import time
+import itertools
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -14,6 +14,7 @@ import pytest
 from common import wire
 from common.scenario import load_scenario
 from common.zenoh_config import ZenohSettings
+from tests.waiting import wait_for
 from vehicle.mavlink.link import MavlinkSettings
 from vehicle.process.node import _SENSORS, FLAG_IN_FORMATION, FLAG_NO_FIX, MISSION_SHIFT, VehicleNode
 
@@ -84,13 +85,15 @@ def test_a_member_flying_another_mission_makes_a_vehicle_ask_for_it(pair_scenari
         assert v1._mission_version[0] == 0 and [(it.x, it.y) for it in v1.ops.commander.mission] != where
         v1.stats.steps = 5  # flying for a while: not a late joiner
         flags = FLAG_IN_FORMATION | (v2._mission_version[0] & 0xFFFF) << MISSION_SHIFT
-        deadline = time.monotonic() + 15.0
-        step = 5
-        while v1._mission_version[0] != v2._mission_version[0] and time.monotonic() < deadline:
-            hear(v1, step, flags)  # asks, at most every 2 s
-            step += 1
+        steps = itertools.count(5)
+
+        def adopted() -> bool:
+            hear(v1, next(steps), flags)  # asks, at most every 2 s
             v2._drain(0.05)  # vehicle 2's loop answers the query
             v1._drain(0.05)  # vehicle 1's loop takes the reply
+            return v1._mission_version[0] == v2._mission_version[0]
+
+        wait_for("vehicle 2's mission adopted by vehicle 1", adopted, 15.0, interval=0.0)
         assert v1._mission_version == (1, -2)
         assert [(it.x, it.y) for it in v1.ops.commander.mission] == where
     finally:
