@@ -22,6 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from common.scenario import load_scenario
 from tests.endpoint_support import recv, serve
+from tests.waiting import wait_for
 from vehicle.mavlink.endpoint import CAPABILITIES, MavlinkEndpoint, Telemetry
 from vehicle.mavlink.link import MavlinkLink, key_from_passphrase
 from vehicle.operator.battery import Battery
@@ -88,6 +89,20 @@ def heartbeat_now(conn: mavutil.mavudp) -> mavlink.MAVLink_message:
     ack = command(conn, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HEARTBEAT)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED
     return recv(conn, "HEARTBEAT")
+
+
+def until_second_heartbeat(conn: mavutil.mavudp) -> list[str]:
+    """The types of every message received up to the second HEARTBEAT from now."""
+    seen: list[str] = []
+
+    def second() -> bool:
+        msg = conn.recv_match(blocking=True, timeout=0.5)
+        if msg is not None:
+            seen.append(msg.get_type())
+        return seen.count("HEARTBEAT") >= 2
+
+    wait_for("two HEARTBEATs", second, 10.0, interval=0.0)
+    return seen
 
 
 def test_heartbeat_identity(vehicle: Vehicle, gcs: mavutil.mavudp) -> None:
@@ -184,9 +199,10 @@ def test_requests_intervals_and_unknown_commands(vehicle: Vehicle, gcs: mavutil.
     # ATTITUDE off, then back to its default
     ack = command(gcs, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE, -1)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED
-    # A heartbeat sent after the ACK marks where the stream must have stopped.
-    recv(gcs, "HEARTBEAT")
-    assert gcs.recv_match(type="ATTITUDE", blocking=True, timeout=1.0) is None
+    # Everything after the ACK up to the second 1 Hz HEARTBEAT (a second or more of the vehicle's
+    # streams, ten ATTITUDE periods) holds no ATTITUDE.
+    after = until_second_heartbeat(gcs)
+    assert "ATTITUDE" not in after, after
     command(gcs, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE, 0)
     recv(gcs, "ATTITUDE")
 
@@ -210,10 +226,11 @@ def test_global_position_is_the_exact_geodetic_conversion(vehicle: Vehicle, gcs:
 
 def test_messages_for_another_system_are_ignored(vehicle: Vehicle, gcs: mavutil.mavudp) -> None:
     gcs.mav.command_long_send(SYSID + 1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-    assert gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=1.0) is None
-    # broadcast (0) is for everyone
-    ack = command(gcs, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION, target=0)
-    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    # broadcast (0) is for everyone; its ACK is the first (the endpoint answers in order)
+    gcs.mav.command_long_send(0, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+                              0, 0, 0, 0, 0, 0)
+    ack = recv(gcs, "COMMAND_ACK")
+    assert (ack.command, ack.result) == (mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_RESULT_ACCEPTED)
 
 
 KEY = key_from_passphrase("a shared secret")

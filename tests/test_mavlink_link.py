@@ -91,14 +91,6 @@ class Client:
         return [m for m in self.parser.parse_buffer(self.datagram(timeout)) or []
                 if m.get_type() != "BAD_DATA"]
 
-    def nothing_pending(self) -> bool:
-        self.sock.setblocking(False)
-        try:
-            self.sock.recvfrom(65535)
-        except BlockingIOError:
-            return True
-        return False
-
     def close(self) -> None:
         self.sock.close()
 
@@ -154,6 +146,14 @@ def telemetry(link: MavlinkLink) -> Any:
     return link.mav.attitude_encode(1234, 0.1, -0.2, 1.5, 0.0, 0.0, 0.01)
 
 
+def assert_marker_comes_first(link: MavlinkLink, client: Client) -> None:
+    """Nothing reached ``client`` before now: a marker sent to it now is the first datagram it gets
+    (one sender's datagrams on loopback arrive in order)."""
+    link.send(link.mav.named_value_int_encode(0, b"marker", 7), to=client.address)
+    got = client.messages()
+    assert [(m.get_type(), getattr(m, "name", None)) for m in got] == [("NAMED_VALUE_INT", "marker")], got
+
+
 # ---- clients and targets ---------------------------------------------------------------------------
 
 
@@ -204,7 +204,7 @@ def test_target_that_also_speaks_gets_one_copy(links, clients) -> None:
     register(link, qgc)
     assert link.send(telemetry(link)) == 1
     qgc.datagram()
-    assert qgc.nothing_pending()
+    assert_marker_comes_first(link, qgc)
 
 
 def test_send_to_one_client_only(links, clients) -> None:
@@ -213,7 +213,7 @@ def test_send_to_one_client_only(links, clients) -> None:
     register(link, a, b)
     link.send(telemetry(link), to=a.address)
     a.datagram()
-    assert b.nothing_pending()  # loopback delivers within sendto: b would have it by now
+    assert_marker_comes_first(link, b)
 
 
 def test_silent_client_is_dropped_and_stops_receiving_then_comes_back(links, clients) -> None:
@@ -231,9 +231,9 @@ def test_silent_client_is_dropped_and_stops_receiving_then_comes_back(links, cli
     assert link.stats.clients_dropped == 1
     assert link.send(telemetry(link)) == 1
     b.datagram()
-    assert a.nothing_pending()
 
     register(link, a)  # speaking again makes it a client again
+    assert_marker_comes_first(link, a)  # the telemetry sent while it was dropped never went to it
     link.send(telemetry(link))
     a.datagram()
 
