@@ -29,7 +29,9 @@ a lockstep bundle holds exactly the answers of the previous step: nothing to wai
 
 Every payload starts with the 8-byte header ``magic(2s) version(B) kind(B) vehicle(H) reserved(H)``.
 :func:`decode` raises :class:`WireError` for anything malformed, truncated, of an unknown kind or of
-another version; receivers drop such payloads and count them.
+another version; receivers drop such payloads and count them. What it accepts is exactly what
+:func:`encode` writes (``encode(decode(b)) == b``): reserved and unused fields zero, flags 0 or 1, a
+bundle's records once each and in :func:`encode_bundle`'s order, so no byte of a payload is ignored.
 """
 
 from __future__ import annotations
@@ -292,6 +294,9 @@ _VEHICLE_STATUS = struct.Struct("<BqHI")
 _MISSION = struct.Struct("<QI3dH")
 _COMMAND = struct.Struct("<IH7d")
 
+#: Kinds whose header carries no vehicle id (encode writes 0).
+_NO_VEHICLE = frozenset({Kind.CLOCK, Kind.STATUS, Kind.TRUTH})
+
 _SAMPLE_WIDTH = {Sample.IMU: 7, Sample.DVL: 6, Sample.DEPTH: 2, Sample.AHRS: 3, Sample.GPS: 4,
                  Sample.USBL: 5}
 _SAMPLE_FIELD = {Sample.IMU: "imu", Sample.DVL: "dvl", Sample.DEPTH: "depth", Sample.AHRS: "ahrs",
@@ -382,7 +387,7 @@ def _unpack(s: struct.Struct, buf: bytes, offset: int) -> tuple:  # type: ignore
 
 def decode(buf: bytes) -> Message:
     """Parse bytes produced by :func:`encode`; raises :class:`WireError` on anything else."""
-    magic, version, kind, vehicle, _ = _unpack(_HEADER, buf, 0)
+    magic, version, kind, vehicle, reserved = _unpack(_HEADER, buf, 0)
     if magic != MAGIC:
         raise WireError("bad magic")
     if version != VERSION:
@@ -392,10 +397,12 @@ def decode(buf: bytes) -> Message:
         kind = Kind(kind)
     except ValueError:
         raise WireError(f"unknown message kind {kind}") from None
+    if reserved or (vehicle and kind in _NO_VEHICLE):
+        raise WireError(f"reserved header field set in a {kind.name} payload")
     if kind is Kind.CLOCK:
         step, t, running = _unpack(_CLOCK, buf, off)
         _expect_end(buf, off + _CLOCK.size)
-        return Clock(step, t, bool(running))
+        return Clock(step, t, _flag(running))
     if kind is Kind.STATUS:
         step, t, live, dead, pid = _unpack(_STATUS, buf, off)
         _expect_end(buf, off + _STATUS.size)
@@ -424,11 +431,11 @@ def decode(buf: bytes) -> Message:
     if kind is Kind.ACTUATORS:
         step, *tau, arrived, has_state = _unpack(_ACT, buf, off)
         off += _ACT.size
-        _expect_end(buf, off + (_NAV.size if has_state else 0))
+        _expect_end(buf, off + (_NAV.size if _flag(has_state) else 0))
         state = _nav_state(vehicle, _NAV.unpack_from(buf, off)) if has_state else None
         if not all(np.isfinite(tau)):
             raise WireError("non-finite actuator command")
-        return ActuatorCommand(vehicle, step, tuple(tau), bool(arrived), state)  # type: ignore[arg-type]
+        return ActuatorCommand(vehicle, step, tuple(tau), _flag(arrived), state)  # type: ignore[arg-type]
     if kind is Kind.NAV:
         vals = _unpack(_NAV, buf, off)
         _expect_end(buf, off + _NAV.size)
@@ -449,9 +456,17 @@ def _decode_bundle(buf: bytes, off: int, vehicle: int) -> SensorBundle:
     sonar_t: float | None = None
     sonar: NDArray[np.float32] | None = None
     neighbours: tuple[NavState, ...] = ()
+    last = 0
     while off < len(buf):
         rec, count = _unpack(_REC, buf, off)
         off += _REC.size
+        # encode_bundle writes each record once, in Sample order, and none empty: a repeated record
+        # would silently replace the first one's rows.
+        if rec <= last:
+            raise WireError(f"record {rec} repeated or out of order in a bundle")
+        if not count:
+            raise WireError(f"empty record {rec} in a bundle")
+        last = rec
         if rec == Sample.NEIGHBOURS:
             if len(buf) < off + count * _RELAYED.size:
                 raise WireError("truncated neighbours record")
@@ -460,6 +475,8 @@ def _decode_bundle(buf: bytes, off: int, vehicle: int) -> SensorBundle:
             off += count * _RELAYED.size
             continue
         if rec == Sample.SONAR:
+            if count != 1:
+                raise WireError(f"sonar record of {count} scans, expected 1")
             sonar_t, layers, beams = _unpack(_SONAR, buf, off)
             off += _SONAR.size
             size = layers * beams * 4
@@ -482,6 +499,13 @@ def _decode_bundle(buf: bytes, off: int, vehicle: int) -> SensorBundle:
         off += size
     return SensorBundle(vehicle, step, t, sonar_t=sonar_t, sonar=sonar, answered=answered,
                         neighbours=neighbours, **rows)
+
+
+def _flag(byte: int) -> bool:
+    """A flag byte as :func:`encode` writes it: 0 or 1."""
+    if byte > 1:
+        raise WireError(f"flag byte {byte}, expected 0 or 1")
+    return bool(byte)
 
 
 def _expect_end(buf: bytes, end: int) -> None:

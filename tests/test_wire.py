@@ -343,42 +343,294 @@ def test_vehicle_from_key_with_prefix_containing_vehicle() -> None:
         vehicle_from_key("fleet/vehicle/2/other")
 
 
-def _decode_or_wire_error(buf: bytes) -> bool:
-    """True if ``buf`` decoded, False on WireError; any other exception fails the test."""
-    try:
-        decode(buf)
-    except WireError:
-        return False
-    return True
+# ------------------------------------------------------------------------------------------- fuzz
+#
+# Every accepted payload must be exactly what encode() writes for the decoded message (the decoder
+# ignores no byte and misreads none), and satisfy its kind's invariants; everything else must raise
+# WireError. The fuzz reaches each kind's payload decoder: valid frames of every kind, mutated after
+# the header, and random bodies behind a valid header.
+
+#: Rejections by the header checks: a payload rejected with one of these never reached a decoder.
+_HEADER_REJECTIONS = ("bad magic", "wire version", "unknown message kind")
 
 
-def test_fuzz_random_bytes_only_raise_wire_error() -> None:
-    rng = np.random.default_rng(20240601)
-    for _ in range(1000):
-        n = int(rng.integers(0, 120))
-        buf = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
-        _decode_or_wire_error(buf)
+def _floats(rng: np.random.Generator, n: int) -> tuple[float, ...]:
+    return tuple(float(x) for x in rng.normal(0.0, 100.0, n))
 
 
-def test_fuzz_valid_header_random_body_only_raises_wire_error() -> None:
-    """Random bodies behind a correct header reach every kind's parser, not just the magic check."""
-    rng = np.random.default_rng(7)
-    decoded = 0
-    for i in range(1000):
-        kind = (1, 2, 3, 4, 5)[i % 5]
-        body = rng.integers(0, 256, int(rng.integers(0, 160)), dtype=np.uint8).tobytes()
-        decoded += _decode_or_wire_error(HEADER.pack(MAGIC, VERSION, kind, 1, 0) + body)
-    assert decoded > 0  # some random bodies are valid messages: the parsers were reached
+def _random_nav(rng: np.random.Generator, vehicle: int | None = None) -> NavState:
+    xs = _floats(rng, 9)
+    return NavState(int(rng.integers(1, 65)) if vehicle is None else vehicle, int(rng.integers(0, 2**32)),
+                    float(rng.uniform(0, 1e4)), xs[0:3], xs[3:6], xs[6:9],  # type: ignore[arg-type]
+                    int(rng.integers(0, 2**32)))
 
 
-def test_fuzz_mutated_messages_only_raise_wire_error() -> None:
-    rng = np.random.default_rng(11)
-    valid = [encode(m) for m in _all_messages()]
-    for i in range(1000):
-        buf = bytearray(valid[i % len(valid)])
-        for _ in range(int(rng.integers(1, 4))):
-            pos = int(rng.integers(0, len(buf)))
+def _random_bundle(rng: np.random.Generator) -> SensorBundle:
+    rows = {name: rng.normal(size=(int(rng.integers(0, 3)), empty_samples(Sample[name.upper()]).shape[1]))
+            for name in ("imu", "dvl", "depth", "ahrs", "gps", "usbl")}
+    scan = rng.random() < 0.5
+    sonar = rng.uniform(0.5, 80.0, (int(rng.integers(0, 4)), int(rng.integers(0, 9)))).astype(np.float32)
+    return SensorBundle(int(rng.integers(1, 65)), int(rng.integers(0, 2**32)), float(rng.uniform(0, 1e4)),
+                        sonar_t=float(rng.uniform(0, 1e4)) if scan else None, sonar=sonar if scan else None,
+                        answered=int(rng.integers(0, 2**63)) * 2 + int(rng.integers(0, 2)),
+                        neighbours=tuple(_random_nav(rng) for _ in range(int(rng.integers(0, 3)))),
+                        **rows)  # type: ignore[arg-type]
+
+
+def _random_message(kind: Kind, rng: np.random.Generator) -> Message:
+    """A valid message of ``kind`` with random field values."""
+    vehicle = int(rng.integers(1, 65))
+    if kind is Kind.CLOCK:
+        return Clock(int(rng.integers(0, 2**32)), float(rng.uniform(0, 1e4)), bool(rng.integers(0, 2)))
+    if kind is Kind.SENSORS:
+        return _random_bundle(rng)
+    if kind is Kind.ACTUATORS:
+        state = _random_nav(rng, vehicle) if rng.random() < 0.5 else None
+        return ActuatorCommand(vehicle, int(rng.integers(0, 2**32)), _floats(rng, 5),  # type: ignore[arg-type]
+                               bool(rng.integers(0, 2)), state)
+    if kind is Kind.NAV:
+        return _random_nav(rng)
+    if kind is Kind.TRUTH:
+        n = int(rng.integers(0, 4))
+        return Truth(int(rng.integers(0, 2**32)), float(rng.uniform(0, 1e4)), rng.normal(size=(n, 5)),
+                     rng.normal(size=(n, 5)), rng.normal(size=(n, 5)))
+    if kind is Kind.STATUS:
+        return SimStatus(int(rng.integers(0, 2**32)), float(rng.uniform(0, 1e4)), int(rng.integers(0, 2**63)),
+                         int(rng.integers(0, 2**63)), int(rng.integers(0, 2**32)))
+    if kind is Kind.VEHICLE_STATUS:
+        return VehicleStatus(vehicle, VehicleState(int(rng.integers(0, len(VehicleState)))),
+                             int(rng.integers(-1, 2**40)), int(rng.integers(0, 2**16)),
+                             int(rng.integers(0, 2**32)))
+    if kind is Kind.MISSION:
+        items = rng.normal(0.0, 1e3, (int(rng.integers(0, 4)), 13))
+        items[rng.random(items.shape) < 0.2] = np.nan
+        items[:, [0, 1, 2, 3, 4, 9, 10, 12]] = np.nan_to_num(items[:, [0, 1, 2, 3, 4, 9, 10, 12]])
+        return FleetMission(vehicle, int(rng.integers(0, 2**63)), int(rng.integers(0, 2**32)),
+                            _floats(rng, 3), items)  # type: ignore[arg-type]
+    assert kind is Kind.COMMAND, f"no random {kind.name} message: add one to _random_message"
+    params = [math.nan if rng.random() < 0.2 else x for x in _floats(rng, 7)]
+    return FleetCommand(vehicle, int(rng.integers(0, 2**32)), int(rng.integers(0, 2**16)),
+                        tuple(params))  # type: ignore[arg-type]
+
+
+def _finite_nav(state: NavState) -> bool:
+    return all(math.isfinite(x) for x in (*state.position, *state.velocity, *state.offset))
+
+
+def _assert_invariants(kind: Kind, msg: Message) -> None:
+    """What a decoded message of ``kind`` guarantees a receiver, beyond its bytes."""
+    expected = {Kind.CLOCK: Clock, Kind.SENSORS: SensorBundle, Kind.ACTUATORS: ActuatorCommand,
+                Kind.NAV: NavState, Kind.TRUTH: Truth, Kind.STATUS: SimStatus,
+                Kind.VEHICLE_STATUS: VehicleStatus, Kind.MISSION: FleetMission, Kind.COMMAND: FleetCommand}
+    assert type(msg) is expected[kind]
+    if isinstance(msg, NavState):
+        assert _finite_nav(msg)
+    elif isinstance(msg, ActuatorCommand):
+        assert len(msg.tau) == 5 and all(math.isfinite(x) for x in msg.tau)
+        assert msg.state is None or (_finite_nav(msg.state) and msg.state.vehicle == msg.vehicle)
+    elif isinstance(msg, VehicleStatus):
+        assert isinstance(msg.state, VehicleState)
+    elif isinstance(msg, FleetMission):
+        assert msg.items.shape[1:] == (13,) and msg.items.dtype == np.float64
+        assert np.isfinite(msg.items[:, [0, 1, 2, 3, 4, 9, 10, 12]]).all() and np.isfinite(msg.start).all()
+    elif isinstance(msg, Truth):
+        assert msg.eta.shape == msg.nu.shape == msg.tau.shape == (msg.eta.shape[0], 5)
+    elif isinstance(msg, SensorBundle):
+        for name in ("imu", "dvl", "depth", "ahrs", "gps", "usbl"):
+            rows = getattr(msg, name)
+            assert rows.dtype == np.float64
+            assert rows.shape[1:] == empty_samples(Sample[name.upper()]).shape[1:]
+            assert rows.flags.writeable  # a copy, not a view of the receive buffer
+        assert (msg.sonar is None) == (msg.sonar_t is None)
+        assert msg.sonar is None or (msg.sonar.dtype == np.float32 and msg.sonar.ndim == 2)
+        assert all(_finite_nav(n) for n in msg.neighbours)
+
+
+class _Outcomes:
+    """Per kind: how many fuzzed payloads decoded, and how many a payload decoder rejected."""
+
+    def __init__(self) -> None:
+        self.decoded = dict.fromkeys(Kind, 0)
+        self.rejected = dict.fromkeys(Kind, 0)
+
+    def check(self, buf: bytes) -> None:
+        """Decode ``buf``: a WireError, or a message of the header's kind that re-encodes to ``buf``."""
+        kind = Kind(buf[3])
+        try:
+            msg = decode(buf)
+        except WireError as exc:
+            if not str(exc).startswith(_HEADER_REJECTIONS):
+                self.rejected[kind] += 1
+            return
+        _assert_invariants(kind, msg)
+        assert encode(msg) == buf, (kind, buf.hex())
+        self.decoded[kind] += 1
+
+    def assert_every_decoder_reached(self) -> None:
+        assert all(self.decoded.values()) and all(self.rejected.values()), (self.decoded, self.rejected)
+
+
+def _mutate(buf: bytearray, rng: np.random.Generator) -> bytearray:
+    """One to three edits after the header: a byte, a bit, a count or length field, a float, the
+    end cut or extended, a byte inserted or deleted."""
+    for _ in range(int(rng.integers(1, 4))):
+        if len(buf) <= HEADER.size:
+            buf += rng.integers(0, 256, int(rng.integers(1, 16)), dtype=np.uint8).tobytes()
+            continue
+        pos = int(rng.integers(HEADER.size, len(buf)))
+        op = int(rng.integers(0, 8))
+        if op == 0:
             buf[pos] = int(rng.integers(0, 256))
-        if rng.random() < 0.3:
-            buf = buf[: int(rng.integers(0, len(buf) + 1))]
-        _decode_or_wire_error(bytes(buf))
+        elif op == 1:
+            buf[pos] ^= 1 << int(rng.integers(0, 8))
+        elif op == 2 and pos + 2 <= len(buf):  # a 16-bit count or length: small, off by one, or huge
+            value = int(rng.choice([0, 1, 2, 3, 0xFFFF, int.from_bytes(buf[pos:pos + 2], "little") + 1]))
+            buf[pos:pos + 2] = (value & 0xFFFF).to_bytes(2, "little")
+        elif op == 3 and pos + 8 <= len(buf):
+            special = float(rng.choice([math.nan, math.inf, -math.inf, 0.0, 1e300]))
+            buf[pos:pos + 8] = struct.pack("<d", special)
+        elif op == 4:
+            del buf[pos:]
+        elif op == 5:
+            buf += rng.integers(0, 256, int(rng.integers(1, 16)), dtype=np.uint8).tobytes()
+        elif op == 6:
+            buf.insert(pos, int(rng.integers(0, 256)))
+        else:
+            del buf[pos]
+    return buf
+
+
+def test_fuzz_mutated_frames_of_every_kind() -> None:
+    rng = np.random.default_rng(11)
+    frames = [encode(_random_message(kind, rng)) for kind in Kind for _ in range(12)]
+    frames += [encode(m) for m in _all_messages()]
+    outcomes = _Outcomes()
+    for i in range(3000):
+        outcomes.check(bytes(_mutate(bytearray(frames[i % len(frames)]), rng)))
+    outcomes.assert_every_decoder_reached()
+
+
+def _random_records(rng: np.random.Generator) -> bytes:
+    """A SENSORS body: random record types (an unknown one now and then) with consistent or random
+    sizes, in random order."""
+    out = bytearray(rng.integers(0, 256, 20, dtype=np.uint8).tobytes())
+    for _ in range(int(rng.integers(0, 4))):
+        rec = int(rng.integers(0, 10))
+        count = int(rng.integers(0, 3))
+        if rec in _SAMPLE_SIZE:
+            size = count * _SAMPLE_SIZE[rec]
+        elif rec == Sample.SONAR:
+            size = 12 + 4 * int(rng.integers(0, 4))
+            count = 1
+        elif rec == Sample.NEIGHBOURS:
+            size = count * 86
+        else:
+            size = int(rng.integers(0, 40))
+        out += struct.pack("<BH", rec, count) + rng.integers(0, 256, size, dtype=np.uint8).tobytes()
+    return bytes(out)
+
+
+#: Bytes per row of each sample record.
+_SAMPLE_SIZE = {int(k): 8 * empty_samples(k).shape[1] for k in Sample
+                if k not in (Sample.SONAR, Sample.NEIGHBOURS)}
+#: Body sizes of the fixed-size kinds; for the others, the size of the fixed part and of one row.
+_FIXED = {Kind.CLOCK: 13, Kind.NAV: 88, Kind.STATUS: 32, Kind.VEHICLE_STATUS: 15, Kind.COMMAND: 62,
+          Kind.ACTUATORS: 46}
+_ROWS = {Kind.TRUTH: (14, 12, 120), Kind.MISSION: (38, 36, 104)}  # fixed part, offset of the count, row
+
+
+def _random_body(kind: Kind, rng: np.random.Generator) -> bytes:
+    """Random bytes behind a valid header, of a length that the kind's decoder can accept at least
+    some of the time (its exact size, or a count that matches the length), or of any length."""
+    if rng.random() < 0.2:
+        return rng.integers(0, 256, int(rng.integers(0, 200)), dtype=np.uint8).tobytes()
+    if kind is Kind.SENSORS:
+        return _random_records(rng)
+    if kind in _FIXED:
+        size = _FIXED[kind] + (88 * int(rng.integers(0, 2)) if kind is Kind.ACTUATORS else 0)
+        body = bytearray(rng.integers(0, 256, size, dtype=np.uint8).tobytes())
+        flags = {Kind.CLOCK: (12,), Kind.ACTUATORS: (44, 45)}.get(kind, ())
+        for at in flags:  # a flag is 0 or 1 most of the time, so that some bodies decode
+            if rng.random() < 0.8:
+                body[at] = int(rng.integers(0, 2))
+        if kind is Kind.ACTUATORS:
+            body[45] = int(size > _FIXED[kind]) if rng.random() < 0.8 else body[45]
+        if kind is Kind.VEHICLE_STATUS and rng.random() < 0.8:
+            body[0] = int(rng.integers(0, len(VehicleState)))
+        return bytes(body)
+    assert kind in _ROWS, f"no random {kind.name} body: add its sizes to _FIXED or _ROWS"
+    fixed, at, row = _ROWS[kind]
+    count = int(rng.integers(0, 3))
+    body = bytearray(rng.integers(0, 256, fixed + count * row, dtype=np.uint8).tobytes())
+    body[at:at + 2] = struct.pack("<H", count)
+    return bytes(body)
+
+
+def test_fuzz_random_bodies_behind_a_valid_header_of_every_kind() -> None:
+    rng = np.random.default_rng(7)
+    outcomes = _Outcomes()
+    for i in range(2700):
+        kind = Kind(i % len(Kind) + 1)
+        vehicle = 0 if kind in (Kind.CLOCK, Kind.STATUS, Kind.TRUTH) else int(rng.integers(1, 65))
+        outcomes.check(HEADER.pack(MAGIC, VERSION, kind, vehicle, 0) + _random_body(kind, rng))
+    outcomes.assert_every_decoder_reached()
+
+
+def test_fuzz_header_fields() -> None:
+    """Valid bodies behind headers with random fields: each bad field is rejected by its own check,
+    and a payload decodes only with every header field as encode writes it."""
+    rng = np.random.default_rng(3)
+    for i in range(900):
+        kind = Kind(i % len(Kind) + 1)
+        buf = encode(_random_message(kind, rng))
+        magic, version, kind_byte, vehicle, reserved = HEADER.unpack_from(buf)
+        fields = [magic, version, kind_byte, vehicle, reserved]
+        which = int(rng.integers(0, 5))
+        fields[which] = [bytes(rng.integers(0, 256, 2, dtype=np.uint8)), int(rng.integers(0, 256)),
+                         int(rng.integers(0, 256)), int(rng.integers(0, 2**16)),
+                         int(rng.integers(0, 2**16))][which]
+        mutated = HEADER.pack(*fields) + buf[HEADER.size:]
+        try:
+            msg = decode(mutated)
+        except WireError as exc:
+            assert mutated != buf
+            if which == 0:
+                assert str(exc) == "bad magic"
+            elif which == 1:
+                assert str(exc).startswith("wire version")
+            elif which == 4:
+                assert "reserved" in str(exc)
+            continue
+        assert encode(msg) == mutated  # a vehicle id, a kind whose layout fits, or nothing changed
+
+
+def test_a_repeated_or_reordered_record_is_rejected_not_merged() -> None:
+    """A second IMU record would silently replace the first one's rows: rejected, as is any record
+    out of encode_bundle's order."""
+    rng = np.random.default_rng(8)
+    imu = rng.normal(size=(2, 7))
+    buf = encode(replace(_empty_bundle(), imu=imu))
+    with pytest.raises(WireError, match="repeated or out of order"):
+        decode(buf + struct.pack("<BH", Sample.IMU, 1) + rng.normal(size=7).tobytes())
+    with pytest.raises(WireError, match="repeated or out of order"):
+        decode(encode(replace(_empty_bundle(), depth=rng.normal(size=(1, 2))))
+               + struct.pack("<BH", Sample.IMU, 1) + bytes(56))
+    with pytest.raises(WireError, match="empty record"):
+        decode(encode(_empty_bundle()) + struct.pack("<BH", Sample.DVL, 0))
+
+
+@pytest.mark.parametrize("msg, at", [(Clock(1, 0.1), 20), (ActuatorCommand(1, 2, (0.0,) * 5), 52),
+                                     (ActuatorCommand(1, 2, (0.0,) * 5), 53)])
+def test_a_flag_byte_other_than_0_or_1_is_rejected(msg: Message, at: int) -> None:
+    buf = bytearray(encode(msg))
+    buf[at] = 2
+    with pytest.raises(WireError, match="flag byte 2"):
+        decode(bytes(buf))
+
+
+@pytest.mark.parametrize("vehicle, reserved", [(0, 1), (3, 0)])
+def test_header_fields_encode_leaves_zero_must_be_zero(vehicle: int, reserved: int) -> None:
+    """The reserved field, and the vehicle field of a kind that has no vehicle (CLOCK)."""
+    buf = HEADER.pack(MAGIC, VERSION, Kind.CLOCK, vehicle, reserved) + encode(Clock(1, 0.1))[HEADER.size:]
+    with pytest.raises(WireError, match="reserved header field"):
+        decode(buf)
