@@ -359,14 +359,18 @@ def test_matches_brute_force(seed: int, fan: int) -> None:
     assert (in_range[:-2] >= _SECTOR_CULL_MIN_KEPT).sum() >= 3
 
 
-def test_brute_force_matches_scalar_reference() -> None:
-    """The two references agree (up to the scalar one's 1e-9 m water-column tolerance)."""
+def test_matches_scalar_reference_on_the_cross_check_world() -> None:
+    """The kernel, culled and not, against the scalar reference on the world of vehicles at the surface,
+    on the seafloor, steeply pitched and inside obstacles (up to the reference's 1e-9 m water-column
+    tolerance)."""
     pos, theta, psi, spheres, cylinders = _cross_check_world(99)
     dirs = Sonar(layers=3, beams=10, fov_vertical=math.radians(40.0)).directions()
-    brute = _brute_force(pos, theta, psi, dirs, spheres, cylinders, FLOOR, 80.0)
     scalar = _reference(pos, theta, psi, dirs, spheres, cylinders, FLOOR, 80.0)
-    np.testing.assert_array_equal(np.isinf(brute), np.isinf(scalar))
-    np.testing.assert_allclose(brute, scalar, rtol=0.0, atol=1e-9)
+    for cull in (True, False):
+        got = true_ranges(pos, theta, psi, dirs, spheres, cylinders, FLOOR, 80.0, cull=cull)
+        np.testing.assert_array_equal(np.isinf(got), np.isinf(scalar))
+        np.testing.assert_allclose(got, scalar, rtol=0.0, atol=1e-9)
+    assert np.all(scalar[-2:] == 0.0) and np.isfinite(scalar[:-2]).mean() > 0.1  # blinded ones, returns
 
 
 def test_paper_scenario_along_the_route() -> None:
