@@ -247,12 +247,42 @@ class Sensors:
     sonar: Sonar = Sonar()
 
 
+class CommsMedium(Enum):
+    IDEAL = "ideal"  # every state reaches every vehicle at the next tick (the paper's assumption)
+    ACOUSTIC = "acoustic"  # TDMA cycle, propagation delay, range-dependent loss (common/acoustic.py)
+
+
 @dataclass(frozen=True)
 class Comms:
+    """The neighbour-state link; the medium's model is :mod:`common.acoustic`, the keys are in
+    ``docs/scenario.md``. Only ``loss_probability`` and ``timeout`` apply to the ``ideal`` medium."""
+
     loss_probability: float = 0.0  # per broadcast: a lost message is lost for every receiver
     # s of sim time after which a neighbour's latest message no longer stands in for it: the
     # neighbour leaves the consensus graph until it is heard again (a dead or unreachable vehicle)
     timeout: float = 2.0
+    medium: CommsMedium = CommsMedium.IDEAL
+    tdma_period: float = 0.0  # s, the TDMA cycle; 0: every vehicle transmits every tick
+    tdma_slot: float | None = None  # s, one vehicle's slot; None: the cycle shared evenly by the fleet
+    latency: float = 0.0  # s, fixed part of the delay (modem processing)
+    sound_speed: float = 1500.0  # m/s, the delay's range part is range / sound_speed
+    loss_range_50: float = math.inf  # m, range of 50 % loss of the logistic; inf: no range loss
+    loss_range_width: float | None = None  # m, its width; None: a tenth of loss_range_50
+    max_range: float = math.inf  # m, beyond it nothing is heard
+
+    @property
+    def range_width(self) -> float:
+        """m, the logistic's width (``loss_range_width`` or a tenth of ``loss_range_50``)."""
+        return self.loss_range_width if self.loss_range_width is not None else 0.1 * self.loss_range_50
+
+    def slots_problem(self, n: int) -> str | None:
+        """Why ``n`` TDMA slots of ``tdma_slot`` do not fit in the cycle, or None if they do."""
+        if self.tdma_slot is None or self.tdma_period <= 0.0:
+            return None
+        if n * self.tdma_slot > self.tdma_period * (1.0 + 1e-12):
+            return (f"{n} slots of {self.tdma_slot:g} s do not fit in the {self.tdma_period:g} s "
+                    f"tdma_period: two vehicles would transmit at once")
+        return None
 
 
 @dataclass(frozen=True)
@@ -311,6 +341,9 @@ class Scenario:
         """
         if n == self.n_vehicles:
             return self
+        problem = self.comms.slots_problem(n)
+        if problem is not None:
+            raise ScenarioError(self.source, "comms.tdma_slot", problem)
         starts = fleet_starts(n, self.fleet, self.formation, self.world, self.mission.waypoints[0],
                               self.source)
         return replace(self, vehicles=starts)
@@ -641,6 +674,60 @@ def _controller(r: _Reader) -> Controller:
     return Controller(**kw)
 
 
+#: [comms] keys of the acoustic medium: refused on the ideal one, where they would mean nothing.
+_ACOUSTIC_KEYS = ("tdma_period", "tdma_slot", "latency", "sound_speed", "loss_range_50",
+                  "loss_range_width", "max_range")
+
+
+def _comms(r: _Reader, n: int) -> Comms:
+    """``[comms]`` for a fleet of ``n``: every number finite (``inf`` only for the ranges) and
+    non-negative, the slots within the cycle, the timeout longer than the cycle."""
+    d = Comms()
+    medium = r.enum("medium", CommsMedium, d.medium)
+    if medium is CommsMedium.IDEAL:
+        extra = [k for k in _ACOUSTIC_KEYS if k in r.table]
+        if extra:
+            raise r.error(extra[0], 'applies only with medium = "acoustic"')
+    ranges = {k: _range(r, k) for k in ("loss_range_50", "max_range")}
+    width = r.number("loss_range_width", positive=True) if "loss_range_width" in r.table else None
+    slot = r.number("tdma_slot", positive=True) if "tdma_slot" in r.table else None
+    out = Comms(
+        loss_probability=r.number("loss_probability", d.loss_probability, lo=0.0, hi=1.0),
+        timeout=r.number("timeout", d.timeout, positive=True),
+        medium=medium,
+        tdma_period=r.number("tdma_period", d.tdma_period, lo=0.0),
+        tdma_slot=slot,
+        latency=r.number("latency", d.latency, lo=0.0),
+        sound_speed=r.number("sound_speed", d.sound_speed, positive=True),
+        loss_range_50=ranges["loss_range_50"],
+        loss_range_width=width,
+        max_range=ranges["max_range"],
+    )
+    if slot is not None and out.tdma_period == 0.0:
+        raise r.error("tdma_slot", "needs a tdma_period (the cycle the slots are in)")
+    if slot is not None and slot > out.tdma_period:
+        raise r.error("tdma_slot", f"{slot:g} s is longer than the tdma_period ({out.tdma_period:g} s)")
+    problem = out.slots_problem(n)
+    if problem is not None:
+        raise r.error("tdma_slot", problem)
+    if width is not None and math.isinf(out.loss_range_50):
+        raise r.error("loss_range_width", "needs a finite loss_range_50 (the curve it is the width of)")
+    if out.tdma_period > 0.0 and out.timeout <= out.tdma_period:
+        raise r.error("timeout", f"{out.timeout:g} s must be longer than the tdma_period "
+                                 f"({out.tdma_period:g} s): every neighbour would age out before its "
+                                 f"next slot")
+    r.finish()
+    return out
+
+
+def _range(r: _Reader, key: str) -> float:
+    """A positive range in m; TOML's ``inf`` (the default) means unbounded."""
+    val = r.get(key, math.inf)
+    if isinstance(val, float) and val == math.inf:
+        return math.inf
+    return r.number(key, positive=True)
+
+
 def _sim(r: _Reader) -> SimSettings:
     d = SimSettings()
     out = SimSettings(
@@ -742,10 +829,7 @@ def parse_scenario(data: dict[str, Any], file: str = "<memory>", name: str = "sc
     fl.finish()
     starts = fleet_starts(count, fleet, formation, world, waypoints[0], file)  # type: ignore[arg-type]
 
-    c = top.sub("comms")
-    comms = Comms(loss_probability=c.number("loss_probability", 0.0, lo=0.0, hi=1.0),
-                  timeout=c.number("timeout", Comms.timeout, positive=True))
-    c.finish()
+    comms = _comms(top.sub("comms"), len(starts))
 
     controller = _controller(top.sub("controller"))
     sim = _sim(top.sub("sim"))

@@ -2,8 +2,12 @@
 process, through the same classes the process stack runs, minus Zenoh and MAVLink.
 
 Timing matches the lockstep process stack: at tick ``k`` each vehicle sees its own sensor bundle of
-tick ``k`` and its neighbours' navigation messages of tick ``k - 1`` (a one-tick communication delay),
-each lost with probability ``[comms] loss_probability``.
+tick ``k`` and, on the ideal medium, its neighbours' navigation messages of tick ``k - 1`` (a one-tick
+communication delay), each lost with probability ``[comms] loss_probability``. On the acoustic medium
+each vehicle sees the latest message of each neighbour that the medium (:mod:`common.acoustic`, the
+simulator's own :class:`~common.acoustic.AcousticChannel`) has delivered to it, predicted to the tick
+(:mod:`vehicle.guidance.neighbour_prediction`), as its vehicle process does; the views then differ
+between vehicles, so each vehicle has its own autopilot, as in the process stack.
 """
 
 from __future__ import annotations
@@ -16,14 +20,15 @@ from pathlib import Path
 
 import numpy as np
 
-from common.acoustic import message_lost
+from common.acoustic import AcousticChannel, message_lost
 from common.auv_model import BoolArray, FloatArray, IntArray, VehicleParams, kinematics
 from common.kernel import kernel
-from common.scenario import Scenario
+from common.scenario import CommsMedium, Scenario
 from lab.metrics import STUCK_SPEED, STUCK_TIME_S, rms_distance, summarize
 from sim.engine import SimEngine
 from sim.truthlog import write_world
 from vehicle.guidance.autopilot import AutopilotOutput, FleetView, FormationAutopilot
+from vehicle.guidance.neighbour_prediction import NEVER, neighbour_known, predict_positions
 from vehicle.navigation.front_end import VehicleNav
 
 STALL_END_S = 3.0 * STUCK_TIME_S  # s every unarrived vehicle must sit still before a run is ended
@@ -62,6 +67,72 @@ class LabResult:
     engine: SimEngine
 
 
+#: A navigation message in the lab's acoustic medium: step, position, velocity, offset, waypoint.
+_Message = tuple[int, FloatArray, FloatArray, FloatArray, int]
+
+
+class _AcousticFleet:
+    """The acoustic medium between the lab's vehicles, and what each has heard of the others: the
+    vehicle process's neighbour handling (``vehicle/process/node.py``) for every receiver at once.
+
+    Arrays are (receiver, sender): the latest message each vehicle has heard of each other one.
+    """
+
+    def __init__(self, scenario: Scenario, seed: int, slots: FloatArray) -> None:
+        n = scenario.n_vehicles
+        self.n = n
+        self.channel: AcousticChannel[_Message] = AcousticChannel(
+            scenario.comms, n, scenario.sim.control_rate, seed)
+        self.seed = seed
+        self.loss = scenario.comms.loss_probability
+        self.dt = 1.0 / scenario.sim.control_rate
+        self.stale_steps = round(scenario.comms.timeout * scenario.sim.control_rate)
+        # Defaults for the unknown, as the vehicle process's fleet view has them (masked out anyway).
+        self.default_pos = np.array([v.start for v in scenario.vehicles], dtype=float)
+        self.default_off = slots.copy()
+        self.pos = np.zeros((n, n, 3))
+        self.vel = np.zeros((n, n, 3))
+        self.off = np.zeros((n, n, 3))
+        self.wp = np.zeros((n, n), dtype=int)
+        self.msg_step = np.full((n, n), NEVER)
+        self.lost_step = np.full((n, n), NEVER)
+
+    def views(self, step: int) -> list[FleetView]:
+        """Each vehicle's fleet view at ``step``, from what the medium has delivered to it by then."""
+        for r in range(self.n):
+            for sender, (sent, pos, vel, off, wp) in self.channel.receive(r + 1, step):
+                j = sender - 1
+                if message_lost(self.seed, sender, sent, self.loss):
+                    self.lost_step[r, j] = max(self.lost_step[r, j], sent)
+                elif sent > self.msg_step[r, j]:
+                    self.msg_step[r, j] = sent
+                    self.pos[r, j], self.vel[r, j], self.off[r, j], self.wp[r, j] = pos, vel, off, wp
+        known = neighbour_known(self.msg_step, self.lost_step, step, self.stale_steps)
+        pred = predict_positions(self.pos, self.vel, np.where(known, self.msg_step, NEVER), step, self.dt)
+        k3 = known[:, :, None]
+        return [FleetView(np.where(k3[r], pred[r], self.default_pos), np.where(k3[r], self.vel[r], 0.0),
+                          np.where(k3[r], self.off[r], self.default_off), np.where(known[r], self.wp[r], 0),
+                          known[r].copy(), known[r].copy())
+                for r in range(self.n)]
+
+    def send(self, step: int, position: FloatArray, velocity: FloatArray, out: AutopilotOutput,
+             truth_position: FloatArray) -> None:
+        """Every vehicle's message of ``step`` into the water (each in its slot only); the ranges are
+        the true ones, ``truth_position`` (N, 3) NED m."""
+        for i in range(self.n):
+            msg = (step, position[i].copy(), velocity[i].copy(), out.offset[i].copy(), int(out.waypoint[i]))
+            self.channel.send(i + 1, step, msg, truth_position)
+
+
+def _step_each(pilots: list[FormationAutopilot], eta: FloatArray, nu: FloatArray, vel: FloatArray,
+               views: list[FleetView], points: list[FloatArray]) -> AutopilotOutput:
+    """Each vehicle's own autopilot on its own fleet view, the outputs stacked by fleet row."""
+    outs = [p.step(eta[i:i + 1], nu[i:i + 1], vel[i:i + 1], views[i], [points[i]])
+            for i, p in enumerate(pilots)]
+    return AutopilotOutput(*(np.concatenate([getattr(o, f) for o in outs])
+                             for f in ("tau", "offset", "waypoint", "arrived", "obstacle_in_view", "force")))
+
+
 @kernel
 def _stalled(nu: FloatArray, arrived: BoolArray, still_ticks: IntArray, stall_ticks: int) -> bool:
     """Count each vehicle's ticks (N,) slower than ``STUCK_SPEED`` away from its goal, in place; True
@@ -92,6 +163,10 @@ def run_lab(
     autopilot = FormationAutopilot(scenario, rows, params)
     navs = [VehicleNav(scenario, i, ideal=ideal_nav) for i in range(n)]
     loss = scenario.comms.loss_probability
+    acoustic = (_AcousticFleet(scenario, engine.seed, autopilot.slots[0])
+                if scenario.comms.medium is CommsMedium.ACOUSTIC else None)
+    pilots = ([FormationAutopilot(scenario, np.array([i]), params) for i in range(n)]
+              if acoustic is not None else [])
     steps = round(scenario.sim.duration * scenario.sim.control_rate) + 1
     rec = RunRecord.allocate(steps, n)
     # Last navigation message of every vehicle, as its neighbours receive it.
@@ -121,10 +196,14 @@ def run_lab(
             points.append(nav.reference_points)
         # The neighbours' messages of the last tick, each lost as the vehicle processes lose it (the
         # autopilot overwrites a vehicle's own row with its own estimate).
-        heard = (np.array([not message_lost(engine.seed, j + 1, k - 1, loss) for j in range(n)])
-                 if loss > 0.0 else msg_known)
-        fleet = FleetView(msg_pos, msg_vel, msg_off, msg_wp, msg_known & heard)
-        out: AutopilotOutput = autopilot.step(eta, nu, vel, fleet, points)
+        if acoustic is None:
+            heard = (np.array([not message_lost(engine.seed, j + 1, k - 1, loss) for j in range(n)])
+                     if loss > 0.0 else msg_known)
+            fleet = FleetView(msg_pos, msg_vel, msg_off, msg_wp, msg_known & heard)
+            out: AutopilotOutput = autopilot.step(eta, nu, vel, fleet, points)
+        else:
+            out = _step_each(pilots, eta, nu, vel, acoustic.views(k), points)
+            acoustic.send(k, eta[:, :3], vel, out, tr.eta[:, :3])
         rec.t[k], rec.eta[k], rec.nu[k], rec.tau[k] = tr.t, tr.eta, tr.nu, out.tau
         rec.est_pos[k], rec.offset[k], rec.obstacle_in_view[k] = eta[:, :3], out.offset, out.obstacle_in_view
         rec.rows = k + 1

@@ -14,10 +14,18 @@ Two clocks (:class:`common.scenario.ClockMode`):
 * ``realtime`` -- ticks follow the wall clock times ``speed``; each vehicle's latest command is held
   for at most ``vehicle_timeout`` s of wall time, after which the vehicle is declared dead.
 
-The simulator is also the vehicles' acoustic medium: each answer carries the vehicle's NavState,
-and every bundle of the next tick carries the NavStates received since the last one (one encoded
-block for all the bundles of a tick; :mod:`common.wire`). A vehicle hears one message a tick, and a
-lockstep bundle holds exactly the answers of the step before.
+The simulator is also the vehicles' acoustic medium: each answer carries the vehicle's NavState.
+On the ``ideal`` medium every bundle of the next tick carries the NavStates received since the last
+one (one encoded block for all the bundles of a tick; :mod:`common.wire`): a vehicle hears one
+message a tick, and a lockstep bundle holds exactly the answers of the step before. On the
+``acoustic`` medium (:mod:`common.acoustic`) a NavState goes into the water only in its sender's TDMA
+slot, with the true ranges of its step, and each receiver's bundle carries what reaches that
+receiver by the bundle's step (range loss, maximum range, latency plus range over the speed of
+sound). Lockstep determinism holds through the delay: which answers exist at step ``k`` does not
+depend on the wall clock (the clock waits for all of them), every delivery is a step computed from
+them and the truth, and a bundle of step ``k`` is published only once the answers of ``k - 1`` are in,
+so a message due at ``k`` is always in the bundle of ``k`` -- as in the lab runner, which uses the same
+:class:`~common.acoustic.AcousticChannel`.
 
 While the clock waits (for the vehicles at start, or for answers) the Clock is repeated every
 ``HEARTBEAT_S`` of wall time: a vehicle tells a waiting simulator from a lost one by it. The live set
@@ -46,8 +54,9 @@ import numpy as np
 import zenoh
 
 from common import wire
+from common.acoustic import AcousticChannel
 from common.inbox import Inbox
-from common.scenario import ClockMode
+from common.scenario import ClockMode, CommsMedium
 from sim.engine import SimEngine, TickResult
 from sim.truthlog import TruthLog, last_state, write_world
 
@@ -72,6 +81,9 @@ _LATENESS_SAMPLES = 1 << 16  # realtime tick lateness kept for the percentiles (
 #: vehicle, as many as the bundles. The launcher's progress shows it twice a second.
 CLOCK_PERIOD_S = HEARTBEAT_S
 _TRUTH = "truth"
+#: Steps of true positions kept for the acoustic medium's ranges at transmission: a lockstep answer
+#: is of the step just before, a realtime one a few steps late at most (older ones use the latest).
+_POSITIONS_KEPT = 64
 
 
 @dataclass
@@ -142,7 +154,12 @@ class SimServer:
         self._last_word: dict[int, float] = {}  # wall time of each vehicle's latest command or status
         self._arrived: dict[int, bool] = {}
         self._relay: dict[int, wire.NavState] = {}  # NavStates heard since the last bundles
-        self._relayed = b""  # the neighbours record of the bundles last sent (for resends)
+        self._relayed: dict[int, bytes] = {}  # receiver -> neighbours record last sent (for resends)
+        # The acoustic medium's messages in the water, and the true positions of the recent steps.
+        self._medium: AcousticChannel[wire.NavState] | None = (
+            AcousticChannel(sc.comms, engine.n, sc.sim.control_rate, engine.seed)
+            if sc.comms.medium is CommsMedium.ACOUSTIC else None)
+        self._positions: dict[int, np.ndarray] = {}
         self._closed = False
         self._log = None
         self._last_heartbeat = 0.0
@@ -234,7 +251,8 @@ class SimServer:
                 self._commands[vid] = msg
                 self._heard[vid] = received
                 self._arrived[vid] = msg.arrived
-                if msg.state is not None:
+                if msg.state is not None and (self._medium is None
+                                              or self._medium.may_send(vid, msg.state.step)):
                     self._relay[vid] = msg.state
                 sent = self._sent_at.get(msg.step)
                 if sent is not None and (prev is None or msg.step > prev.step):
@@ -279,11 +297,28 @@ class SimServer:
 
     # ---- main loop ---------------------------------------------------------------------------------
 
-    def _publish(self, result: TickResult, answered: int, *, log_truth: bool = True) -> None:
-        self._relayed = wire.encode_neighbours([self._relay[v] for v in sorted(self._relay)])
+    def _relay_states(self, step: int, positions: np.ndarray) -> None:
+        """The neighbours records of the bundles of ``step``: the NavStates heard since the last
+        bundles (ideal medium), or what the acoustic medium delivers to each receiver by ``step``."""
+        if self._medium is None:
+            block = wire.encode_neighbours([self._relay[v] for v in sorted(self._relay)])
+            self._relayed = dict.fromkeys(self._ids, block)
+        else:
+            self._positions[step] = positions.copy()
+            for s in [s for s in self._positions if s <= step - _POSITIONS_KEPT]:
+                del self._positions[s]
+            for v in sorted(self._relay):
+                msg = self._relay[v]
+                self._medium.send(v, msg.step, msg, self._positions.get(msg.step, positions))
+            self._relayed = {v: wire.encode_neighbours([m for _, m in self._medium.receive(v, step)])
+                             for v in self._ids}
         self._relay = {}
+
+    def _publish(self, result: TickResult, answered: int, *, log_truth: bool = True) -> None:
+        self._relay_states(result.truth.step, result.truth.eta[:, :3])
         for b in result.bundles:
-            self._pubs[b.vehicle].put(wire.encode_bundle(replace(b, answered=answered), self._relayed))
+            self._pubs[b.vehicle].put(wire.encode_bundle(replace(b, answered=answered),
+                                                         self._relayed[b.vehicle]))
         now = time.monotonic()
         if self.clock is ClockMode.REALTIME:
             self._sent_at[result.truth.step] = now
@@ -376,7 +411,8 @@ class SimServer:
     def _resend(self, result: TickResult, answered: int, vehicles: list[int] | set[int]) -> None:
         for b in result.bundles:
             if b.vehicle in vehicles:
-                self._pubs[b.vehicle].put(wire.encode_bundle(replace(b, answered=answered), self._relayed))
+                self._pubs[b.vehicle].put(wire.encode_bundle(replace(b, answered=answered),
+                                                             self._relayed.get(b.vehicle, b"")))
 
     def _await_any(self, result: TickResult, answered: int, stop: threading.Event) -> bool:
         """No vehicle is live: wait for one to answer ``result``'s bundles (sent again every

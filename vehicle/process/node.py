@@ -4,11 +4,13 @@ Per sensor bundle of step ``k`` the node
 
 1. feeds the bundle to its :class:`~vehicle.navigation.estimator.NavigationEstimator` and its sonar fan to its
    :class:`~vehicle.navigation.perception.ObstacleMemory` (the vehicle knows the world only through these),
-2. builds a :class:`~vehicle.guidance.autopilot.FleetView` from its neighbours' :class:`~common.wire.NavState`
-   of step ``k - 1`` -- the one-tick communication delay of the lab runner. They come in the bundle
-   itself (``SensorBundle.neighbours``): the simulator plays the acoustic medium and relays every
-   answer of step ``k - 1`` with the bundles of step ``k``, so a lockstep run is deterministic
-   however loaded the machine is, with nothing to wait for,
+2. builds a :class:`~vehicle.guidance.autopilot.FleetView` from the latest :class:`~common.wire.NavState`
+   heard of each neighbour, predicted to this tick (:mod:`vehicle.guidance.neighbour_prediction`). They
+   come in the bundle itself (``SensorBundle.neighbours``): the simulator plays the acoustic medium
+   (:mod:`common.acoustic`) and relays the answers of step ``k - 1`` with the bundles of step ``k`` --
+   on the ideal medium every one of them, the lab runner's one-tick delay; on the acoustic medium
+   those of the TDMA slot, with the bundle of the tick they arrive at -- so a lockstep run is
+   deterministic however loaded the machine is, with nothing to wait for,
 3. runs :class:`~vehicle.guidance.autopilot.FormationAutopilot` for its own fleet row and answers with its
    ActuatorCommand of step ``k``, which carries its NavState of step ``k`` for the simulator to relay.
 
@@ -23,13 +25,13 @@ Faults (:class:`~common.wire.VehicleState`, published as ``VehicleStatus``):
   know where the plant has taken it. It answers with zero thrust and a NavState flagged
   ``FLAG_NO_FIX`` (``INITIALISING``) until its first USBL or GPS fix starts its estimator, and takes
   the formation's waypoint from its neighbours' messages;
-* a neighbour not heard for ``[comms] timeout`` s of sim time leaves this vehicle's consensus graph
-  until it is heard again.
+* a neighbour not heard for ``[comms] timeout`` s of sim time, or whose latest message was lost,
+  leaves this vehicle's consensus graph until it is heard again.
 
 Zenoh callbacks only enqueue; the loop in :meth:`VehicleNode.run` owns every piece of state.
 Malformed payloads are dropped and counted. With ``[comms] loss_probability > 0`` each neighbour
-message is dropped deterministically (a hash of seed, sender, receiver and step), so a lossy lockstep
-run is still reproducible and the receiver knows not to wait for a message it is going to drop.
+message is dropped deterministically (a hash of seed, sender and step, the same for every receiver),
+so a lossy lockstep run is still reproducible and the receiver knows the sender was not heard.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ import os
 import struct
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
@@ -51,8 +53,9 @@ from common import wire
 from common.acoustic import message_lost
 from common.auv_model import FloatArray, VehicleParams
 from common.inbox import Inbox
-from common.scenario import Scenario
+from common.scenario import CommsMedium, Scenario
 from vehicle.guidance.autopilot import FleetView, FormationAutopilot
+from vehicle.guidance.neighbour_prediction import NEVER, neighbour_known, predict_positions
 from vehicle.mavlink.link import MavlinkSettings
 from vehicle.mavlink.mission_server import MissionItem
 from vehicle.navigation.front_end import LAUNCH_POSITION_STD, NavOutput, VehicleNav
@@ -95,6 +98,17 @@ class NodeStats:
     reinitialised: int = 0  # times the estimator restarted from a fix
     ended_by: str = ""
     cpu_time_s: float = 0.0  # CPU time of the process (every thread) during run()
+
+
+@dataclass
+class _Neighbour:
+    """What this vehicle has heard of one neighbour."""
+
+    latest: wire.NavState | None = None  # its latest message heard, as of the last settled tick
+    lost_step: int = NEVER  # step of its latest message known lost (message_lost)
+    # heard but not yet settled, as (tick of the bundle it came with, its step, it or None if lost):
+    # on the realtime clock a bundle may come in before the tick before it is flown
+    waiting: list[tuple[int, int, wire.NavState | None]] = field(default_factory=list)
 
 
 class VehicleNode:
@@ -163,6 +177,9 @@ class VehicleNode:
         self._loss = scenario.comms.loss_probability
         self._dt = 1.0 / scenario.sim.control_rate
         self._stale_steps = round(scenario.comms.timeout * scenario.sim.control_rate)
+        # The ideal medium's view is every neighbour one tick old, as the paper's law is flown; its
+        # stand-ins under faults (a silent neighbour, the realtime clock) stay as they were.
+        self._predict = scenario.comms.medium is CommsMedium.ACOUSTIC
         self._max_gap = round(_MAX_GAP_S * scenario.sim.control_rate)
         # Defaults of the fleet view for neighbours never heard of: their starts and first-leg slots,
         # as in the lab runner (masked out by ``known`` anyway).
@@ -170,7 +187,7 @@ class VehicleNode:
         self._default_off = self.autopilot.slots[0].copy()
 
         self._inbox: Inbox[tuple[str, Any, Any]] = Inbox(direct=direct_callbacks)
-        self._nav: dict[int, dict[int, wire.NavState]] = {}  # sender -> step -> message
+        self._nav: dict[int, _Neighbour] = {}  # sender -> what has been heard of it
         self._pending: list[wire.SensorBundle] = []
         self._last_step = -1
         self._last_answer: bytes | None = None  # the command (with the NavState) of _last_step
@@ -298,7 +315,7 @@ class VehicleNode:
             if self._new_sim or msg.step < self._last_step:
                 self._new_session(msg.step)
             for state in msg.neighbours:
-                self._hear(state)
+                self._hear(state, msg.step)
             if msg.step == self._last_step and self._last_answer is not None:
                 # The simulator sent it again: our answer was lost on the way (a link was down).
                 self._act_pub.put(self._last_answer)
@@ -308,8 +325,8 @@ class VehicleNode:
             return
         self._drop(key, "not a message for this vehicle")
 
-    def _hear(self, msg: wire.NavState) -> None:
-        """A neighbour's NavState, relayed by the simulator with a bundle."""
+    def _hear(self, msg: wire.NavState, tick: int) -> None:
+        """A neighbour's NavState, relayed by the simulator with the bundle of ``tick``."""
         sender = msg.vehicle
         if sender == self.id or not 1 <= sender <= self.n:
             return  # our own (one block of relayed states serves every bundle of a tick)
@@ -322,14 +339,24 @@ class VehicleNode:
                 or (msg.flags & FLAG_IN_FORMATION and (msg.flags >> MISSION_SHIFT) & _MISSION_MASK
                     != self._mission_version[0] & _MISSION_MASK)):
             self._ask_for_mission()
-        if message_lost(self._seed, sender, msg.step, self._loss):
-            self.stats.comms_dropped += 1
-            return
-        by_step = self._nav.setdefault(sender, {})
-        by_step[msg.step] = msg
-        # Keep a few steps only: anything older than the step we need next is of no use.
-        for s in [s for s in by_step if s < self._last_step - 1]:
-            del by_step[s]
+        lost = message_lost(self._seed, sender, msg.step, self._loss)
+        self.stats.comms_dropped += lost
+        self._nav.setdefault(sender, _Neighbour()).waiting.append((tick, msg.step, None if lost else msg))
+
+    def _settle(self, step: int) -> None:
+        """Take in the messages heard by tick ``step`` and sent before it (monotone in ``step``)."""
+        for nb in self._nav.values():
+            if not nb.waiting:
+                continue
+            keep = []
+            for tick, sent, msg in nb.waiting:
+                if tick > step or sent >= step:
+                    keep.append((tick, sent, msg))
+                elif msg is None:
+                    nb.lost_step = max(nb.lost_step, sent)
+                elif nb.latest is None or sent > nb.latest.step:
+                    nb.latest = msg
+            nb.waiting = keep
 
     def _drain(self, timeout: float) -> None:
         self._inbox.drain(self._handle, timeout)
@@ -488,32 +515,37 @@ class VehicleNode:
     # ---- control tick ------------------------------------------------------------------------------
 
     def _fleet_view(self, step: int) -> FleetView:
-        """Neighbours' NavState of ``step - 1`` (unknown when lost, late or never sent)."""
+        """Each neighbour's latest NavState heard by tick ``step`` (unknown when its latest message
+        was lost, when it is older than ``[comms] timeout``, or never heard), predicted to ``step`` on
+        the acoustic medium; on the ideal lockstep medium its NavState of ``step - 1``, as the lab
+        runner has it."""
+        self._settle(step)
         pos = self._default_pos.copy()
         vel = np.zeros((self.n, 3))
         off = self._default_off.copy()
         wp = np.zeros(self.n, dtype=int)
-        known = np.zeros(self.n, dtype=bool)
         member = np.zeros(self.n, dtype=bool)
+        msg_step = np.full(self.n, NEVER)
+        lost_step = np.full(self.n, NEVER)
+        for sender, nb in self._nav.items():
+            lost_step[sender - 1] = nb.lost_step
+            if nb.latest is not None:
+                msg_step[sender - 1] = nb.latest.step
+        known = neighbour_known(msg_step, lost_step, step, self._stale_steps)
         mission = self._mission_version[0] & _MISSION_MASK
-        for sender, by_step in self._nav.items():
-            # Lockstep waited for step - 1 exactly. A lost message leaves the neighbour unknown, as in
-            # the lab runner; on the realtime clock a neighbour may have skipped step - 1 instead, and
-            # then its latest older message stands in.
-            msg = by_step.get(step - 1)
-            if msg is None:
-                older = [s for s in by_step if step - 1 - self._stale_steps <= s < step - 1]
-                if not older or message_lost(self._seed, sender, step - 1, self._loss):
-                    continue
-                msg = by_step[max(older)]
+        for sender, nb in self._nav.items():
             j = sender - 1
+            msg = nb.latest
+            if msg is None or not known[j]:
+                continue
             pos[j], vel[j], off[j] = msg.position, msg.velocity, msg.offset
-            known[j] = True
             # A neighbour's waypoint moves this vehicle on only if it flies the same mission with the
             # formation: one still on an older mission, or holding, would skip the new one's items.
             member[j] = bool(msg.flags & FLAG_IN_FORMATION)
             if member[j] and (msg.flags >> MISSION_SHIFT) & _MISSION_MASK == mission:
                 wp[j] = (msg.flags >> WAYPOINT_SHIFT) & 0xFF
+        if self._predict:
+            pos = predict_positions(pos, vel, np.where(known, msg_step, NEVER), step, self._dt)
         return FleetView(pos, vel, off, wp, known, member)
 
     def _tick(self, bundle: wire.SensorBundle) -> None:
