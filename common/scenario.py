@@ -710,8 +710,6 @@ def _comms(r: _Reader, n: int) -> Comms:
     problem = out.slots_problem(n)
     if problem is not None:
         raise r.error("tdma_slot", problem)
-    if width is not None and math.isinf(out.loss_range_50):
-        raise r.error("loss_range_width", "needs a finite loss_range_50 (the curve it is the width of)")
     if out.tdma_period > 0.0 and out.timeout <= out.tdma_period:
         raise r.error("timeout", f"{out.timeout:g} s must be longer than the tdma_period "
                                  f"({out.tdma_period:g} s): every neighbour would age out before its "

@@ -16,7 +16,15 @@ command to resume an interrupted sweep), and writes ``DIR/sweep.json`` and ``DIR
 
 runs the evaluation study -- the apf/iapf sweep, the designed traps, the energy check of section 4,
 the sensitivity to sonar range, cross current and comms loss -- into ``DIR`` (default ``runs/study``;
-finished runs there are not redone) and writes ``DIR/report.md`` with its plots.
+finished runs there are not redone) and writes ``DIR/report.md`` with its plots; ``--acoustic`` adds
+the acoustic-link grid below, with the sensitivity seeds.
+
+    shoal-lab acoustic [--scenario paper] [--periods 0,2,4,8,16] [--ranges inf,3000,1500,750]
+                       [--seeds 0..9] [--jobs N] [--run-dir DIR] [--set KEY=VALUE ...]
+
+flies the scenario over acoustic links for every TDMA period (s) and 50 %-loss range (m) and writes
+``DIR/acoustic.md`` (success rate with Wilson intervals and final formation error, period against
+range loss), ``DIR/acoustic.json`` and ``DIR/acoustic.png`` (default ``runs/acoustic``; resumable).
 """
 
 from __future__ import annotations
@@ -35,6 +43,7 @@ from rich.table import Table
 
 from common.cli_args import directory, seed
 from common.scenario import ControllerKind, Scenario, ScenarioError
+from lab.acoustic_study import AcousticStudyConfig, parse_values, run_acoustic_study
 from lab.overrides import load_with_overrides
 from lab.report import write_figures
 from lab.runner import run_lab, save_run
@@ -109,6 +118,27 @@ def build_parser() -> argparse.ArgumentParser:
                     help="feed the autopilot the true state instead of the estimator's")
     st.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="override a scenario field for every run, repeatable (e.g. sim.physics_rate=10)")
+    st.add_argument("--acoustic", action="store_true",
+                    help="also the acoustic-link grid of `shoal-lab acoustic`, with the sensitivity seeds")
+
+    ac = sub.add_parser("acoustic", help="success and formation error over acoustic links: TDMA period "
+                                         "against range loss")
+    ac.add_argument("--scenario", default="paper", metavar="NAME|PATH",
+                    help="scenario to fly (default: %(default)s)")
+    ac.add_argument("--periods", default="0,2,4,8,16", metavar="S[,S...]",
+                    help="TDMA periods, s; 0 transmits every tick (default: %(default)s)")
+    ac.add_argument("--ranges", default="inf,3000,1500,750", metavar="M[,M...]",
+                    help="ranges of 50 %% loss, m; inf for none (default: %(default)s)")
+    ac.add_argument("--seeds", default="0..9", metavar="A..B[,C,...]",
+                    help="seeds of every cell (default: %(default)s)")
+    ac.add_argument("--jobs", type=int, default=cpus, metavar="N",
+                    help=f"worker processes (default: {cpus}, the CPU count)")
+    ac.add_argument("--run-dir", type=directory, default=Path("runs/acoustic"), metavar="DIR",
+                    help="output directory; finished runs there are not redone (default: %(default)s)")
+    ac.add_argument("--ideal-nav", action="store_true",
+                    help="feed the autopilot the true state instead of the estimator's")
+    ac.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a scenario field for every run, repeatable")
     return p
 
 
@@ -258,7 +288,8 @@ def cmd_study(args: argparse.Namespace) -> int:
     if args.jobs < 1:
         print(f"shoal-lab: error: --jobs: must be >= 1, got {args.jobs}", file=sys.stderr)
         return 2
-    cfg = StudyConfig(args.scenario, seeds, sens_seeds, args.jobs, args.run_dir, args.ideal_nav, overrides)
+    cfg = StudyConfig(args.scenario, seeds, sens_seeds, args.jobs, args.run_dir, args.ideal_nav, overrides,
+                      acoustic=args.acoustic)
     _prepare_kernels(scenario, args.ideal_nav)
     try:
         report = run_study(cfg)
@@ -266,6 +297,30 @@ def cmd_study(args: argparse.Namespace) -> int:
         print(f"shoal-lab: interrupted; rerun the same command to resume in {args.run_dir}", file=sys.stderr)
         return 130
     Console().print(f"report: {report}")
+    return 0
+
+
+def cmd_acoustic(args: argparse.Namespace) -> int:
+    try:
+        cfg = AcousticStudyConfig(args.scenario, parse_values(args.periods, "--periods"),
+                                  parse_values(args.ranges, "--ranges"), parse_seeds(args.seeds), args.jobs,
+                                  args.run_dir, normalise_overrides(args.overrides), args.ideal_nav)
+        if args.jobs < 1:
+            raise ValueError(f"--jobs: must be >= 1, got {args.jobs}")
+        scenario = load_with_overrides(args.scenario, args.overrides)
+    except ValueError as exc:
+        print(f"shoal-lab: error: {exc}", file=sys.stderr)
+        return 2
+    _prepare_kernels(scenario, args.ideal_nav)
+    try:
+        run_acoustic_study(cfg)
+    except KeyboardInterrupt:
+        print(f"shoal-lab: interrupted; rerun the same command to resume in {args.run_dir}", file=sys.stderr)
+        return 130
+    except ValueError as exc:  # a cell the scenario cannot fly (e.g. a slot its fleet does not fit)
+        print(f"shoal-lab: error: {exc}", file=sys.stderr)
+        return 2
+    print((args.run_dir / "acoustic.md").read_text())
     return 0
 
 
@@ -277,6 +332,8 @@ def main(argv: list[str] | None = None) -> int:
         return cmd_sweep(args)
     if args.command == "study":
         return cmd_study(args)
+    if args.command == "acoustic":
+        return cmd_acoustic(args)
     return 2
 
 

@@ -21,6 +21,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from common.scenario import ControllerKind
+from lab.acoustic_study import DEFAULT_PERIODS, DEFAULT_RANGES, AcousticStudyConfig, run_acoustic_study
 from lab.energy import energy_check, energy_series, plot_energy
 from lab.overrides import load_with_overrides
 from lab.runner import run_lab
@@ -47,6 +48,7 @@ class StudyConfig:
     ideal_nav: bool
     overrides: tuple[str, ...]
     traps: Sequence[str] | None = None  # trap scenarios to fly (default: every shipped one)
+    acoustic: bool = False  # also the acoustic-link grid (lab.acoustic_study), sensitivity seeds a cell
 
 
 def _sweep(cfg: StudyConfig, controllers: Sequence[str], seeds: Sequence[int], overrides: Sequence[str],
@@ -148,6 +150,14 @@ def run_study(cfg: StudyConfig) -> Path:
          "energy": {k: v for k, v in energy.items() if k != "increases"}, "sensitivity": sens},
         indent=2, default=str))
     report = write_report(cfg, agg, traps, energy, sens, rows, escapes)
+    if cfg.acoustic:
+        out = cfg.run_dir / "acoustic"
+        run_acoustic_study(AcousticStudyConfig(cfg.scenario, DEFAULT_PERIODS, DEFAULT_RANGES,
+                                               cfg.sensitivity_seeds, cfg.jobs, out, cfg.overrides,
+                                               cfg.ideal_nav))
+        with report.open("a") as fh:
+            fh.write(f"## Acoustic links\n\n{(out / 'acoustic.md').read_text()}\n"
+                     "![acoustic](acoustic/acoustic.png)\n")
     return report
 
 
