@@ -175,7 +175,3 @@ class AcousticChannel(Generic[T]):
             self._flight[receiver] = [f for f in flight if f[0] > step]
         return [(sender, msg) for _, _, sender, msg in due]
 
-    def clear(self) -> None:
-        """Nothing in the water (a new simulator session)."""
-        self._flight.clear()
-

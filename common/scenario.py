@@ -703,9 +703,7 @@ def _comms(r: _Reader, n: int) -> Comms:
         loss_range_width=width,
         max_range=ranges["max_range"],
     )
-    if slot is not None and out.tdma_period == 0.0:
-        raise r.error("tdma_slot", "needs a tdma_period (the cycle the slots are in)")
-    if slot is not None and slot > out.tdma_period:
+    if slot is not None and 0.0 < out.tdma_period < slot:
         raise r.error("tdma_slot", f"{slot:g} s is longer than the tdma_period ({out.tdma_period:g} s)")
     problem = out.slots_problem(n)
     if problem is not None:
