@@ -308,6 +308,46 @@ def test_lab_runner_flies_the_process_stack_bit_for_bit(tmp_path: Path,
     np.testing.assert_array_equal(truth["tau"][1:rows], lab.tau[:rows - 1])
 
 
+#: An acoustic medium that exercises every part of it on the pair's 10 m spacing: a 1 s TDMA cycle,
+#: 3-5 ticks of delay (0.15 s + r / 50 m/s), a 50 % range between the two and a broadcast loss.
+ACOUSTIC_COMMS = """
+[comms]
+medium = "acoustic"
+tdma_period = 1.0
+latency = 0.15
+sound_speed = 50.0
+loss_range_50 = 11.0
+loss_range_width = 2.0
+loss_probability = 0.1
+timeout = 3.0
+"""
+
+
+@pytest.mark.slow
+def test_lab_runner_flies_the_process_stack_bit_for_bit_over_an_acoustic_medium(
+        tmp_path: Path, pair_scenario: Callable[..., Path]) -> None:
+    # The simulator plays the medium (TDMA slots, delays, range loss) and each vehicle process
+    # predicts and ages its neighbours; the lab runner does both through the same code. Lockstep
+    # makes the delayed deliveries deterministic, so the truth must be identical to the last tick.
+    ideal = pair_scenario(duration=200.0)
+    path = pair_scenario(duration=200.0, name="pair_acoustic.toml")
+    path.write_text(path.read_text() + ACOUSTIC_COMMS)
+    lab_run = run_lab(load_scenario(path))
+    lab = lab_run.record
+    # the medium does change the flight (else this test would prove nothing about it)
+    assert not np.array_equal(run_lab(load_scenario(ideal)).record.eta[:200], lab.eta[:200])
+    result = run_fleet(FleetOptions(scenario=str(path), run_dir=tmp_path / "run", mavlink_port_base=0,
+                                    mavlink_out=()), plots=False)
+    assert result.ok, result.exit_codes
+    truth = read_truth(tmp_path / "run")
+    assert result.summary["sim"]["ended_by"] == "arrived"  # type: ignore[index]
+    assert truth["t"].shape[0] == lab.t.shape[0]
+    assert {k: v for k, v in result.summary.items() if k not in _WALL} == \
+        {k: v for k, v in lab_run.summary.items() if k not in _WALL}
+    np.testing.assert_array_equal(truth["eta"], lab.eta)
+    np.testing.assert_array_equal(truth["tau"][1:], lab.tau[:-1])
+
+
 @pytest.mark.parametrize("flags, needle", [
     (["--speed", "-1"], "--speed"), (["--speed", "nan"], "--speed"), (["--duration", "0"], "--duration"),
     (["--duration", "inf"], "--duration"), (["--start-timeout", "-1"], "--start-timeout"),
