@@ -6,13 +6,14 @@
 writes ``DIR/summary.json``, ``DIR/record.npz``, ``DIR/world.json`` and the figures, and prints a table.
 
     shoal-lab sweep --scenario paper --seeds 0..99 [--controller apf,iapf] [--jobs N] [--run-dir DIR]
-                    [--ideal-nav] [--set KEY=VALUE ...]
+                    [--ideal-nav] [--set KEY=VALUE ...] [--cluster tcp://HOST:PORT]
 
 runs every controller for every seed in parallel, appending to ``DIR/runs.csv`` (rerun the same
 command to resume an interrupted sweep), and writes ``DIR/sweep.json`` and ``DIR/sweep_*.png``.
+With ``--cluster`` the runs go to the workers of a running Dask scheduler instead of local processes.
 
     shoal-lab study [--scenario paper] [--seeds 0..499] [--sensitivity-seeds 0..19] [--jobs N]
-                    [--run-dir DIR] [--ideal-nav] [--set KEY=VALUE ...]
+                    [--run-dir DIR] [--ideal-nav] [--set KEY=VALUE ...] [--cluster tcp://HOST:PORT]
 
 runs the evaluation study -- the apf/iapf sweep, the designed traps, the energy check of section 4,
 the sensitivity to sonar range, cross current and comms loss -- into ``DIR`` (default ``runs/study``;
@@ -22,6 +23,7 @@ finished runs there are not redone) and writes ``DIR/report.md`` with its plots.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 from collections.abc import Callable
@@ -35,6 +37,7 @@ from rich.table import Table
 
 from common.cli_args import directory, seed
 from common.scenario import ControllerKind, Scenario, ScenarioError
+from lab.cluster import Cluster, ClusterError
 from lab.overrides import load_with_overrides
 from lab.report import write_figures
 from lab.runner import run_lab, save_run
@@ -93,6 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="override a scenario field, VALUE in TOML syntax, repeatable "
                          "(e.g. sensors.sonar.max_range=40, world.current=[0.3,0,0])")
     sw.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    _add_cluster(sw)
 
     st = sub.add_parser("study", help="the evaluation study: sweep, traps, energy check, sensitivity, report")
     st.add_argument("--scenario", default="paper", metavar="NAME|PATH",
@@ -109,7 +113,35 @@ def build_parser() -> argparse.ArgumentParser:
                     help="feed the autopilot the true state instead of the estimator's")
     st.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="override a scenario field for every run, repeatable (e.g. sim.physics_rate=10)")
+    _add_cluster(st)
     return p
+
+
+def _add_cluster(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--cluster", default=None, metavar="tcp://HOST:PORT",
+                        help="run the sweep's tasks on the workers of this Dask scheduler (started with "
+                             "`dask scheduler`, workers with `dask worker tcp://HOST:PORT --nthreads 1`, "
+                             "each with this Shoal installed) instead of --jobs local processes")
+
+
+def _connect(stack: contextlib.ExitStack, address: str | None) -> Cluster | None:
+    """The cluster of ``--cluster`` (closed with ``stack``), its notes said on stderr; ``None`` without.
+
+    Raises ``ValueError`` (a malformed address) or ``ClusterError`` (unreachable, no worker, a worker
+    without this Shoal), each a message for the user."""
+    if address is None:
+        return None
+    cluster = stack.enter_context(Cluster(address))
+    for line in cluster.notes():
+        print(f"shoal-lab: {line}", file=sys.stderr)
+    return cluster
+
+
+def _cluster_failed(exc: ClusterError, resume: str) -> int:
+    for line in str(exc).splitlines():
+        print(f"shoal-lab: error: {line}", file=sys.stderr)
+    print(f"shoal-lab: {resume}", file=sys.stderr)
+    return 1
 
 
 def configure(scenario: Scenario, controller: str | None, seed: int | None) -> Scenario:
@@ -225,15 +257,24 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         return fail(str(exc))
     run_dir = args.run_dir or Path("runs") / f"sweep-{scenario.name}"
     table = run_dir / "runs.csv"
-    _prepare_kernels(scenario, args.ideal_nav)
-    try:
-        rows = run_sweep(tasks, args.jobs, table, progress=True)
-    except KeyboardInterrupt:
-        print(f"shoal-lab: interrupted; finished runs are in {table}, rerun the same command to resume",
-              file=sys.stderr)
-        return 130
-    except (ValueError, OSError) as exc:
-        return fail(str(exc))
+    with contextlib.ExitStack() as stack:
+        try:
+            cluster = _connect(stack, args.cluster)
+        except (ValueError, ClusterError) as exc:
+            return fail(f"--cluster: {exc}".replace("\n", "\nshoal-lab: error: --cluster: "))
+        if cluster is None:  # a cluster's workers compile their own kernels at their first run
+            _prepare_kernels(scenario, args.ideal_nav)
+        try:
+            rows = run_sweep(tasks, args.jobs, table, progress=True, cluster=cluster)
+        except KeyboardInterrupt:
+            print(f"shoal-lab: interrupted; finished runs are in {table}, rerun the same command to resume",
+                  file=sys.stderr)
+            return 130
+        except ClusterError as exc:
+            return _cluster_failed(exc, f"finished runs are in {table}; rerun the same command against a "
+                                        "running cluster (or without --cluster) to complete it")
+        except (ValueError, OSError) as exc:
+            return fail(str(exc))
     agg = aggregate(rows)
     write_json(run_dir / "sweep.json", {
         "scenario": args.scenario, "scenario_name": scenario.name, "seeds": seeds,
@@ -258,13 +299,25 @@ def cmd_study(args: argparse.Namespace) -> int:
     if args.jobs < 1:
         print(f"shoal-lab: error: --jobs: must be >= 1, got {args.jobs}", file=sys.stderr)
         return 2
-    cfg = StudyConfig(args.scenario, seeds, sens_seeds, args.jobs, args.run_dir, args.ideal_nav, overrides)
-    _prepare_kernels(scenario, args.ideal_nav)
-    try:
-        report = run_study(cfg)
-    except KeyboardInterrupt:
-        print(f"shoal-lab: interrupted; rerun the same command to resume in {args.run_dir}", file=sys.stderr)
-        return 130
+    with contextlib.ExitStack() as stack:
+        try:
+            cluster = _connect(stack, args.cluster)
+        except (ValueError, ClusterError) as exc:
+            msg = f"--cluster: {exc}".replace("\n", "\nshoal-lab: error: --cluster: ")
+            print(f"shoal-lab: error: {msg}", file=sys.stderr)
+            return 2
+        cfg = StudyConfig(args.scenario, seeds, sens_seeds, args.jobs, args.run_dir, args.ideal_nav,
+                          overrides, cluster=cluster)
+        _prepare_kernels(scenario, args.ideal_nav)  # the traps and the energy check run here
+        try:
+            report = run_study(cfg)
+        except KeyboardInterrupt:
+            print(f"shoal-lab: interrupted; rerun the same command to resume in {args.run_dir}",
+                  file=sys.stderr)
+            return 130
+        except ClusterError as exc:
+            return _cluster_failed(exc, f"finished runs are in {args.run_dir}; rerun the same command "
+                                        "against a running cluster (or without --cluster) to complete it")
     Console().print(f"report: {report}")
     return 0
 

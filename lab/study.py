@@ -12,7 +12,7 @@ import json
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import matplotlib
 
@@ -26,6 +26,9 @@ from lab.overrides import load_with_overrides
 from lab.runner import run_lab
 from lab.sweep import aggregate, make_tasks, plot_sweep, run_sweep, wilson_interval, write_json
 from lab.traps import escapes_markdown, run_escapes, run_traps, traps_markdown
+
+if TYPE_CHECKING:  # lab.cluster imports distributed: only a study given a cluster loads it
+    from lab.cluster import Cluster
 
 #: Sensitivity axes: label, the ``--set`` key, the values tried (the first is the scenario's own).
 SENSITIVITY: tuple[tuple[str, str, tuple[str, ...]], ...] = (
@@ -47,13 +50,14 @@ class StudyConfig:
     ideal_nav: bool
     overrides: tuple[str, ...]
     traps: Sequence[str] | None = None  # trap scenarios to fly (default: every shipped one)
+    cluster: Cluster | None = None  # run the sweeps' tasks there (the traps and energy check stay here)
 
 
 def _sweep(cfg: StudyConfig, controllers: Sequence[str], seeds: Sequence[int], overrides: Sequence[str],
            out: Path) -> list[dict[str, Any]]:
     out.mkdir(parents=True, exist_ok=True)
     tasks = make_tasks(cfg.scenario, controllers, seeds, overrides, cfg.ideal_nav)
-    return run_sweep(tasks, cfg.jobs, out / "runs.csv")
+    return run_sweep(tasks, cfg.jobs, out / "runs.csv", cluster=cfg.cluster)
 
 
 def _rate_cell(stats: dict[str, Any], name: str) -> str:

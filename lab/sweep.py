@@ -4,8 +4,9 @@ A sweep is a list of :class:`SweepTask` (scenario, ``--set`` overrides, controll
 flag). :func:`run_sweep` runs them in a process pool and appends one row per finished run to a CSV
 table (``runs.csv``) as soon as it finishes; run again with the same table, it skips every task whose
 :attr:`SweepTask.key` is already in the table, so an interrupted sweep (Ctrl-C, ``kill``) resumes where
-it stopped. :func:`aggregate` reduces the rows to per-controller rates (with 95 % Wilson intervals) and
-quantiles (``sweep.json``); :func:`plot_sweep` draws them.
+it stopped. With a :class:`lab.cluster.Cluster` the tasks run on a Dask cluster instead, and this
+process still writes every row. :func:`aggregate` reduces the rows to per-controller rates (with 95 %
+Wilson intervals) and quantiles (``sweep.json``); :func:`plot_sweep` draws them.
 
 The table's columns are :data:`COLUMNS`; a run that raised has its message in ``error`` and empty
 metrics, and counts in ``errors``, not in ``runs``, of the aggregate.
@@ -28,7 +29,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from dataclasses import dataclass, replace
 from pathlib import Path
 from types import FrameType
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,6 +45,9 @@ from rich.progress import (
 from common.scenario import ControllerKind
 from lab.overrides import load_with_overrides, parse_override
 from lab.runner import run_lab
+
+if TYPE_CHECKING:  # lab.cluster imports distributed: only a sweep given a cluster loads it
+    from lab.cluster import Cluster
 
 #: Metric columns copied from a run's summary (``lab.metrics.summarize``), in table order.
 METRICS = (
@@ -359,6 +363,7 @@ def run_sweep(
     table_path: Path,
     progress: bool = True,
     on_row: Callable[[dict[str, Any]], None] | None = None,
+    cluster: Cluster | None = None,
 ) -> list[dict[str, Any]]:
     """Run the tasks not yet in the table, appending each finished row to it immediately.
 
@@ -375,6 +380,9 @@ def run_sweep(
         Show a rich progress bar (runs done / total, ETA).
     on_row
         Called in this process with each new row as it is written.
+    cluster
+        Run the tasks on this Dask cluster instead of ``jobs`` local processes (``jobs`` is then
+        unused); the rows are the same and this process still writes them.
 
     Returns
     -------
@@ -388,6 +396,9 @@ def run_sweep(
         workers ended, and the table holds every row finished so far (complete lines only).
     ValueError
         ``jobs < 1``, or the table exists with a different header.
+    lab.cluster.ClusterError
+        With ``cluster``: its scheduler went away, or some tasks could not be run there; the table
+        holds every row finished so far.
 
     Notes
     -----
@@ -416,7 +427,8 @@ def run_sweep(
                 if on_row is not None:
                     on_row(row)
 
-            _execute(todo, jobs, record, progress, total=len(tasks), already=len(tasks) - len(todo))
+            _execute(todo, jobs, record, progress, total=len(tasks), already=len(tasks) - len(todo),
+                     cluster=cluster)
     finally:
         if restore is not None:
             signal.signal(signal.SIGTERM, restore)
@@ -424,7 +436,7 @@ def run_sweep(
 
 
 def _execute(todo: list[SweepTask], jobs: int, record: Callable[[dict[str, Any]], None], progress: bool,
-             total: int, already: int) -> None:
+             total: int, already: int, cluster: Cluster | None = None) -> None:
     bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                    TextColumn("{task.fields[status]}"), TimeElapsedColumn(), TextColumn("ETA"),
                    TimeRemainingColumn(), disable=not progress, transient=False)
@@ -438,6 +450,10 @@ def _execute(todo: list[SweepTask], jobs: int, record: Callable[[dict[str, Any]]
             counts["err" if row["error"] else "ok"] += 1
             bar.update(handle, advance=1, status=f"{counts['ok']} new, {counts['err']} errors")
 
+        if cluster is not None:
+            for row in cluster.rows(todo):
+                finished(row)
+            return
         if jobs == 1 or len(todo) <= 1:
             for task in todo:
                 finished(run_task(task))
