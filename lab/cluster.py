@@ -20,6 +20,7 @@ import logging
 import re
 import sys
 from collections.abc import Iterator, Sequence
+from concurrent.futures import CancelledError
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -158,6 +159,11 @@ def check_workers(identities: dict[str, dict[str, str]], local: dict[str, str],
     return problems
 
 
+def _worker_facts(dask_worker: Any) -> tuple[str, int]:
+    """A worker's Dask name and thread count (``Client.run`` passes the worker as ``dask_worker``)."""
+    return str(dask_worker.name), int(dask_worker.state.nthreads)
+
+
 def _quiet_distributed() -> None:
     """Silence distributed's loggers: once the scheduler is gone and the user told so in one line, the
     client's reconnection attempts and their cancellation at close log only tracebacks of that."""
@@ -229,22 +235,21 @@ class Cluster:
         cloudpickle.register_pickle_by_value(module)
         try:
             identities: dict[str, dict[str, str]] = self._client.run(shoal_identity)
+            facts: dict[str, tuple[str, int]] = self._client.run(_worker_facts)
         finally:
             cloudpickle.unregister_pickle_by_value(module)
-        info = self._client.scheduler_info(n_workers=-1)["workers"]
-        names = {a: str(w.get("name", a)) for a, w in info.items()}
+        names = {a: facts[a][0] if a in facts else a for a in identities}
         problems = check_workers(identities, shoal_identity(), names)
         if problems:
             raise ClusterError("\n".join(problems))
-        return [WorkerInfo(a, names.get(a, a), int(info.get(a, {}).get("nthreads", 1)))
-                for a in sorted(identities)]
+        return [WorkerInfo(a, names[a], facts[a][1] if a in facts else 1) for a in sorted(identities)]
 
     def notes(self) -> list[str]:
         """What to tell the user about the workers (one line each): how many, and any that run more
         than one thread (CPU-bound runs in threads of one interpreter share its lock)."""
         threads = sum(w.nthreads for w in self.workers)
-        out = [f"{len(self.workers)} Dask workers ({threads} threads) at {self.address} run "
-               f"{_describe(shoal_identity())}"]
+        count = f"{len(self.workers)} Dask worker{'s' if len(self.workers) != 1 else ''}"
+        out = [f"{count} ({threads} threads) at {self.address} run {_describe(shoal_identity())}"]
         out += [f"note: worker {w.address} runs {w.nthreads} threads, which share one Python interpreter; "
                 "start workers with --nthreads 1 (--nworkers N for N per machine)"
                 for w in self.workers if w.nthreads > 1]
@@ -271,7 +276,6 @@ class Cluster:
             every other task has been yielded.
         """
         from distributed import as_completed  # noqa: PLC0415
-        from distributed.client import FutureCancelledError  # noqa: PLC0415
 
         client = self._client
         futures = client.map(run_task, list(tasks), key=[f"shoal-run-{t.key}" for t in tasks], pure=False)
@@ -280,7 +284,7 @@ class Cluster:
             for future in as_completed(futures, loop=client.loop):
                 try:
                     row: dict[str, Any] = future.result()
-                except FutureCancelledError:
+                except CancelledError:  # distributed's FutureCancelledError is one
                     if client.status != "running":
                         _quiet_distributed()
                         raise ClusterError(f"lost the Dask scheduler at {self.address}") from None
