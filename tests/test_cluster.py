@@ -17,14 +17,17 @@ import signal
 import subprocess
 import sys
 import sysconfig
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from fleet.launcher import free_port
-from lab.cluster import check_workers, parse_address, shoal_identity
-from lab.sweep import make_tasks, read_table, run_sweep
+from lab import study
+from lab.cluster import Cluster, check_workers, parse_address, shoal_identity
+from lab.study import StudyConfig, run_study
+from lab.sweep import SweepTask, make_tasks, read_table, run_sweep
 from tests.netns import wait_for
 from tests.test_sweep import TINY
 
@@ -314,3 +317,29 @@ def test_workers_without_this_shoal_are_named(clusters: list[DaskCluster], tiny:
     assert workers["good"] not in proc.stderr
     assert not (tmp_path / "run" / "runs.csv").exists()
 
+
+
+@pytest.mark.slow
+def test_a_study_runs_its_sweeps_on_the_cluster(clusters: list[DaskCluster], tiny: Path, tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    cluster = _cluster(clusters, tmp_path / "logs")
+    monkeypatch.setattr(study, "SENSITIVITY", tuple((a, k, v[:1]) for a, k, v in study.SENSITIVITY))
+    sent: list[str] = []
+    rows = Cluster.rows
+
+    def counted(self: Cluster, tasks: Sequence[SweepTask]) -> Iterator[dict[str, Any]]:
+        sent.extend(t.key for t in tasks)
+        return rows(self, tasks)
+
+    monkeypatch.setattr(Cluster, "rows", counted)
+    with Cluster(cluster.address) as dask:
+        cfg = StudyConfig(str(tiny), [0, 1], [2], 2, tmp_path / "study", True, (), traps=["traps/line"],
+                          cluster=dask)
+        assert "## Sensitivity" in run_study(cfg).read_text()
+    sweep_rows = read_table(cfg.run_dir / "sweep" / "runs.csv")
+    assert sorted(r["key"] for r in sweep_rows) == sorted(
+        t.key for t in make_tasks(str(tiny), ["iapf", "apf"], [0, 1], (), True))
+    tables = sorted((cfg.run_dir / "sensitivity").glob("*/runs.csv"))
+    assert [len(read_table(t)) for t in tables] == [1, 1, 1]
+    every = [r["key"] for t in tables for r in read_table(t)] + [r["key"] for r in sweep_rows]
+    assert sorted(sent) == sorted(every)  # every run of the study's sweeps went to the cluster
