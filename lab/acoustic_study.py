@@ -21,7 +21,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import matplotlib
 
@@ -32,6 +32,9 @@ import numpy as np
 from common.scenario import ControllerKind
 from lab.overrides import load_with_overrides
 from lab.sweep import SweepTask, make_tasks, run_sweep, wilson_interval
+
+if TYPE_CHECKING:  # lab.cluster imports distributed: only a study given a cluster loads it
+    from lab.cluster import Cluster
 
 #: The grid measured by default: TDMA periods (s) and 50 %-loss ranges (m).
 DEFAULT_PERIODS = (0.0, 2.0, 4.0, 8.0, 16.0)
@@ -51,6 +54,7 @@ class AcousticStudyConfig:
     overrides: tuple[str, ...] = ()
     ideal_nav: bool = False
     progress: bool = True
+    cluster: Cluster | None = None  # run the cells' tasks there instead of ``jobs`` local processes
 
 
 def parse_values(spec: str, what: str) -> list[float]:
@@ -118,7 +122,7 @@ def run_acoustic_study(cfg: AcousticStudyConfig) -> list[dict[str, Any]]:
     cfg.run_dir.mkdir(parents=True, exist_ok=True)
     cells = study_tasks(cfg)
     every = [t for _, _, tasks in cells for t in tasks]
-    rows = run_sweep(every, cfg.jobs, cfg.run_dir / "runs.csv", progress=cfg.progress)
+    rows = run_sweep(every, cfg.jobs, cfg.run_dir / "runs.csv", progress=cfg.progress, cluster=cfg.cluster)
     by_key = {r["key"]: r for r in rows}
     out = [_cell(p, r, [by_key[t.key] for t in tasks if t.key in by_key]) for p, r, tasks in cells]
     (cfg.run_dir / "acoustic.json").write_text(json.dumps(
