@@ -28,8 +28,8 @@ from lab import study
 from lab.cluster import Cluster, check_workers, parse_address, shoal_identity
 from lab.study import StudyConfig, run_study
 from lab.sweep import SweepTask, make_tasks, read_table, run_sweep
-from tests.netns import wait_for
 from tests.test_sweep import TINY
+from tests.waiting import wait_for
 
 DASK = str(Path(sys.executable).with_name("dask"))
 #: Columns that measure this machine's speed, not the run: they differ between any two runs.
@@ -50,8 +50,8 @@ class DaskCluster:
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
         self._start("scheduler", [DASK, "scheduler", "--host", "127.0.0.1", "--port", str(self.port),
                                   "--no-dashboard"])
-        wait_for(lambda: f"Scheduler at:     {self.address}" in self.log("scheduler"), START_S,
-                 "the scheduler to listen")
+        wait_for("the scheduler to listen",
+                 lambda: f"Scheduler at:     {self.address}" in self.log("scheduler"), START_S)
 
     def _start(self, name: str, argv: list[str], env: dict[str, str] | None = None,
                cwd: Path | None = None) -> None:
@@ -75,7 +75,7 @@ class DaskCluster:
         return {name: addr for addr, name in REGISTER.findall(self.log("scheduler"))}
 
     def wait_workers(self, *names: str) -> dict[str, str]:
-        wait_for(lambda: set(names) <= set(self.workers()), START_S, f"workers {', '.join(names)}")
+        wait_for(f"workers {', '.join(names)}", lambda: set(names) <= set(self.workers()), START_S)
         return self.workers()
 
     def kill(self, name: str) -> None:
@@ -231,8 +231,8 @@ def test_a_worker_killed_mid_sweep_loses_no_row(clusters: list[DaskCluster], tin
     tasks = make_tasks(str(tiny), ["iapf", "apf"], range(8))
     sweep = _start_sweep(_sweep_cmd(tiny, "0..7", run_dir, cluster.address), tmp_path)
     try:
-        wait_for(lambda: _rows_in(run_dir / "runs.csv") >= 2 or sweep.poll() is not None, SWEEP_S,
-                 "the first rows")
+        wait_for("the first rows", lambda: _rows_in(run_dir / "runs.csv") >= 2 or sweep.poll() is not None,
+                 SWEEP_S)
         assert sweep.poll() is None, (tmp_path / "stderr.txt").read_text()
         cluster.kill("w1")
         assert sweep.wait(timeout=SWEEP_S) == 0, (tmp_path / "stderr.txt").read_text()
@@ -254,8 +254,8 @@ def test_a_lost_scheduler_ends_in_one_line_and_a_rerun_completes(clusters: list[
     tasks = make_tasks(str(tiny), ["iapf", "apf"], range(8))
     sweep = _start_sweep(_sweep_cmd(tiny, "0..7", run_dir, first.address), tmp_path)
     try:
-        wait_for(lambda: _rows_in(run_dir / "runs.csv") >= 2 or sweep.poll() is not None, SWEEP_S,
-                 "the first rows")
+        wait_for("the first rows", lambda: _rows_in(run_dir / "runs.csv") >= 2 or sweep.poll() is not None,
+                 SWEEP_S)
         assert sweep.poll() is None, (tmp_path / "stderr.txt").read_text()
         first.kill("scheduler")
         code = sweep.wait(timeout=START_S)
