@@ -1,7 +1,7 @@
 """MAVLink benchmarks of one vehicle's endpoint on loopback.
 
 * ``mission_upload_100_s``: wall time of a 100-item mission upload from Shoal's ground station
-  (``gcs.client``) to a vehicle endpoint, median of 5 (goal < 0.25 s);
+  (``gcs.connection``) to a vehicle endpoint, median of 5 (goal < 0.25 s);
 * ``telemetry_cpu_ms_per_s``: CPU time the endpoint spends per second of wall time at its default
   rates with one ground station connected (goal < 20 ms/s: 32 vehicles then cost under a core's 64 %).
 
@@ -20,9 +20,9 @@ from contextlib import contextmanager
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from common.mavlink.mission_item import MissionItem
 from common.scenario import load_scenario
-from gcs.client import GroundStation
-from gcs.mission_files import MissionItem
+from gcs.connection import GroundStation
 from vehicle.mavlink.endpoint import MavlinkEndpoint, Telemetry
 from vehicle.mavlink.link import MavlinkLink
 from vehicle.operator.battery import Battery

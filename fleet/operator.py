@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 from common.scenario import Scenario
 
 if TYPE_CHECKING:
-    from gcs.client import VehicleInfo
+    from gcs.vehicle_info import VehicleInfo
 
 
 class PreparationError(RuntimeError):
@@ -27,8 +27,9 @@ def prepare_fleet(scenario: Scenario, ports: dict[int, int], *, timeout: float =
     """Upload, arm and start the fleet whose vehicle ``i`` listens on UDP ``ports[i]`` (127.0.0.1);
     returns the wall time it took, s. Raises :class:`PreparationError`."""
     # A ground station's client (pymavlink and its dialect), loaded only when the launcher acts as one.
-    from gcs.client import GcsError, GroundStation  # noqa: PLC0415
-    from gcs.mission_files import MissionItem  # noqa: PLC0415
+    from common.mavlink.mission_item import MissionItem  # noqa: PLC0415
+    from gcs.connection import GroundStation  # noqa: PLC0415
+    from gcs.errors import GcsError  # noqa: PLC0415
     from vehicle.operator.commander import scenario_mission  # noqa: PLC0415
 
     say = report or (lambda _line: None)

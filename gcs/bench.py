@@ -15,7 +15,8 @@ import time
 from dataclasses import replace
 
 import gcs  # noqa: F401
-from gcs.client import GcsError, GroundStation
+from gcs.connection import GroundStation
+from gcs.errors import GcsError
 from gcs.mission_files import renumber, waypoint
 
 

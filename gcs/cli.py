@@ -40,22 +40,17 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 import gcs  # noqa: F401  (sets MAVLINK20 before pymavlink's mavutil is imported)
 from common.cli_args import UsageError, finite  # UsageError: a bad argument found after parsing
+from common.mavlink.signing import SigningKeyError, key_from_passphrase_file
 from common.shutdown import stopped_by_signals
-from gcs.client import (
-    EndpointError,
-    GcsError,
-    GroundStation,
-    NoReply,
-    VehicleHandle,
-    VehicleInfo,
-    VehicleUnreachable,
-)
+from gcs.connection import GroundStation
+from gcs.errors import EndpointError, GcsError, NoReply, VehicleUnreachable
 from gcs.fleet_file import FleetFileError, read_fleet
 from gcs.mission_files import MissionFileError, MissionPlan, read_mission, write_format, write_mission
 from gcs.modes import ModeError, ModeStyle
 from gcs.param_files import ParamFileError, format_value, read_params, write_params
-from gcs.signing import SigningKeyError, key_from_passphrase_file
 from gcs.status import row, spread, table
+from gcs.vehicle import VehicleHandle
+from gcs.vehicle_info import VehicleInfo
 
 PROG = "shoal-gcs"
 EXIT_FAILURE = 1
@@ -230,8 +225,8 @@ class Session:
         if sysid in self.unheard:
             raise self.unheard[sysid]
         h = self.gcs.vehicle(sysid)
-        h.command_timeout = h.param_timeout = self.args.ack_timeout
-        h.command_retries = h.param_retries = self.args.retries
+        h.action.timeout = h.param.timeout = self.args.ack_timeout
+        h.action.retries = h.param.retries = self.args.retries
         return h
 
     def discover(self, wanted: list[int] | None = None) -> dict[int, VehicleInfo]:
@@ -501,7 +496,7 @@ def cmd_mode(session: Session) -> int:
 
 
 def _is_int(h: VehicleHandle, name: str) -> bool:
-    return h.param_types.get(name, 9) not in (9, 10)  # REAL32, REAL64
+    return h.param.types.get(name, 9) not in (9, 10)  # REAL32, REAL64
 
 
 def cmd_param_list(session: Session) -> int:

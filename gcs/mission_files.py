@@ -1,10 +1,10 @@
 """Missions as the ground station holds them, and the three file formats it reads and writes.
 
-:class:`MissionItem` is one MISSION_ITEM_INT: x/y are integers (degE7 in global frames), z metres
-up (negative below the sea surface: depth = -z), parameters 1-4 float32 as they travel. Values are
-rounded to what the wire carries when an item is made (float32 parameters and z, integer x/y), so
-an item read from a file equals the item downloaded after uploading it; NaN (a parameter the
-vehicle should leave unchanged) equals NaN.
+:class:`~common.mavlink.mission_item.MissionItem` (the vocabulary the vehicle shares) is one
+MISSION_ITEM_INT: x/y integers (degE7 for a position in a global frame), z metres up (negative
+below the sea surface: depth = -z), parameters 1-4 float32 as they travel; the files hold x/y as
+that module converts them (degrees for a global position), so an item read from a file equals
+the item downloaded after uploading it.
 
 :class:`MissionPlan` is a mission plus an optional planned home position. The items are numbered
 as a non-ArduPilot vehicle stores them: item 0 is the first waypoint. An ArduPilot vehicle keeps
@@ -42,49 +42,28 @@ import csv
 import io
 import json
 import math
-import struct
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from common.mavlink.mission_item import MissionItem, f32
+
 WPL_HEADER = "QGC WPL 110"
 FORMATS = ("plan", "wpl", "csv")
 
-#: Frames whose x/y are latitude/longitude (degE7 in MISSION_ITEM_INT, degrees in files).
-GLOBAL_FRAMES = frozenset({
-    mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_INT,
-    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
-    mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
-})
-#: Frames whose x/y are metres (scaled by 1e4 in MISSION_ITEM_INT).
-LOCAL_FRAMES = frozenset({
-    mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_ENU, mavlink.MAV_FRAME_LOCAL_OFFSET_NED,
-    mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED, mavlink.MAV_FRAME_LOCAL_FRD,
-    mavlink.MAV_FRAME_LOCAL_FLU,
-})
 CSV_FRAME = mavlink.MAV_FRAME_GLOBAL_INT
 _WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT
 _SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED
 _JUMP = mavlink.MAV_CMD_DO_JUMP
-_INT32 = 2**31 - 1
-_F32 = struct.Struct("<f")
+#: What a .plan's command and frame must fit (MISSION_ITEM_INT's uint16 command, uint8 frame).
+_FIELD_RANGE = {"command": (0, 0xFFFF), "frame": (0, 0xFF)}
 
 
 class MissionFileError(ValueError):
     """A mission file that cannot be read or written; ``str()`` is one line with the file and where."""
-
-
-def f32(value: float) -> float:
-    """``value`` as the float32 a MAVLink float field carries (inf beyond the float32 range)."""
-    if math.isnan(value) or math.isinf(value):
-        return float(value)
-    try:
-        return float(_F32.unpack(_F32.pack(value))[0])
-    except OverflowError:
-        return math.copysign(math.inf, value)
 
 
 def f32_text(value: float) -> str:
@@ -98,123 +77,6 @@ def f32_text(value: float) -> str:
         if f32(float(text)) == value:
             return text
     return repr(value)
-
-
-def _same(a: float, b: float) -> bool:
-    return a == b or (math.isnan(a) and math.isnan(b))
-
-
-#: MISSION_ITEM_INT's unsigned fields and their ranges (x and y: int32).
-_FIELD_RANGE = {"seq": (0, 0xFFFF), "frame": (0, 0xFF), "command": (0, 0xFFFF), "current": (0, 0xFF),
-                "autocontinue": (0, 0xFF), "mission_type": (0, 0xFF)}
-
-
-def _scale(frame: int) -> float | None:
-    """Factor from a file's x/y to MISSION_ITEM_INT's integer x/y (None: integer as is)."""
-    if frame in GLOBAL_FRAMES:
-        return 1e7
-    if frame in LOCAL_FRAMES:
-        return 1e4
-    return None
-
-
-def _to_int(value: float, frame: int) -> int:
-    scale = _scale(frame)
-    scaled = value * scale if scale is not None else value
-    if not math.isfinite(scaled) or abs(scaled) > _INT32:
-        raise ValueError(f"{value} does not fit MISSION_ITEM_INT's int32 x/y")
-    return int(math.copysign(math.floor(abs(scaled) + 0.5), scaled))
-
-
-def _from_int(value: int, frame: int) -> float:
-    scale = _scale(frame)
-    return value / scale if scale is not None else float(value)
-
-
-@dataclass(frozen=True, eq=False)
-class MissionItem:
-    """One mission item: the fields of MISSION_ITEM_INT (see the module docstring for units)."""
-
-    seq: int
-    frame: int
-    command: int
-    current: int = 0
-    autocontinue: int = 1
-    param1: float = 0.0
-    param2: float = 0.0
-    param3: float = 0.0
-    param4: float = 0.0
-    x: int = 0
-    y: int = 0
-    z: float = 0.0
-    mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION
-
-    def __post_init__(self) -> None:
-        for name in ("param1", "param2", "param3", "param4", "z"):
-            object.__setattr__(self, name, f32(float(getattr(self, name))))
-        for name in ("seq", "frame", "command", "current", "autocontinue", "x", "y", "mission_type"):
-            value = int(getattr(self, name))
-            lo, hi = _FIELD_RANGE.get(name, (-_INT32 - 1, _INT32))
-            if not lo <= value <= hi:  # else struct.error when the message is packed
-                raise ValueError(f"{name} {value} does not fit MISSION_ITEM_INT ({lo}..{hi})")
-            object.__setattr__(self, name, value)
-
-    def _key(self) -> tuple[Any, ...]:
-        return tuple(getattr(self, f.name) for f in fields(self))
-
-    def __eq__(self, other: object) -> bool:
-        if not isinstance(other, MissionItem):
-            return NotImplemented
-        return all(_same(a, b) if isinstance(a, float) else a == b
-                   for a, b in zip(self._key(), other._key(), strict=True))
-
-    def __hash__(self) -> int:
-        return hash(tuple("nan" if isinstance(v, float) and math.isnan(v) else v for v in self._key()))
-
-    @property
-    def is_global(self) -> bool:
-        return self.frame in GLOBAL_FRAMES
-
-    @property
-    def lat(self) -> float:
-        return _from_int(self.x, self.frame)
-
-    @property
-    def lon(self) -> float:
-        return _from_int(self.y, self.frame)
-
-    @property
-    def has_location(self) -> bool:
-        entry = mavlink.enums["MAV_CMD"].get(self.command)
-        return bool(entry is not None and entry.has_location)
-
-    @classmethod
-    def from_degrees(cls, seq: int, frame: int, command: int, params: Sequence[float], *, current: int = 0,
-                     autocontinue: int = 1, mission_type: int = 0) -> MissionItem:
-        """An item from the seven parameters of a file (5 and 6 in degrees for global frames)."""
-        p = [float(v) for v in params]
-        return cls(seq, frame, command, current, autocontinue, p[0], p[1], p[2], p[3],
-                   _to_int(p[4], frame), _to_int(p[5], frame), p[6], mission_type)
-
-    def params7(self) -> list[float]:
-        """The seven parameters as a file writes them (5 and 6 in degrees for global frames)."""
-        return [self.param1, self.param2, self.param3, self.param4, _from_int(self.x, self.frame),
-                _from_int(self.y, self.frame), self.z]
-
-    @classmethod
-    def from_message(cls, msg: Any) -> MissionItem:
-        """The item of a MISSION_ITEM_INT, or of a float MISSION_ITEM (x/y degrees -> degE7)."""
-        if msg.get_type() == "MISSION_ITEM":
-            x, y = _to_int(msg.x, msg.frame), _to_int(msg.y, msg.frame)
-        else:
-            x, y = int(msg.x), int(msg.y)
-        return cls(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1, msg.param2,
-                   msg.param3, msg.param4, x, y, msg.z, getattr(msg, "mission_type", 0))
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready fields (NaN as None)."""
-        return {f.name: (None if isinstance(v, float) and math.isnan(v) else v)
-                for f, v in zip(fields(self), self._key(), strict=True)}
 
 
 def waypoint(seq: int, lat: float, lon: float, depth: float, *, frame: int = CSV_FRAME) -> MissionItem:
@@ -604,9 +466,12 @@ def parse_csv(text: str, name: str = "<csv>") -> MissionPlan:
         if row_speed is not None:
             if not (math.isfinite(row_speed) and row_speed > 0.0):
                 raise MissionFileError(f"{name}: line {lineno}: speed {row_speed} must be > 0 m/s")
-            if speed is None or f32(row_speed) != f32(speed):
-                items.append(change_speed(len(items), row_speed))
-                speed = row_speed
+            try:
+                if speed is None or f32(row_speed) != f32(speed):
+                    items.append(change_speed(len(items), row_speed))
+                    speed = row_speed
+            except ValueError as e:  # beyond float32, or beyond a mission's uint16 seq
+                raise MissionFileError(f"{name}: line {lineno}: speed {row_speed:g}: {e}") from None
         try:
             items.append(waypoint(len(items), lat, lon, depth))
         except ValueError as e:  # more items than a mission's uint16 seq holds

@@ -12,10 +12,14 @@ A vehicle's HEARTBEAT ``custom_mode`` is read, and DO_SET_MODE written, in one o
   (sub-modes READY 1, TAKEOFF 2, LOITER 3, MISSION 4, RTL 5, LAND 6), ACRO 5, OFFBOARD 6,
   STABILIZED 7; set with DO_SET_MODE(1, main, sub).
 
+The numbers are the vocabulary the vehicle shares (:mod:`common.mavlink.modes`); what a ground
+station offers by name, and how it guesses a vehicle's spelling, are this module's.
+
 Which one (:func:`detect_style`), from the HEARTBEAT: ``autopilot`` MAV_AUTOPILOT_PX4 -> PX4;
 MAV_AUTOPILOT_ARDUPILOTMEGA -> ArduPilot (ArduSub for a submarine); anything else (GENERIC: Shoal's
-vehicles, MAVSDK's server) by the number itself: a ``custom_mode`` above 0xFFFF can only be PX4's
-(every PX4 main mode is >= 1, so >= 65536), anything else is read as ArduSub's. Shoal's vehicles
+vehicles, MAVSDK's server) by the number itself: a ``custom_mode`` above 0xFFFF with its low 16
+bits clear can only be PX4's (every PX4 main mode is >= 1, so >= 65536;
+:func:`common.mavlink.modes.is_px4_custom_mode`), anything else is read as ArduSub's. Shoal's vehicles
 report ArduSub numbers by default and PX4's with ``MAV_MODE_ENC`` 1; they accept both spellings.
 The guess is only as good as the number: a GENERIC vehicle in PX4 style always reports > 0xFFFF,
 so it is never mistaken; override with ``--mode-style``.
@@ -34,6 +38,16 @@ from enum import Enum
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from common.mavlink.modes import (
+    ARDUSUB_BY_NUMBER,
+    ARDUSUB_MODES,
+    PX4_BY_NUMBER,
+    PX4_MODES,
+    custom_mode_enabled,
+    is_px4_custom_mode,
+    px4_main_sub,
+)
+
 
 class ModeStyle(Enum):
     ARDUSUB = "ardusub"
@@ -41,20 +55,8 @@ class ModeStyle(Enum):
     PX4 = "px4"
 
 
-ARDUSUB_MODES: dict[str, int] = {
-    "STABILIZE": 0, "ACRO": 1, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "CIRCLE": 7, "SURFACE": 9,
-    "POSHOLD": 16, "MANUAL": 19, "MOTOR_DETECT": 20, "SURFTRAK": 21,
-}
-PX4_MODES: dict[str, tuple[int, int]] = {
-    "MANUAL": (1, 0), "ALTCTL": (2, 0), "POSCTL": (3, 0), "AUTO.READY": (4, 1), "AUTO.TAKEOFF": (4, 2),
-    "AUTO.LOITER": (4, 3), "AUTO.MISSION": (4, 4), "AUTO.RTL": (4, 5), "AUTO.LAND": (4, 6),
-    "AUTO.FOLLOW_TARGET": (4, 8), "AUTO.PRECLAND": (4, 9), "ACRO": (5, 0), "OFFBOARD": (6, 0),
-    "STABILIZED": (7, 0),
-}
 #: The ArduSub modes a vehicle that is not ArduSub itself (autopilot GENERIC) flies: Shoal's seven.
 ARDUSUB_COMMON = ("STABILIZE", "ALT_HOLD", "AUTO", "GUIDED", "SURFACE", "POSHOLD", "MANUAL")
-_PX4_BY_NUMBER = {v: k for k, v in PX4_MODES.items()}
-_ARDUSUB_BY_NUMBER = {v: k for k, v in ARDUSUB_MODES.items()}
 
 _ALIASES: dict[ModeStyle, dict[str, str]] = {
     ModeStyle.ARDUSUB: {"HOLD": "POSHOLD", "LOITER": "POSHOLD", "POSITION": "POSHOLD", "MISSION": "AUTO",
@@ -81,7 +83,7 @@ def detect_style(autopilot: int, vehicle_type: int, custom_mode: int) -> ModeSty
         return ModeStyle.PX4
     if autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
         return ModeStyle.ARDUSUB if vehicle_type == mavlink.MAV_TYPE_SUBMARINE else ModeStyle.ARDUPILOT
-    return ModeStyle.PX4 if custom_mode > 0xFFFF else ModeStyle.ARDUSUB
+    return ModeStyle.PX4 if is_px4_custom_mode(custom_mode) else ModeStyle.ARDUSUB
 
 
 def _ardupilot_table(vehicle_type: int) -> dict[str, int]:
@@ -92,15 +94,15 @@ def _ardupilot_table(vehicle_type: int) -> dict[str, int]:
 def mode_name(style: ModeStyle, custom_mode: int, base_mode: int = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
               vehicle_type: int = mavlink.MAV_TYPE_SUBMARINE) -> str:
     """The name of a HEARTBEAT's mode in ``style`` (the number when it has none)."""
-    if not base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+    if not custom_mode_enabled(base_mode):
         return "-" if base_mode == 0 else f"base:{base_mode}"
     if style is ModeStyle.PX4:
-        main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
-        return _PX4_BY_NUMBER.get((main, sub)) or _PX4_BY_NUMBER.get((main, 0)) or f"{main}:{sub}"
+        main, sub = px4_main_sub(custom_mode)
+        return PX4_BY_NUMBER.get((main, sub)) or PX4_BY_NUMBER.get((main, 0)) or f"{main}:{sub}"
     if style is ModeStyle.ARDUPILOT:
         by_number = {v: k for k, v in _ardupilot_table(vehicle_type).items()}
         return by_number.get(custom_mode, str(custom_mode))
-    return _ARDUSUB_BY_NUMBER.get(custom_mode, str(custom_mode))
+    return ARDUSUB_BY_NUMBER.get(custom_mode, str(custom_mode))
 
 
 def mode_names(style: ModeStyle, vehicle_type: int = mavlink.MAV_TYPE_SUBMARINE,

@@ -16,7 +16,8 @@ import math
 from collections.abc import Mapping
 from pathlib import Path
 
-from gcs.mission_files import f32, f32_text
+from common.mavlink.mission_item import f32
+from gcs.mission_files import f32_text
 
 
 class ParamFileError(ValueError):

@@ -9,7 +9,7 @@ from typing import Any
 
 from rich.table import Table
 
-from gcs.client import VehicleInfo
+from gcs.vehicle_info import VehicleInfo
 
 EARTH_RADIUS = 6_371_008.8  # m, mean radius
 COLUMNS = ("sysid", "type", "mode", "armed", "lat", "lon", "depth", "speed", "heading", "battery", "mission",

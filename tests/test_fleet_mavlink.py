@@ -17,9 +17,9 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from common.mavlink.mission_item import MissionItem
 from fleet.launcher import free_port
-from gcs.client import GroundStation
-from gcs.mission_files import MissionItem
+from gcs.connection import GroundStation
 
 START_S = 120.0
 

@@ -15,13 +15,14 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from gcs.signing import key_from_passphrase
 from test_gcs_support import FakeVehicle
 
 import gcs  # noqa: F401
 from gcs.cli import main
-from gcs.client import GroundStation, NoReply
+from gcs.connection import GroundStation
+from gcs.errors import NoReply
 from gcs.mission_files import read_mission, renumber, waypoint
-from gcs.signing import key_from_passphrase
 
 M_CSV = "lat,lon,depth,speed\n47.3977419,8.5455938,5,1.5\n47.3987419,8.5465938,6.5,1.5\n47.3997,8.547,3,1.2\n"
 M_WPL = ("QGC WPL 110\n"
@@ -357,7 +358,7 @@ def test_silent_mission_partner_times_out_per_the_spec(vehicle: FakeVehicle) -> 
     with GroundStation([vehicle.endpoint]) as g:
         g.wait_for_vehicles([3], timeout=5)
         h = g.vehicle(3)
-        h.mission_timeout, h.mission_retries = 0.1, 2
+        h.mission.timeout, h.mission.retries = 0.1, 2
         with pytest.raises(NoReply, match="no MISSION_REQUEST for the mission upload after 3 tries"):
             h.upload_mission([waypoint(0, 47, 8, 5)])
     assert vehicle.exchange("MISSION_COUNT") == [("rx", "MISSION_COUNT")] * 3

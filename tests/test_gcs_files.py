@@ -11,11 +11,14 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 import gcs  # noqa: F401  (MAVLink 2 before pymavlink)
-from gcs.client import EndpointError, check_endpoint, decode_param, encode_param
+from common.mavlink.mission_item import MissionItem
+from common.mavlink.params import decode_param, encode_param
+from common.mavlink.signing import SigningKeyError, key_from_passphrase_file
+from gcs.connection import check_endpoint
+from gcs.errors import EndpointError
 from gcs.fleet_file import FleetFileError, read_fleet
 from gcs.mission_files import (
     MissionFileError,
-    MissionItem,
     MissionPlan,
     format_csv,
     format_plan,
@@ -30,7 +33,6 @@ from gcs.mission_files import (
 )
 from gcs.modes import ModeError, ModeStyle, detect_style, mode_name, mode_request
 from gcs.param_files import ParamFileError, read_params, write_params
-from gcs.signing import SigningKeyError, key_from_passphrase_file
 from gcs.statustext import StatusTextAssembler
 
 CSV = "lat,lon,depth,speed\n47.3977419,8.5455938,5,1.5\n47.3987419,8.5465938,6.5,1.5\n47.3997,8.547,3,1.2\n"

@@ -18,9 +18,10 @@ import pytest
 
 import gcs  # noqa: F401
 from gcs.cli import main
-from gcs.client import GroundStation, VehicleInfo
+from gcs.connection import GroundStation
 from gcs.fleet_file import read_fleet
 from gcs.mission_files import read_mission, renumber
+from gcs.vehicle_info import VehicleInfo
 
 START_S = 120.0  # first run on a fresh checkout compiles the kernels
 ROUTE = "lat,lon,depth,speed\n59.9015,10.7012,5,1.5\n59.9027,10.7012,5,1.5\n"

@@ -3,7 +3,9 @@ its bundled C++ library through ctypes), over real UDP on loopback.
 
 MAVSDK's autopilot side speaks PX4's dialect of MAVLink: HEARTBEAT type/autopilot GENERIC with
 PX4-style ``custom_mode``, integer parameters bytewise, missions through MISSION_ITEM_INT with
-exactly one current item; it does not answer MISSION_START or DO_REPOSITION at all."""
+exactly one current item; it does not answer MISSION_START or DO_REPOSITION at all.
+
+MAVSDK is a dev dependency: without it this module fails at import (an error, never a skip)."""
 
 from __future__ import annotations
 
@@ -14,23 +16,21 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import mavsdk  # a dev dependency: missing, this module fails to import (never a skip)
 import pytest
-
-mavsdk = pytest.importorskip("mavsdk")
-
-from mavsdk import ComponentType, Configuration, Mavsdk  # noqa: E402
-from mavsdk.plugins.action_server import ActionServer, AllowableFlightModes, FlightMode  # noqa: E402
-from mavsdk.plugins.mission_raw_server import MissionRawServer  # noqa: E402
-from mavsdk.plugins.param_server import ParamServer  # noqa: E402
-from mavsdk.plugins.telemetry_server import (  # noqa: E402
+from mavsdk import ComponentType, Configuration, Mavsdk
+from mavsdk.plugins.action_server import ActionServer, AllowableFlightModes, FlightMode
+from mavsdk.plugins.mission_raw_server import MissionRawServer
+from mavsdk.plugins.param_server import ParamServer
+from mavsdk.plugins.telemetry_server import (
     Heading,
     Position,
     TelemetryServer,
     VelocityNed,
 )
 
-from gcs.cli import main  # noqa: E402
-from gcs.mission_files import read_mission, renumber  # noqa: E402
+from gcs.cli import main
+from gcs.mission_files import read_mission, renumber
 
 SYSID = 7
 PLAN = json.dumps({"fileType": "Plan", "version": 1, "mission": {

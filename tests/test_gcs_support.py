@@ -23,9 +23,19 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 M = mavlink
-ARDUSUB = {0: "STABILIZE", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 9: "SURFACE", 16: "POSHOLD", 19: "MANUAL"}
-PX4 = {(1, 0): "MANUAL", (2, 0): "ALT_HOLD", (4, 3): "POSHOLD", (4, 4): "AUTO", (6, 0): "GUIDED",
-       (7, 0): "STABILIZE", (4, 6): "SURFACE", (4, 5): "RTL"}
+U = mavutil
+# The mode numbers come from pymavlink (its ArduSub table and PX4's px4_custom_mode.h constants), not
+# from Shoal's common.mavlink: the ground station is tested against numbers that are not its own.
+#: ArduSub's modes this vehicle flies (those of a Shoal vehicle: no ACRO, no CIRCLE).
+ARDUSUB = {n: name for n, name in U.mode_mapping_sub.items() if name not in ("ACRO", "CIRCLE")}
+#: PX4's modes this vehicle takes, by the ArduSub-style name it keeps its state in.
+PX4 = {(U.PX4_CUSTOM_MAIN_MODE_MANUAL, 0): "MANUAL", (U.PX4_CUSTOM_MAIN_MODE_ALTCTL, 0): "ALT_HOLD",
+       (U.PX4_CUSTOM_MAIN_MODE_AUTO, U.PX4_CUSTOM_SUB_MODE_AUTO_LOITER): "POSHOLD",
+       (U.PX4_CUSTOM_MAIN_MODE_AUTO, U.PX4_CUSTOM_SUB_MODE_AUTO_MISSION): "AUTO",
+       (U.PX4_CUSTOM_MAIN_MODE_OFFBOARD, 0): "GUIDED", (U.PX4_CUSTOM_MAIN_MODE_STABILIZED, 0): "STABILIZE",
+       (U.PX4_CUSTOM_MAIN_MODE_AUTO, U.PX4_CUSTOM_SUB_MODE_AUTO_LAND): "SURFACE",
+       (U.PX4_CUSTOM_MAIN_MODE_AUTO, U.PX4_CUSTOM_SUB_MODE_AUTO_RTL): "RTL"}
+_PX4_MAIN_ONLY = {main for main, sub in PX4 if sub == 0}
 PX4_NUMBER = {v: k for k, v in PX4.items()}
 ARDUSUB_NUMBER = {v: k for k, v in ARDUSUB.items()}
 #: Message types recorded in the log (telemetry and heartbeats are left out).
@@ -230,7 +240,7 @@ class FakeVehicle:
             self._ack(msg, M.MAV_RESULT_ACCEPTED)
         elif c == M.MAV_CMD_DO_SET_MODE:
             main, sub = int(p[1]), int(p[2])
-            mode = PX4.get((main, sub)) if sub or main in (1, 6, 7) else ARDUSUB.get(main)
+            mode = PX4.get((main, sub)) if sub or main in _PX4_MAIN_ONLY else ARDUSUB.get(main)
             if mode is None:
                 self._ack(msg, M.MAV_RESULT_DENIED)
                 self._text(f"no such mode {main}/{sub}")

@@ -212,8 +212,9 @@ def geodetic(north: float, east: float) -> tuple[int, int]:
 
 def _mavproxy() -> str:
     found = shutil.which("mavproxy.py", path=str(Path(sys.executable).parent)) or shutil.which("mavproxy.py")
-    if found is None:
-        pytest.skip("MAVProxy is not installed (mavproxy.py not found beside the interpreter or on PATH)")
+    if found is None:  # a dev dependency: a run without it has not tested interop, so it fails
+        pytest.fail("MAVProxy is not installed (mavproxy.py not found beside the interpreter or on PATH): "
+                    "install the dev dependencies, pip install -e '.[dev]'")
     return found
 
 
@@ -390,11 +391,13 @@ def test_mavproxy_loads_lists_sets_mode_and_arms(tmp_path: Path) -> None:
 
 
 def _mavsdk() -> Any:
-    # Imported here, not at the top: without MAVSDK the MAVProxy test still runs.
+    # Imported here, not at the top: without MAVSDK the MAVProxy test still runs (and this one fails:
+    # MAVSDK is a dev dependency, and a run that skipped it has not tested interop).
     try:
         import mavsdk  # noqa: PLC0415
     except ImportError as exc:  # not installed, or its bundled C++ library does not load here
-        pytest.skip(f"MAVSDK-Python cannot be imported: {exc}")
+        pytest.fail(f"MAVSDK-Python cannot be imported ({exc}): install the dev dependencies, "
+                    "pip install -e '.[dev]'")
     return mavsdk
 
 

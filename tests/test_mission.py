@@ -432,6 +432,14 @@ def test_last_item_repeated_after_the_ack_is_acked_again() -> None:
         e_ack(M.MAV_MISSION_ERROR, to=OTHER, ids=OTHER_IDS)]
 
 
+def test_last_item_with_a_nan_yaw_repeated_is_acked_again() -> None:
+    # NaN (keep the heading) equals NaN in a MissionItem: the repeat is the same item.
+    link = Link()
+    items = [wp(0, current=1, params=(0.0, 2.0, 0.0, math.nan))]
+    upload(link, items)
+    assert link.send(to_vehicle(items[0])) == [e_ack(M.MAV_MISSION_ACCEPTED)]
+
+
 def test_error_ack_from_the_uploader_cancels_silently() -> None:
     link = Link()
     old = mission(1)

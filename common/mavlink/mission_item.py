@@ -146,10 +146,11 @@ def xy_to_int(value: float, frame: int, command: int, result: int = mavlink.MAV_
     scale = xy_scale(frame, command)
     scaled = value * scale if scale is not None else value
     if not math.isfinite(scaled):
-        raise MissionItemError(result, f"{name} = {value} cannot be stored as an int32")
+        raise MissionItemError(result, f"{name} = {value} does not fit MISSION_ITEM_INT's int32 {name}")
     n = round_half_away(scaled)
     if not INT32_MIN <= n <= INT32_MAX:
-        raise MissionItemError(result, f"{name} = {value} cannot be stored as an int32 ({n})")
+        raise MissionItemError(result, f"{name} = {value:g} does not fit MISSION_ITEM_INT's int32 {name} "
+                                       f"({n})")
     return n
 
 

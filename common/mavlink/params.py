@@ -15,6 +15,10 @@ A vehicle that takes either in a PARAM_SET (:func:`decode_param_set`) tells them
 float: a C-cast integer is a whole number, never NaN and never subnormal; a bytewise one is NaN
 (a negative INT32) or subnormal (below 0x00800000) for every value a small integer parameter has.
 
+A Python float cannot hold a signalling NaN: pymavlink's unpacking quiets it (sets bit 22), so the
+bytewise integers whose bits are one -- INT32/UINT32 values with bits 0x7F800001-0x7FBFFFFF or
+0xFF800001-0xFFBFFFFF, far beyond any Shoal parameter -- arrive changed in any Python client.
+
 ``param_id`` is 16 bytes, NUL-padded, without a terminating NUL at 16 characters
 (:func:`param_id`).
 """
