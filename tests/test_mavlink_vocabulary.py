@@ -245,7 +245,7 @@ def test_px4_numbers_and_custom_mode_are_px4s() -> None:
 
 
 def test_the_two_spellings_never_collide() -> None:
-    assert not modes.is_px4_custom_mode(0xFFFF)
+    assert not modes.is_px4_custom_mode(0) and not modes.is_px4_custom_mode(0xFFFF)
     assert modes.is_px4_custom_mode(0x10000)
     assert not modes.is_px4_custom_mode(0x10001)
     assert all(not modes.is_px4_custom_mode(n) for n in modes.ARDUSUB_MODES.values())
@@ -411,6 +411,8 @@ def test_a_param_set_is_read_in_either_encoding() -> None:
     assert decode_param_set(struct.unpack("<f", b"\xfe\xff\xff\xff")[0], T.MAV_PARAM_TYPE_INT32) == -2
     assert decode_param_set(0.0, T.MAV_PARAM_TYPE_INT32) == 0
     assert decode_param_set(subnormal_3, T.MAV_PARAM_TYPE_REAL32) == subnormal_3  # a float is a float
+    largest_subnormal = struct.unpack("<f", b"\xff\xff\x7f\x00")[0]
+    assert decode_param_set(largest_subnormal, T.MAV_PARAM_TYPE_INT32) == 0x7FFFFF  # still bytewise
     smallest_normal = struct.unpack("<f", b"\x00\x00\x80\x00")[0]
     assert decode_param_set(smallest_normal, T.MAV_PARAM_TYPE_INT32) == smallest_normal  # not bytewise
 

@@ -85,9 +85,9 @@ def px4_main_sub(custom_mode: int) -> tuple[int, int]:
 
 
 def is_px4_custom_mode(custom_mode: int) -> bool:
-    """Whether ``custom_mode`` can only be PX4's: a main mode in bits 16-23 or above, the low 16
-    bits clear."""
-    return custom_mode > 0xFFFF and not custom_mode & 0xFFFF
+    """Whether ``custom_mode`` can only be PX4's: not 0, the low 16 bits (reserved in PX4's, the
+    whole number in ArduSub's) clear -- so a main or sub-mode byte is set."""
+    return custom_mode != 0 and not custom_mode & 0xFFFF
 
 
 def custom_mode_of(encoding: ModeEncoding, name: str) -> int:
