@@ -558,6 +558,7 @@ class VehicleNode:
             self._restart_navigation()
         if not self.nav.seek_fix(bundle):
             self.state = wire.VehicleState.INITIALISING
+            self._settle(bundle.step)  # no fleet view this tick: what was heard is taken in all the same
             self._answer(wire.NavState(self.id, bundle.step, bundle.t, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
                                        (0.0, 0.0, 0.0), FLAG_NO_FIX), _ZERO_TAU)
             return
