@@ -33,9 +33,11 @@ from common.scenario import ControllerKind
 from lab.overrides import load_with_overrides
 from lab.sweep import SweepTask, make_tasks, run_sweep, wilson_interval
 
-#: The grid measured by default: TDMA periods (s) and 50 %-loss ranges (m).
+#: The grid measured by default: TDMA periods (s) and 50 %-loss ranges (m). The paper's vehicles
+#: start within 150 m of each other and fly 10 m apart: a 50 % range of 750 m (or more) loses almost
+#: nothing there (0.03 % at 150 m), so the grid goes down to the formation's own scale.
 DEFAULT_PERIODS = (0.0, 2.0, 4.0, 8.0, 16.0)
-DEFAULT_RANGES = (math.inf, 3000.0, 1500.0, 750.0)
+DEFAULT_RANGES = (math.inf, 750.0, 100.0, 25.0)
 #: The neighbour timeout of a cell, in TDMA cycles (the scenario's own timeout if longer).
 TIMEOUT_CYCLES = 2.5
 

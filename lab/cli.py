@@ -19,7 +19,7 @@ the sensitivity to sonar range, cross current and comms loss -- into ``DIR`` (de
 finished runs there are not redone) and writes ``DIR/report.md`` with its plots; ``--acoustic`` adds
 the acoustic-link grid below, with the sensitivity seeds.
 
-    shoal-lab acoustic [--scenario paper] [--periods 0,2,4,8,16] [--ranges inf,3000,1500,750]
+    shoal-lab acoustic [--scenario paper] [--periods 0,2,4,8,16] [--ranges inf,750,100,25]
                        [--seeds 0..9] [--jobs N] [--run-dir DIR] [--set KEY=VALUE ...]
 
 flies the scenario over acoustic links for every TDMA period (s) and 50 %-loss range (m) and writes
@@ -127,7 +127,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="scenario to fly (default: %(default)s)")
     ac.add_argument("--periods", default="0,2,4,8,16", metavar="S[,S...]",
                     help="TDMA periods, s; 0 transmits every tick (default: %(default)s)")
-    ac.add_argument("--ranges", default="inf,3000,1500,750", metavar="M[,M...]",
+    ac.add_argument("--ranges", default="inf,750,100,25", metavar="M[,M...]",
                     help="ranges of 50 %% loss, m; inf for none (default: %(default)s)")
     ac.add_argument("--seeds", default="0..9", metavar="A..B[,C,...]",
                     help="seeds of every cell (default: %(default)s)")
