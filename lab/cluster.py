@@ -5,7 +5,8 @@ tcp://HOST:PORT --nthreads 1`` on each machine, with Shoal installed there). :cl
 connects to its scheduler, checks that every worker runs the same Shoal as this client (the same
 version, the same source files, the same numerical libraries: otherwise its rows would not be the
 local pool's rows), and :meth:`Cluster.rows` runs :func:`lab.sweep.run_task` there, yielding each
-row in this process as it arrives so that the client alone writes the table.
+row in this process as it arrives so that the client alone writes the table. Each task checks again
+on its worker (:func:`run_checked`), so that a worker that joins later cannot slip in other rows.
 
 Dask reruns the task of a worker that dies. A scheduler that goes away ends :meth:`Cluster.rows`
 with :class:`ClusterError`; the rows already yielded are the table a rerun resumes.
@@ -16,6 +17,7 @@ Only this module imports ``distributed`` (the optional extra ``shoal[cluster]``)
 
 from __future__ import annotations
 
+import functools
 import logging
 import re
 import sys
@@ -41,6 +43,11 @@ _ADDRESS = re.compile(r"tcp://(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(?P<p
 
 class ClusterError(RuntimeError):
     """The cluster cannot run the sweep; the message is one line per problem, for the user."""
+
+
+class WorkerMismatchError(ClusterError):
+    """Raised by a task on a worker that does not run the client's Shoal (a worker that joined after
+    the check at connect)."""
 
 
 def parse_address(text: str) -> str:
@@ -120,6 +127,41 @@ def shoal_identity() -> dict[str, str]:
     return info
 
 
+@functools.cache
+def _own_identity() -> dict[str, str]:
+    return shoal_identity()
+
+
+def run_checked(task: SweepTask, expected: dict[str, str]) -> dict[str, Any]:
+    """:func:`lab.sweep.run_task` on a worker, once this worker is known to run the client's Shoal.
+
+    Parameters
+    ----------
+    task
+        The run.
+    expected
+        :func:`shoal_identity` of the client.
+
+    Returns
+    -------
+    dict
+        The task's row.
+
+    Raises
+    ------
+    WorkerMismatchError
+        This worker runs another Shoal (checked once per worker process); the message names it.
+    """
+    from distributed import get_worker  # noqa: PLC0415 -- runs on a worker, where it is installed
+
+    worker = get_worker()
+    problems = check_workers({worker.address: _own_identity()}, expected,
+                             {worker.address: str(worker.name)})
+    if problems:
+        raise WorkerMismatchError(problems[0])
+    return run_task(task)
+
+
 def _describe(info: dict[str, str]) -> str:
     commit = f", commit {info['commit']}" if info.get("commit") else ""
     return f"Shoal {info.get('shoal')} (source {info.get('source')}{commit})"
@@ -191,7 +233,9 @@ class Cluster:
     connect_timeout
         Seconds to keep trying to reach it.
     worker_wait
-        Seconds to wait for a first worker when it has none.
+        Seconds to wait for ``min_workers`` workers.
+    min_workers
+        Workers to wait for before the check (the ones that join later are checked by their tasks).
 
     Raises
     ------
@@ -203,7 +247,7 @@ class Cluster:
     """
 
     def __init__(self, address: str, connect_timeout: float = CONNECT_TIMEOUT_S,
-                 worker_wait: float = WORKER_WAIT_S) -> None:
+                 worker_wait: float = WORKER_WAIT_S, min_workers: int = 1) -> None:
         self.address = parse_address(address)
         try:
             from distributed import Client  # noqa: PLC0415 -- the optional extra, loaded by --cluster only
@@ -216,18 +260,18 @@ class Cluster:
             raise ClusterError(f"cannot reach the Dask scheduler at {self.address} "
                                f"({' '.join(str(exc).split())})") from None
         try:
-            self.workers = self._check(worker_wait)
+            self.workers = self._check(worker_wait, min_workers)
         except BaseException:
             self.close()
             raise
 
-    def _check(self, worker_wait: float) -> list[WorkerInfo]:
+    def _check(self, worker_wait: float, min_workers: int) -> list[WorkerInfo]:
         try:
-            self._client.wait_for_workers(1, timeout=worker_wait)
+            self._client.wait_for_workers(min_workers, timeout=worker_wait)
         except TimeoutError:
-            raise ClusterError(f"the Dask scheduler at {self.address} has no worker (waited "
-                               f"{worker_wait:.0f} s): start some with `dask worker {self.address} "
-                               "--nthreads 1`") from None
+            raise ClusterError(f"the Dask scheduler at {self.address} has fewer than {min_workers} "
+                               f"worker{'s' if min_workers > 1 else ''} (waited {worker_wait:.0f} s): start "
+                               f"some with `dask worker {self.address} --nthreads 1`") from None
         import cloudpickle  # noqa: PLC0415 -- a dependency of distributed
 
         # Shipped by value: a worker without Shoal could not unpickle a reference to this module.
@@ -239,7 +283,7 @@ class Cluster:
         finally:
             cloudpickle.unregister_pickle_by_value(module)
         names = {a: facts[a][0] if a in facts else a for a in identities}
-        problems = check_workers(identities, shoal_identity(), names)
+        problems = check_workers(identities, _own_identity(), names)
         if problems:
             raise ClusterError("\n".join(problems))
         return [WorkerInfo(a, names[a], facts[a][1] if a in facts else 1) for a in sorted(identities)]
@@ -249,7 +293,7 @@ class Cluster:
         than one thread (CPU-bound runs in threads of one interpreter share its lock)."""
         threads = sum(w.nthreads for w in self.workers)
         count = f"{len(self.workers)} Dask worker{'s' if len(self.workers) != 1 else ''}"
-        out = [f"{count} ({threads} threads) at {self.address} run {_describe(shoal_identity())}"]
+        out = [f"{count} ({threads} threads) at {self.address} run {_describe(_own_identity())}"]
         out += [f"note: worker {w.address} runs {w.nthreads} threads, which share one Python interpreter; "
                 "start workers with --nthreads 1 (--nworkers N for N per machine)"
                 for w in self.workers if w.nthreads > 1]
@@ -271,14 +315,16 @@ class Cluster:
         Raises
         ------
         ClusterError
-            The scheduler went away (the rows yielded so far are all there is), or some tasks could
-            not be run (a task whose workers kept dying: Dask's ``KilledWorker``); raised once
-            every other task has been yielded.
+            The scheduler went away, or a worker that joined later runs another Shoal (the rows
+            yielded so far are all there is, and all good); or some tasks could not be run (a task
+            whose workers kept dying: Dask's ``KilledWorker``), raised once every other task has
+            been yielded.
         """
         from distributed import as_completed  # noqa: PLC0415
 
         client = self._client
-        futures = client.map(run_task, list(tasks), key=[f"shoal-run-{t.key}" for t in tasks], pure=False)
+        futures = client.map(run_checked, list(tasks), expected=_own_identity(),
+                             key=[f"shoal-run-{t.key}" for t in tasks], pure=False)
         failed: list[str] = []
         try:
             for future in as_completed(futures, loop=client.loop):
@@ -289,6 +335,8 @@ class Cluster:
                         _quiet_distributed()
                         raise ClusterError(f"lost the Dask scheduler at {self.address}") from None
                     failed.append(f"{future.key}: cancelled")
+                except WorkerMismatchError as exc:
+                    raise ClusterError(f"{exc}; stopped the sweep") from None
                 # A task that raised on the cluster (run_task itself records a run's own failure in
                 # its row): Dask's KilledWorker, a worker that could not unpickle it.
                 except Exception as exc:

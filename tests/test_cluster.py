@@ -25,7 +25,7 @@ import pytest
 
 from fleet.launcher import free_port
 from lab import study
-from lab.cluster import Cluster, check_workers, parse_address, shoal_identity
+from lab.cluster import Cluster, ClusterError, check_workers, parse_address, shoal_identity
 from lab.study import StudyConfig, run_study
 from lab.sweep import SweepTask, make_tasks, read_table, run_sweep
 from tests.netns import wait_for
@@ -125,6 +125,17 @@ def _sweep_cmd(tiny: Path, seeds: str, run_dir: Path, address: str) -> list[str]
 def _start_sweep(cmd: list[str], out: Path) -> subprocess.Popen[str]:
     with open(out / "stdout.txt", "w") as stdout, open(out / "stderr.txt", "w") as stderr:
         return subprocess.Popen(cmd, stdout=stdout, stderr=stderr, stdin=subprocess.DEVNULL, text=True)
+
+
+def _edited_copy(tmp_path: Path) -> Path:
+    """Another version of Shoal: a copy of the sources with one line added (put it first on PYTHONPATH)."""
+    other = tmp_path / "other"
+    root = Path(__file__).resolve().parent.parent
+    for package in ("common", "sim", "vehicle", "lab"):
+        shutil.copytree(root / package, other / package, ignore=shutil.ignore_patterns("__pycache__"))
+    with open(other / "lab" / "runner.py", "a", encoding="utf-8") as fh:
+        fh.write("# a local change\n")
+    return other
 
 
 def _keys_in_file(table: Path) -> list[str]:
@@ -294,14 +305,7 @@ def test_workers_without_this_shoal_are_named(clusters: list[DaskCluster], tiny:
     bare.mkdir()
     cluster.add_worker("noshoal", python=[sys.executable, "-S"],
                        env={**os.environ, "PYTHONPATH": sysconfig.get_paths()["purelib"]}, cwd=bare)
-    # Another version: a copy of the sources with one line changed, first on PYTHONPATH.
-    other = tmp_path / "other"
-    root = Path(__file__).resolve().parent.parent
-    for package in ("common", "sim", "vehicle", "lab"):
-        shutil.copytree(root / package, other / package, ignore=shutil.ignore_patterns("__pycache__"))
-    with open(other / "lab" / "runner.py", "a", encoding="utf-8") as fh:
-        fh.write("# a local change\n")
-    cluster.add_worker("edited", env={**os.environ, "PYTHONPATH": str(other)}, cwd=bare)
+    cluster.add_worker("edited", env={**os.environ, "PYTHONPATH": str(_edited_copy(tmp_path))}, cwd=bare)
     workers = cluster.wait_workers("good", "noshoal", "edited")
 
     proc = subprocess.run(_sweep_cmd(tiny, "0..1", tmp_path / "run", cluster.address), capture_output=True,
@@ -343,3 +347,19 @@ def test_a_study_runs_its_sweeps_on_the_cluster(clusters: list[DaskCluster], tin
     assert [len(read_table(t)) for t in tables] == [1, 1, 1]
     every = [r["key"] for t in tables for r in read_table(t)] + [r["key"] for r in sweep_rows]
     assert sorted(sent) == sorted(every)  # every run of the study's sweeps went to the cluster
+
+
+@pytest.mark.slow
+def test_a_worker_of_another_shoal_joining_later_stops_the_sweep(clusters: list[DaskCluster], tiny: Path,
+                                                                 tmp_path: Path) -> None:
+    cluster = _cluster(clusters, tmp_path / "logs", workers=1)
+    with Cluster(cluster.address) as dask:
+        assert [w.name for w in dask.workers] == ["w1"]
+        cluster.add_worker("edited", env={**os.environ, "PYTHONPATH": str(_edited_copy(tmp_path))},
+                           cwd=tmp_path)
+        address = cluster.wait_workers("edited")["edited"]
+        cluster.kill("w1")  # the runs can only go to the unchecked worker now
+        with pytest.raises(ClusterError, match=re.escape(f"worker {address} (edited) runs Shoal")):
+            run_sweep(make_tasks(str(tiny), ["iapf"], range(2)), 1, tmp_path / "runs.csv", progress=False,
+                      cluster=dask)
+    assert read_table(tmp_path / "runs.csv") == []  # no row of the other Shoal
