@@ -19,6 +19,7 @@ import math
 import struct
 import sys
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -177,6 +178,7 @@ def test_messages_round_trip_on_the_wire() -> None:
     assert float_msg.x == struct.unpack("<f", struct.pack("<f", 47.3977419))[0]
     back = MissionItem.from_message(float_msg)
     assert back.x == round_half_away(float_msg.x * 1e7) and abs(back.x - item.x) < 40  # float32's step
+    assert back == replace(item, x=back.x, y=back.y)  # every other field as it was
     nan_x = wire(M.MAVLink_mission_item_message(1, 1, 0, 0, WAYPOINT, 0, 1, 0, 0, 0, 0, math.nan, 8.0, -1.0))
     with pytest.raises(MissionItemError) as info:
         MissionItem.from_message(nan_x)
@@ -248,6 +250,7 @@ def test_the_two_spellings_never_collide() -> None:
     assert not modes.is_px4_custom_mode(0) and not modes.is_px4_custom_mode(0xFFFF)
     assert modes.is_px4_custom_mode(0x10000)
     assert not modes.is_px4_custom_mode(0x10001)
+    assert not modes.is_px4_custom_mode(0x100) and not modes.is_px4_custom_mode(0x4048000)  # bits 8-15
     assert all(not modes.is_px4_custom_mode(n) for n in modes.ARDUSUB_MODES.values())
     assert all(modes.is_px4_custom_mode(modes.px4_custom_mode(*ms)) for ms in modes.PX4_MODES.values())
 
