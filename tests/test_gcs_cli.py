@@ -15,10 +15,10 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from gcs.signing import key_from_passphrase
 from test_gcs_support import FakeVehicle
 
 import gcs  # noqa: F401
+from common.mavlink.signing import key_from_passphrase
 from gcs.cli import main
 from gcs.connection import GroundStation
 from gcs.errors import NoReply
