@@ -24,6 +24,9 @@ from tests.waiting import ended, wait_for
 
 START_S = 120.0
 
+# A fleet of processes: one such test at a time on the two cores (make test: -n 2 --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("fleet")
+
 
 def _manifest(run_dir: Path) -> dict[str, Any] | None:
     try:
@@ -79,6 +82,7 @@ def _ports(run_dir: Path) -> dict[int, int]:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(600)  # its waits: START_S, 30 + 20 + 30 + 60 + 30 + 20 + 10 + 150 s, the stop (60 s)
 def test_a_mission_uploaded_to_one_vehicle_is_the_formations(
         fleet: tuple[Path, subprocess.Popen[bytes]]) -> None:
     run_dir, _ = fleet

@@ -31,6 +31,9 @@ from vehicle.process.node import read_nav
 
 WAIT_S = 90.0  # wall s for any one condition, generous for a loaded 2-core machine
 
+# A fleet of processes: one such test at a time on the two cores (make test: -n 2 --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("fleet")
+
 #: Three vehicles line abreast on a long, open route: long enough in sim time that a vehicle killed
 #: early and started again rejoins a formation still under way, even in lockstep.
 LONG_ROUTE = """\
@@ -183,6 +186,7 @@ def nav_error_after(run_dir: Path, vehicle: int, t0: float) -> float:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(10 * WAIT_S)  # nine waits of WAIT_S each, and the stops
 def test_up_serves_until_stopped_and_leaves_no_process(tmp_path: Path, pair_scenario: Callable[..., Path]
                                                       ) -> None:
     # Three vehicles from a two-vehicle file: the third start is generated.
@@ -257,6 +261,7 @@ def test_killed_launcher_takes_its_children_along(tmp_path: Path, pair_scenario:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(4 * WAIT_S + 300.0)  # four waits of WAIT_S, the run's end (240 s), the stops
 @pytest.mark.parametrize("clock", ["lockstep", "realtime"])
 def test_killed_vehicle_is_dropped_restarted_and_rejoins(tmp_path: Path, long_route: Callable[..., Path],
                                                          clock: str) -> None:
@@ -306,6 +311,7 @@ def test_killed_vehicle_is_dropped_restarted_and_rejoins(tmp_path: Path, long_ro
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(3 * WAIT_S + 300.0)  # three waits of WAIT_S, the run's end (240 s), the stops
 def test_killed_simulator_is_held_through_and_resumed(tmp_path: Path, long_route: Callable[..., Path]
                                                       ) -> None:
     run_dir = tmp_path / "sim"

@@ -23,6 +23,9 @@ from gcs.mission_files import read_mission, renumber
 from tests.waiting import ended, wait_for
 
 START_S = 120.0  # first run on a fresh checkout compiles the kernels
+
+# A fleet of processes: one such test at a time on the two cores (make test: -n 2 --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("fleet")
 ROUTE = "lat,lon,depth,speed\n59.9015,10.7012,5,1.5\n59.9027,10.7012,5,1.5\n"
 
 
@@ -61,6 +64,7 @@ def fleet(tmp_path: Path) -> Iterator[Path]:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(420)  # its waits: START_S, the CLI's and the ground station's (about 100 s), the stop
 def test_a_mission_flown_with_shoal_gcs(capsys: pytest.CaptureFixture[str], tmp_path: Path,
                                         fleet: Path) -> None:
     fl = ["--fleet", str(fleet)]

@@ -21,6 +21,10 @@ from tests.netns import NetnsPair, can_create
 from tests.waiting import wait_for
 
 CUT_S = 5.0
+DURATION_S = 300.0  # sim s; the lockstep clock waits out the cut, so the run always spans it
+
+# A fleet of processes: one such test at a time on the two cores (make test: -n 2 --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("fleet")
 
 
 def _rows(run_dir: Path) -> int:
@@ -31,14 +35,15 @@ def _rows(run_dir: Path) -> int:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(600)  # its waits: 60 + 120 + 10 + 180 + 60 s, and the namespaces' set-up
 def test_a_five_second_cut_between_simulator_and_vehicles(tmp_path: Path,
                                                           pair_scenario: Callable[..., Path]) -> None:
     reason = can_create()
     if reason:
         pytest.skip(reason)
     # Long in sim time, and not ended by arrival: the clock is still running when the link is cut,
-    # however fast the lockstep goes.
-    scenario = str(pair_scenario(duration=600.0))
+    # however fast the lockstep goes (the cut follows the first truth rows within a look, 50 ms).
+    scenario = str(pair_scenario(duration=DURATION_S))
     run_dir = tmp_path / "run"
     logs = tmp_path / "logs"
     logs.mkdir()
@@ -76,4 +81,4 @@ def test_a_five_second_cut_between_simulator_and_vehicles(tmp_path: Path,
     stats = json.loads((run_dir / "sim_stats.json").read_text())
     assert stats["ended_by"] == "duration" and stats["dead_vehicles"] == [], stats
     steps = read_truth(run_dir)["step"]
-    np.testing.assert_array_equal(steps, np.arange(6001))  # every tick of the 600 s, once, in order
+    np.testing.assert_array_equal(steps, np.arange(round(DURATION_S * 10) + 1))  # every tick, once, in order

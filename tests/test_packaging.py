@@ -38,8 +38,11 @@ _NOT_PASSED = ("PYTHONPATH", "PYTHONHOME", "PYTHONSTARTUP", "VIRTUAL_ENV", "NUMB
 FLEET_TIMEOUT_S = 480.0  # wall s for shoal-fleet: a first compile of every kernel, then 30 s of sim time
 
 # The first test also waits for the venv (pip installs numpy, scipy, numba, ... into it: half a
-# minute alone, minutes on a loaded 2-core machine); every step has a timeout of its own.
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
+# minute alone, minutes on a loaded 2-core machine); every step has a timeout of its own, and the
+# test's timeout is above their sum: the venv's 240 + 120 + 600 + 60 s and a test's own (at most
+# FLEET_TIMEOUT_S and its stops). One worker builds the venv and runs all of the module's tests
+# (make test: --dist loadgroup).
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(1600), pytest.mark.xdist_group("packaging")]
 
 
 @dataclass(frozen=True)

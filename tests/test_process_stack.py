@@ -33,6 +33,9 @@ from vehicle.process import cli as vehicle_cli
 _WALL = {"wall_time_s", "real_time_factor", "sim", "fleet"}
 RUN_TIMEOUT_S = 40.0  # wall s for one short run, generous for a loaded 2-core machine
 
+# A fleet of processes: one such test at a time on the two cores (make test: -n 2 --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("fleet")
+
 
 class Stack:
     """A simulator and its vehicles as subprocesses, with logs in ``run_dir/logs``."""
@@ -326,6 +329,7 @@ def test_sim_cli_rejects_bad_flags_in_one_line(flags: list[str], needle: str,
     assert len(err.strip().splitlines()) == 1, err
 
 
+@pytest.mark.slow
 def test_a_resuming_simulator_clocks_the_resumed_step_while_it_waits(
         tmp_path: Path, pair_scenario: Callable[..., Path]) -> None:
     # A restarted simulator waits for the vehicles before its first tick, repeating the Clock: that
@@ -404,6 +408,7 @@ class HandVehicles:
         self.session.close()
 
 
+@pytest.mark.slow
 def test_a_cut_between_two_answers_is_waited_out_and_a_silent_vehicle_among_talking_ones_is_not(
         tmp_path: Path, pair_scenario: Callable[..., Path], free_endpoint: str) -> None:
     """Lockstep: a link cut that falls after vehicle 1 answered step 10 and before vehicle 2 did. No

@@ -196,6 +196,7 @@ def _table_lines(path: Path) -> list[list[str]]:
     return list(csv.reader(text.splitlines()))
 
 
+@pytest.mark.slow
 def test_sweep_resumes_without_rerunning_and_survives_a_torn_line(tiny: Path, tmp_path: Path,
                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
     calls: list[tuple[str, int]] = []
@@ -300,6 +301,7 @@ def test_plot_sweep_writes_three_figures(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------------------------- CLI
 
 
+@pytest.mark.slow
 def test_cli_sweep_in_parallel_writes_table_json_and_figures(tiny: Path, tmp_path: Path) -> None:
     out = tmp_path / "sweep"
     argv = ["sweep", "--scenario", str(tiny), "--seeds", "0..3", "--controller", "apf,iapf", "--jobs", "2",
