@@ -7,12 +7,8 @@ The endpoint is driven as the vehicle loop drives it (a thread draining the link
 from __future__ import annotations
 
 import math
-import queue
 import struct
-import threading
 import time
-from collections.abc import Iterator
-from dataclasses import dataclass
 
 import numpy as np
 import pymap3d
@@ -20,74 +16,12 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from common.scenario import load_scenario
-from tests.endpoint_support import recv, serve
-from vehicle.mavlink.endpoint import CAPABILITIES, MavlinkEndpoint, Telemetry
-from vehicle.mavlink.link import MavlinkLink, key_from_passphrase
-from vehicle.operator.battery import Battery
-from vehicle.operator.commander import Commander
-from vehicle.operator.params import ParamTable, vehicle_params
+from tests import endpoint_support
+from tests.endpoint_support import SYSID, Vehicle, command, heartbeat_now, recv
+from vehicle.mavlink.endpoint import CAPABILITIES, Telemetry
+from vehicle.mavlink.link import key_from_passphrase
 
-SYSID = 3
-
-
-@dataclass
-class Vehicle:
-    endpoint: MavlinkEndpoint
-    port: int
-    stop: threading.Event
-    thread: threading.Thread
-
-    def converged(self) -> None:
-        sc = self.endpoint.scenario
-        eta = np.array([*sc.vehicles[SYSID - 1].start, 0.0, 0.3])
-        self.endpoint.update(Telemetry(t=12.3, eta=eta, position_std=0.4, has_fix=True,
-                                       sensors_seen={"imu": 12.3, "depth": 12.3}))
-
-
-@pytest.fixture
-def vehicle(request: pytest.FixtureRequest) -> Iterator[Vehicle]:
-    key = getattr(request, "param", None)
-    sc = load_scenario("paper")
-    inbox: queue.Queue[tuple[str, tuple[str, int], bytes]] = queue.Queue()
-    link = MavlinkLink(SYSID, "127.0.0.1", 0, targets=(), inbox=inbox, signing_key=key)
-    params = ParamTable(vehicle_params(sc))
-    ep = MavlinkEndpoint(link, sc, Commander(sc, SYSID, params), params, Battery(1000.0, 15.0),
-                         signing_required=key is not None)
-    stop = threading.Event()
-    thread = threading.Thread(target=serve, args=(ep, inbox, stop), daemon=True)
-    thread.start()
-    try:
-        yield Vehicle(ep, link.address[1], stop, thread)
-    finally:
-        stop.set()
-        thread.join()
-        link.close()
-
-
-@pytest.fixture
-def gcs(vehicle: Vehicle) -> Iterator[mavutil.mavudp]:
-    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{vehicle.port}", source_system=255,
-                                      source_component=190)
-    conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-    try:
-        yield conn
-    finally:
-        conn.close()
-
-
-def command(conn: mavutil.mavudp, cmd: int, *p: float, target: int = SYSID) -> mavlink.MAVLink_message:
-    params = list(p) + [0.0] * (7 - len(p))
-    conn.mav.command_long_send(target, 1, cmd, 0, *params)
-    return recv(conn, "COMMAND_ACK", lambda m: m.command == cmd)
-
-
-def heartbeat_now(conn: mavutil.mavudp) -> mavlink.MAVLink_message:
-    """The vehicle's HEARTBEAT asked for (REQUEST_MESSAGE): the state after everything sent before,
-    without waiting for the 1 Hz stream (the endpoint handles a client's messages in order)."""
-    ack = command(conn, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HEARTBEAT)
-    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
-    return recv(conn, "HEARTBEAT")
+vehicle, gcs = endpoint_support.vehicle, endpoint_support.gcs  # the fixtures
 
 
 def test_heartbeat_identity(vehicle: Vehicle, gcs: mavutil.mavudp) -> None:
@@ -302,7 +236,8 @@ PX4_LOITER, PX4_MISSION = 4 << 16 | 3 << 24, 4 << 16 | 4 << 24
 @pytest.mark.parametrize("encoding, p2, p3, custom", [
     (0, 1, 0, None),  # ArduSub ACRO (flew MANUAL)
     (0, 7, 0, None),  # ArduSub CIRCLE (flew STABILIZE)
-    (0, 6, 0, None), (0, 5, 0, None), (0, 4, 1, None), (0, 3.5, 0, None),
+    (0, 6, 0, 6),  # RTL (ArduCopter's number, free in ArduSub): the return to launch
+    (0, 5, 0, None), (0, 4, 1, None), (0, 3.5, 0, None),
     (0, 19, 0, 19), (0, 4, 4, 3), (0, 4, 3, 16),  # the PX4 sub-modes in either encoding
     (1, 3, 0, PX4_LOITER),  # POSCTL: POSHOLD (flew AUTO)
     (1, 5, 0, None), (1, 4, 0, None), (1, 16, 0, None), (1, 19, 0, None),

@@ -148,9 +148,15 @@ def to_vehicle(item: MissionItem) -> mavlink.MAVLink_mission_item_int_message:
 # Expected messages from the vehicle.
 
 
-def e_request(seq: int, to: Hashable = GCS, ids: tuple[int, int] = GCS_IDS) -> Sent:
-    return (to, "MISSION_REQUEST_INT",
+def e_request(seq: int, to: Hashable = GCS, ids: tuple[int, int] = GCS_IDS, *, legacy: bool = False) -> Sent:
+    return (to, "MISSION_REQUEST" if legacy else "MISSION_REQUEST_INT",
             {"target_system": ids[0], "target_component": ids[1], "seq": seq, "mission_type": 0})
+
+
+def e_retry(k: int, seq: int = 0) -> Sent:
+    """The ``k``-th re-request (1-based) of an upload whose client has sent no item yet: the float
+    MISSION_REQUEST and MISSION_REQUEST_INT alternate (the spec's fallback for older clients)."""
+    return e_request(seq, legacy=k % 2 == 1)
 
 
 def e_ack(result: int, mt: int = 0, to: Hashable = GCS, ids: tuple[int, int] = GCS_IDS) -> Sent:
@@ -466,7 +472,7 @@ def test_timeout_re_requests_retries_times_then_cancels_and_keeps_the_old_missio
     assert link.poll(10.2) == []
     for k in range(1, 6):
         assert link.poll(10.0 + 0.25 * k - 0.01) == []
-        assert link.poll(10.0 + 0.25 * k) == [e_request(0)]
+        assert link.poll(10.0 + 0.25 * k) == [e_retry(k)]
     assert link.poll(11.49) == []
     assert link.poll(11.5) == [e_ack(M.MAV_MISSION_OPERATION_CANCELLED)]
     assert not link.server.busy
@@ -478,7 +484,7 @@ def test_timeout_re_requests_retries_times_then_cancels_and_keeps_the_old_missio
 def test_progress_resets_the_retries() -> None:
     link = Link()
     assert link.send(count(2), 0.0) == [e_request(0)]
-    assert link.poll(0.25) == [e_request(0)]
+    assert link.poll(0.25) == [e_retry(1)]
     assert link.send(to_vehicle(wp(0)), 0.375) == [e_request(1)]
     assert link.poll(0.5) == []
     for k in range(1, 6):
@@ -491,14 +497,14 @@ def test_a_re_request_restarts_the_timer() -> None:
     assert link.send(count(2), 0.0) == [e_request(0)]
     assert link.send(to_vehicle(wp(1)), 0.125) == [e_request(0)]  # out of order: asked again now
     assert link.poll(0.25) == []
-    assert link.poll(0.375) == [e_request(0)]
+    assert link.poll(0.375) == [e_retry(1)]
 
 
 def test_timeout_and_retries_are_configurable() -> None:
     link = Link(item_timeout=0.5, retries=1)
     assert link.send(count(1), 0.0) == [e_request(0)]
     assert link.poll(0.25) == []
-    assert link.poll(0.5) == [e_request(0)]
+    assert link.poll(0.5) == [e_retry(1)]
     assert link.poll(1.0) == [e_ack(M.MAV_MISSION_OPERATION_CANCELLED)]
     link = Link(retries=0)
     assert link.send(count(1), 0.0) == [e_request(0)]
@@ -521,8 +527,11 @@ def test_download_is_stateless_any_order_repeats_and_legacy_requests() -> None:
     assert link.send(request_int(2)) == [e_item(items[2], 0)]
     assert link.send(request_int(0)) == [e_item(items[0], 1)]
     assert link.send(request_int(2)) == [e_item(items[2], 0)]
-    # Legacy MISSION_REQUEST is answered with MISSION_ITEM_INT.
-    assert link.send(M.MAVLink_mission_request_message(SYSID, 1, 1, 0)) == [e_item(items[1], 0)]
+    # Legacy MISSION_REQUEST is answered in kind, with a float MISSION_ITEM.
+    [(to, kind, got)] = link.send(M.MAVLink_mission_request_message(SYSID, 1, 1, 0))
+    assert (to, kind) == (GCS, "MISSION_ITEM")
+    assert {k: v for k, v in got.items() if k not in ("x", "y")} == \
+        {k: v for k, v in e_item(items[1], 0)[2].items() if k not in ("x", "y")}
     assert link.send(request_int(3)) == [e_ack(M.MAV_MISSION_INVALID_SEQUENCE)]
     assert link.send(M.MAVLink_mission_request_message(SYSID, 1, 9, 0)) == [
         e_ack(M.MAV_MISSION_INVALID_SEQUENCE)]

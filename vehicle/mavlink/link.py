@@ -445,6 +445,16 @@ class MavlinkLink:
                 self._tlog.write(buf, time.monotonic())
         return sent
 
+    def set_signing_key(self, key: bytes) -> None:
+        """Sign and verify with ``key`` (32 bytes) from now on: a key rotation (SETUP_SIGNING over a
+        link signed with the current key). Only on a link that signs already."""
+        if len(key) != 32:
+            raise ValueError(f"a MAVLink 2 signing key has 32 bytes, not {len(key)}")
+        with self._lock:
+            if self._signing.secret_key is None:
+                raise RuntimeError("this link does not sign: it has no key to rotate")
+            self._signing.secret_key = bytes(key)
+
     def clients(self) -> list[Address]:
         """The addresses that sent a well-formed message within the last ``client_timeout`` s."""
         with self._lock:

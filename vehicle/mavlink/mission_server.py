@@ -11,8 +11,13 @@ Upload
     MISSION_COUNT(count) -> MISSION_REQUEST_INT(0) -> MISSION_ITEM_INT(0) -> ... ->
     MISSION_REQUEST_INT(count - 1) -> MISSION_ITEM_INT(count - 1) -> MISSION_ACK(ACCEPTED).
     Requests go to the uploader's ``srcSystem``/``srcComponent``. A float MISSION_ITEM is accepted as
-    well (a position's x/y in degrees, converted to degE7 by rounding half away from zero); requests
-    are always MISSION_REQUEST_INT (MAVSDK answers a MISSION_REQUEST with UNSUPPORTED). An item with
+    well (a position's x/y in degrees, converted to degE7 by rounding half away from zero). Requests
+    are MISSION_REQUEST_INT; a client that answers none before its first item times out is asked
+    again with the float MISSION_REQUEST (the spec allows it; older scripting libraries answer only
+    that), the two forms alternating on each re-request until one is answered, and after a float
+    first item every request is a MISSION_REQUEST. A MISSION_ACK(UNSUPPORTED) to such a fallback
+    request (MAVSDK answers a MISSION_REQUEST so) sends the upload back to MISSION_REQUEST_INT
+    instead of cancelling it. An item with
     an unexpected ``seq`` (out of order, or a repeat of the previous item because our request was
     lost) is dropped and the expected item re-requested. Each item is validated on arrival
     (:func:`validate_item`); the first invalid one ends the upload with MISSION_ACK(<its
@@ -29,12 +34,12 @@ Timeouts
     MISSION_ACK(OPERATION_CANCELLED) to the uploader and the old mission kept. The defaults, 0.25 s
     and 5, are the spec's mission-item timeout and retry count; 6 x 0.25 s is its 1500 ms default.
 Download
-    MISSION_REQUEST_LIST -> MISSION_COUNT(len). MISSION_REQUEST_INT(seq), or the deprecated
-    MISSION_REQUEST(seq), is answered statelessly with MISSION_ITEM_INT(seq) (the spec says to answer
-    MISSION_REQUEST with MISSION_ITEM_INT), in any order and as often as asked: MAVProxy keeps several
-    requests in flight. ``current`` in a downloaded item is 1 for the vehicle's current item.
-    ``seq`` out of range -> MISSION_ACK(INVALID_SEQUENCE). The client's final MISSION_ACK needs no
-    answer. A download during an upload sees the old mission.
+    MISSION_REQUEST_LIST -> MISSION_COUNT(len). MISSION_REQUEST_INT(seq) is answered statelessly
+    with MISSION_ITEM_INT(seq), the deprecated MISSION_REQUEST(seq) in kind with a float
+    MISSION_ITEM(seq) (a client that asks so reads no other), in any order and as often as asked:
+    MAVProxy keeps several requests in flight. ``current`` in a downloaded item is 1 for the
+    vehicle's current item. ``seq`` out of range -> MISSION_ACK(INVALID_SEQUENCE). The client's
+    final MISSION_ACK needs no answer. A download during an upload sees the old mission.
 Clear and current item
     MISSION_CLEAR_ALL -> MISSION_ACK(ACCEPTED) (``mission_type`` 255, ALL, clears the mission too).
     MISSION_SET_CURRENT(seq) -> MISSION_CURRENT broadcast and ``on_current(seq)``. The command
@@ -441,6 +446,10 @@ class _Upload:
     received: list[MissionItem]
     sent_at: float
     resends: int = 0
+    #: The uploader's form: None until its first item, then True for float MISSION_ITEMs (it is
+    #: asked with MISSION_REQUEST from then on), False for MISSION_ITEM_INT.
+    legacy: bool | None = None
+    ask_float: bool = False  # the next request is a MISSION_REQUEST (fallback, module docstring)
 
     @property
     def client(self) -> Hashable:
@@ -616,6 +625,10 @@ class MissionServer:
             return
         if up.resends < self.retries:
             up.resends += 1
+            if up.legacy is None:
+                # No item yet: maybe a client that only answers MISSION_REQUEST (older libraries);
+                # the spec allows asking so. Alternate the two forms until one is answered.
+                up.ask_float = not up.ask_float
             self._request(up, now)
             return
         self._upload = None
@@ -678,6 +691,9 @@ class MissionServer:
             return
         up.received.append(item)
         up.resends = 0
+        if up.legacy is None:
+            up.legacy = isinstance(msg, mavlink.MAVLink_mission_item_message)
+            up.ask_float = up.legacy
         if up.expected < up.count:
             self._request(up, now)
             return
@@ -710,7 +726,10 @@ class MissionServer:
             return
         item = self.items[msg.seq]
         flagged = replace(item, current=int(item.seq == self.current))
-        self._send(flagged.to_message(partner[1], partner[2]), client)
+        if isinstance(msg, mavlink.MAVLink_mission_request_message):
+            self._send(_float_item(flagged, partner[1], partner[2]), client)  # answered in kind
+        else:
+            self._send(flagged.to_message(partner[1], partner[2]), client)
 
     def _on_request_list(self, msg: mavlink.MAVLink_mission_request_list_message, client: Hashable) -> None:
         partner = _partner(msg, client)
@@ -754,6 +773,10 @@ class MissionServer:
         if (up is not None and up.partner == _partner(msg, client)
                 and msg.mission_type == mavlink.MAV_MISSION_TYPE_MISSION
                 and msg.type != mavlink.MAV_MISSION_ACCEPTED):
+            if up.ask_float and up.legacy is None and msg.type == mavlink.MAV_MISSION_UNSUPPORTED:
+                # Our fallback MISSION_REQUEST refused (MAVSDK does): back to MISSION_REQUEST_INT.
+                up.legacy = up.ask_float = False
+                return
             self._upload = None
 
     # -- helpers -----------------------------------------------------------------------------------------
@@ -779,12 +802,23 @@ class MissionServer:
     def _request(self, up: _Upload, now: float) -> None:
         client, system, component = up.partner
         up.sent_at = now
-        self._send(mavlink.MAVLink_mission_request_int_message(system, component, up.expected,
-                                                                mavlink.MAV_MISSION_TYPE_MISSION), client)
+        kind = (mavlink.MAVLink_mission_request_message if up.ask_float
+                else mavlink.MAVLink_mission_request_int_message)
+        self._send(kind(system, component, up.expected, mavlink.MAV_MISSION_TYPE_MISSION), client)
 
     def _ack(self, partner: tuple[Hashable, int, int], result: int, mission_type: int = 0) -> None:
         client, system, component = partner
         self._send(mavlink.MAVLink_mission_ack_message(system, component, result, mission_type), client)
+
+
+def _float_item(item: MissionItem, target_system: int,
+                target_component: int) -> mavlink.MAVLink_mission_item_message:
+    """``item`` as a float MISSION_ITEM: a position's x/y in degrees, other x/y as they are."""
+    scale = 1e-7 if item.has_location and item.frame in GLOBAL_FRAMES else 1.0
+    return mavlink.MAVLink_mission_item_message(
+        target_system, target_component, item.seq, item.frame, item.command, item.current,
+        item.autocontinue, item.param1, item.param2, item.param3, item.param4, item.x * scale,
+        item.y * scale, item.z, item.mission_type)
 
 
 def _partner(msg: mavlink.MAVLink_message, client: Hashable) -> tuple[Hashable, int, int]:

@@ -208,6 +208,7 @@ class Commander:
         self._hold: Route | None = None
         self._gcs_seen_at: float | None = None
         self._started = False  # a mission start was commanded (or autostarted)
+        self.returning = False  # GUIDED is the return to launch (RTL), not a go-to
         # It boots with the scenario's mission, flown on its exact route.
         self.set_mission(scenario_mission(scenario), Route.from_scenario(scenario).start)
 
@@ -255,19 +256,26 @@ class Commander:
                 self._say(Severity.INFO, "disarmed")
             self.armed = False
             return None
-        if self.failsafes:
-            return "arming refused: failsafe active (" + ", ".join(f.value for f in self.failsafes) + ")"
-        if nav is None or not nav.has_fix:
-            return "arming refused: no position estimate yet"
-        limit = 0.5 * self.params.get("FS_EKF_THRESH")
-        if not math.isfinite(nav.position_std) or nav.position_std > limit:
-            return (f"arming refused: estimator not converged "
-                    f"(position sigma {nav.position_std:.1f} m > {limit:.1f})")
+        why = self.prearm_failure(nav)
+        if why is not None:
+            return f"arming refused: {why}"
         if not self.armed:
             self._say(Severity.INFO, "armed")
         self.armed = True
         if self.params.get("MIS_AUTOSTART") and self._mission_route is not None:
             self.start_mission(None, nav)
+        return None
+
+    def prearm_failure(self, nav: NavSnapshot | None) -> str | None:
+        """The first arming check that fails now (None: the vehicle may be armed): no failsafe
+        active, a position estimate (a fix), and its sigma within half ``FS_EKF_THRESH``."""
+        if self.failsafes:
+            return "failsafe active (" + ", ".join(f.value for f in self.failsafes) + ")"
+        if nav is None or not nav.has_fix:
+            return "no position estimate yet"
+        limit = 0.5 * self.params.get("FS_EKF_THRESH")
+        if not math.isfinite(nav.position_std) or nav.position_std > limit:
+            return f"estimator not converged (position sigma {nav.position_std:.1f} m > {limit:.1f})"
         return None
 
     def set_mode(self, mode: FlightMode, nav: NavSnapshot | None) -> str | None:
@@ -289,6 +297,7 @@ class Commander:
         if mode is not self.mode:
             self._say(Severity.INFO, f"mode {mode.name}")
         self.mode = mode
+        self.returning = False
         self._new_plan()
         return None
 
@@ -317,6 +326,7 @@ class Commander:
                              np.array([self.scenario.mission.acceptance_radius]), np.zeros(1),
                              np.array([math.nan]))
         self.mode = FlightMode.GUIDED
+        self.returning = False
         self._say(Severity.INFO, f"going to N {north:.1f} E {east:.1f} D {down:.1f} m")
         self._new_plan()
         return None
@@ -325,7 +335,9 @@ class Commander:
                          formation_centre: FloatArray | None = None) -> str | None:
         """The formation goes back to its launch point (GUIDED to the launch centroid)."""
         home = self.formation_home
-        return self.goto(float(home[0]), float(home[1]), float(home[2]), nav, formation_centre)
+        why = self.goto(float(home[0]), float(home[1]), float(home[2]), nav, formation_centre)
+        self.returning = why is None
+        return why
 
     def gcs_heartbeat(self, now: float) -> None:
         """A ground station's HEARTBEAT arrived at wall time ``now``."""

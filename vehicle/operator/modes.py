@@ -135,3 +135,4 @@ def mode_from_name(name: str) -> FlightMode | None:
         return FlightMode(key)
     except ValueError:
         return None
+

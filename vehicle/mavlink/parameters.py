@@ -1,0 +1,99 @@
+"""The MAVLink parameter microservice of one vehicle: PARAM_REQUEST_LIST, PARAM_REQUEST_READ, PARAM_SET.
+
+Replies go where the spec says: the list and a read to the client that asked, the echo of a
+PARAM_SET (its PARAM_VALUE, with the old value if the set was refused) to every client, so that
+all ground stations see the change. A read of a name or index the vehicle does not have is not
+answered (the spec: no PARAM_VALUE; the client times out). A refused write is answered with the old
+value and a STATUSTEXT saying why (the operator typed it); a write of an unknown name only with the
+STATUSTEXT.
+
+Parameters travel as MAV_PARAM_TYPE_REAL32 on the wire, the integer ones too (their values are
+small whole numbers, exact in a float; the table still refuses a fraction): the encoding of an
+integer type in PARAM_VALUE's float is read differently by each client for a GENERIC autopilot --
+MAVProxy C-casts (bytewise only for PX4), MAVSDK reads bytewise (C-cast only for ArduPilot) -- and
+a REAL32 value reads the same to both. A PARAM_SET of an integer type is taken in either encoding
+(a NaN or subnormal float is an integer packed bytewise).
+
+With signing required, an unsigned PARAM_SET is refused (the old value, and a STATUSTEXT).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Callable
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from vehicle.mavlink.link import Address, MavlinkLink, is_signed
+from vehicle.operator.commander import Severity
+from vehicle.operator.params import INT32, ParamTable
+
+
+class ParameterService:
+    """PARAM_* for one vehicle's :class:`~vehicle.operator.params.ParamTable` (module docstring)."""
+
+    def __init__(self, link: MavlinkLink, params: ParamTable, say: Callable[[int, str], None], *,
+                 signing_required: bool = False) -> None:
+        self.link = link
+        self.mav = link.mav
+        self.params = params
+        self.say = say
+        self.signing_required = signing_required
+
+    def _param_value(self, index: int, address: Address | None = None) -> None:
+        spec = self.params.specs[index]
+        # REAL32 for every parameter: see the module docstring (the clients disagree on integers).
+        self.link.send(self.mav.param_value_encode(spec.name.encode(), self.params.values[index],
+                                                   mavlink.MAV_PARAM_TYPE_REAL32, len(self.params), index),
+                       address)
+
+    def on_list(self, msg: Any, address: Address) -> None:
+        for i in range(len(self.params)):
+            self._param_value(i, address)
+
+    def on_read(self, msg: Any, address: Address) -> None:
+        name = param_name(msg.param_id)
+        index = msg.param_index if msg.param_index >= 0 else self.params.index.get(name, -1)
+        if 0 <= index < len(self.params):
+            self._param_value(index, address)
+
+    def on_set(self, msg: Any, address: Address) -> None:
+        name = param_name(msg.param_id)
+        index = self.params.index.get(name)
+        if self.signing_required and not is_signed(msg):
+            why: str | None = f"{name} not set: unsigned"
+        else:
+            value = set_value(msg.param_value, msg.param_type)
+            if index is not None and self.params.specs[index].kind == INT32 and math.isfinite(value):
+                value = float(round(value)) if abs(value - round(value)) < 1e-6 else value
+            why = self.params.set(name, value)
+        if index is not None:
+            self._param_value(index)  # to every client: the echo, with the old value if refused
+        if why:
+            self.say(Severity.WARNING, why)
+
+
+_INT_TYPES = {mavlink.MAV_PARAM_TYPE_INT8: "<b", mavlink.MAV_PARAM_TYPE_UINT8: "<B",
+              mavlink.MAV_PARAM_TYPE_INT16: "<h", mavlink.MAV_PARAM_TYPE_UINT16: "<H",
+              mavlink.MAV_PARAM_TYPE_INT32: "<i", mavlink.MAV_PARAM_TYPE_UINT32: "<I"}
+_FLT_MIN = 1.1754943508222875e-38  # smallest normal float32
+
+
+def set_value(raw: float, param_type: int) -> float:
+    """The value of a PARAM_SET: C-cast as a rule; an integer type whose float is NaN or subnormal
+    (never a C-cast whole number) was packed bytewise, PX4-style, and is unpacked."""
+    value = float(raw)
+    fmt = _INT_TYPES.get(param_type)
+    if fmt is None or not (math.isnan(value) or 0.0 < abs(value) < _FLT_MIN):
+        return value
+    size = struct.calcsize(fmt)
+    return float(struct.unpack(fmt, struct.pack("<f", value)[:size])[0])
+
+
+def param_name(raw: Any) -> str:
+    """A PARAM_* ``param_id`` (16 bytes, NUL-padded; pymavlink gives str or bytes) as text."""
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", errors="replace")
+    return str(raw).split("\x00", 1)[0].strip()
