@@ -149,7 +149,7 @@ class Telemetry:
     sim_lost: bool = False
     gps: Any = None  # (4,) the GPS receiver's last row: t s, lat deg, lon deg, sigma m; None: none yet
     depth: Any = None  # (2,) the depth sensor's last row: t s, depth m; None: none yet
-    estimator: Any = None  # EstimatorHealth of the filter, or None before it runs
+    estimator: Any = None  # the NavigationEstimator (its health()), or None before it runs
     load: float = 0.0  # the vehicle loop's share of one core, 0..1
 
 
@@ -382,10 +382,11 @@ class TelemetryBuilder:
 
     def estimator_status(self) -> Any:
         """ESTIMATOR_STATUS from the filter's own health (nothing known before it runs)."""
-        h = self.telemetry.estimator
-        if h is None or not self.telemetry.has_fix:
+        estimator = self.telemetry.estimator
+        if estimator is None or not self.telemetry.has_fix:
             return self.mav.estimator_status_encode(int(self.telemetry.t * 1e6), 0, 0.0, 0.0, 0.0, 0.0,
                                                     0.0, 0.0, 0.0, 0.0)
+        h = estimator.health()
         return self.mav.estimator_status_encode(int(self.telemetry.t * 1e6), h.flags, h.vel_ratio,
                                                 h.pos_horiz_ratio, h.pos_vert_ratio, 0.0, 0.0, 0.0,
                                                 h.pos_horiz_accuracy, h.pos_vert_accuracy)

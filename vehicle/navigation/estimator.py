@@ -93,6 +93,44 @@ _T, _T_FIX, _THETA, _PSI, _Q_RATE, _R_RATE, _F_B = range(7)
 _ACCEL_PSD, _BIAS_PSD, _DVL_BIAS_VAR, _YAW_BIAS_VAR, _VAR_DVL, _VAR_DEPTH, _VAR_GPS, _VAR_USBL = range(8)
 
 
+#: The innovation gate of ESTIMATOR_STATUS's test ratios, in standard deviations (PX4's EKF2 default
+#: for position and velocity: a ratio above 1 is an innovation beyond 5 sigma).
+INNOVATION_GATE = 5.0
+
+
+@dataclass(frozen=True)
+class EstimatorHealth:
+    """What ESTIMATOR_STATUS reports of the filter (values only; the flags are MAVLink's
+    ESTIMATOR_STATUS_FLAGS).
+
+    Attributes
+    ----------
+    flags : int
+        ATTITUDE, VELOCITY_HORIZ/VERT, POS_HORIZ_REL/ABS, POS_VERT_ABS and the predicted position
+        bits while the filter runs; GPS_GLITCH when the last horizontal fix failed its gate.
+    vel_ratio, pos_horiz_ratio, pos_vert_ratio : float
+        Largest innovation test ratio of the last ingest's velocity (DVL), horizontal position (GPS,
+        USBL) and vertical position (depth, USBL) measurements: ``y^2 / (gate^2 S)`` with ``y`` the
+        innovation, ``S`` its variance and ``gate`` :data:`INNOVATION_GATE`; 0 without one.
+    pos_horiz_accuracy, pos_vert_accuracy : float
+        1-sigma of the horizontal (larger axis) and vertical position, m.
+    vel_variance : float
+        Largest variance of the NED velocity, (m/s)^2.
+    """
+
+    flags: int
+    vel_ratio: float
+    pos_horiz_ratio: float
+    pos_vert_ratio: float
+    pos_horiz_accuracy: float
+    pos_vert_accuracy: float
+    vel_variance: float
+
+
+_FLAGS_RUNNING = 1 | 2 | 4 | 8 | 16 | 32 | 256 | 512  # ESTIMATOR_STATUS_FLAGS: see EstimatorHealth
+_GPS_GLITCH = 1024
+
+
 class FilterKind(Enum):
     """Which filterpy filter runs the (identical) model."""
 
@@ -535,6 +573,8 @@ class NavigationEstimator:
         self._noise[_VAR_GPS] = _variance(sensors.gps)
         self._noise[_VAR_USBL] = _variance(sensors.usbl)
 
+        #: (z, H, R, prior mean, prior covariance) of each update of the last ingest (EstimatorHealth)
+        self._fused: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]] = []
         self._carry = np.zeros(9)
         self._carry[_T] = self._carry[_T_FIX] = math.nan
         self._carry[_PSI] = initial_yaw
@@ -574,13 +614,39 @@ class NavigationEstimator:
         """
         events, kinds = _events(bundle.imu, bundle.ahrs, bundle.dvl, bundle.depth,
                                 self._gps_ned(bundle.gps), bundle.usbl)
+        self._fused.clear()
         i = 0
         while i < kinds.shape[0]:
             i, steps, F, u, Q, z, H, R = _advance(events, kinds, i, self._kf.x, self._carry, self._noise)
             if steps > 0:
                 self._kf.predict(F, u, Q)
             if z.shape[0] > 0:
+                # What the update is about to fuse, against the prior: ESTIMATOR_STATUS's test ratios,
+                # worked out only when asked (health()), so the lab pays two copies per update.
+                self._fused.append((z, H, R, self._kf.x.copy(), self._kf.P.copy()))
                 self._kf.update(z, H, R)
+
+    def _test_ratios(self) -> tuple[float, float, float]:
+        """The largest innovation test ratio of each group (velocity, horizontal and vertical
+        position) of the measurements fused by the last ingest."""
+        out = [0.0, 0.0, 0.0]
+        for z, H, R, x, P in self._fused:
+            y = z - H @ x
+            s = np.einsum("ij,jk,ik->i", H, P, H) + np.diag(R)
+            ratio = y * y / (INNOVATION_GATE**2 * s)
+            groups = (np.any(H[:, _VEL] != 0.0, axis=1), np.any(H[:, 0:2] != 0.0, axis=1), H[:, 2] != 0.0)
+            for g, rows in enumerate(groups):
+                if rows.any():
+                    out[g] = max(out[g], float(ratio[rows].max()))
+        return out[0], out[1], out[2]
+
+    def health(self) -> EstimatorHealth:
+        """The filter's health now (:class:`EstimatorHealth`)."""
+        P = self._kf.P
+        v, h, d = self._test_ratios()
+        flags = _FLAGS_RUNNING | (_GPS_GLITCH if h > 1.0 else 0)
+        return EstimatorHealth(flags, v, h, d, float(np.sqrt(max(P[0, 0], P[1, 1]))), float(np.sqrt(P[2, 2])),
+                               float(np.max(np.diag(P)[_VEL])))
 
     def _gps_ned(self, gps: FloatArray) -> FloatArray:
         """GPS rows (k, 4) ``t, lat, lon, sigma`` (s, deg, deg, m) as ``t, n, e, sigma`` (NED m)."""

@@ -135,4 +135,3 @@ def mode_from_name(name: str) -> FlightMode | None:
         return FlightMode(key)
     except ValueError:
         return None
-

@@ -526,6 +526,7 @@ class VehicleNode:
             self._restart_navigation()
         if not self.nav.seek_fix(bundle):
             self.state = wire.VehicleState.INITIALISING
+            self.ops.without_fix(bundle, sim_lost=False)
             self._answer(wire.NavState(self.id, bundle.step, bundle.t, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
                                        (0.0, 0.0, 0.0), FLAG_NO_FIX), _ZERO_TAU)
             return
@@ -538,7 +539,8 @@ class VehicleNode:
         self._operator_start(position_std, nav)
         self.ops.retune(self.autopilot)
         tau, out = self.ops.control(bundle, nav, position_std, self.autopilot,
-                                    self._fleet_view(bundle.step), self.state is wire.VehicleState.SIM_LOST)
+                                    self._fleet_view(bundle.step), self.state is wire.VehicleState.SIM_LOST,
+                                    estimator=self.nav.estimator)
         wp = int(self.autopilot.wp[0])
         if out is None:  # not flying: the nominal slot, for the neighbours
             flags, offset = 0, self.autopilot.slots[wp, self.row]

@@ -11,9 +11,11 @@ the thrust channels. Mission progress goes out as MISSION_ITEM_REACHED / MISSION
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -76,6 +78,10 @@ class Operations:
         self._plan_version = -1
         self._waypoint = 0
         self._sensors_seen: dict[str, float] = {}
+        self._gps: Any = None  # the GPS receiver's last row (t, lat, lon, sigma)
+        self._depth: Any = None  # the depth sensor's last row (t, depth)
+        self._load = 0.0  # the process's share of a core over the last second or so
+        self._cpu_mark = (time.monotonic(), time.process_time())
 
     @property
     def port(self) -> int:
@@ -107,8 +113,9 @@ class Operations:
 
     def control(self, bundle: SensorBundle, nav: NavOutput, position_std: float,
                 autopilot: FormationAutopilot, fleet: FleetView,
-                sim_lost: bool) -> tuple[FloatArray, AutopilotOutput | None]:
-        """This tick's thrust (5,) and the autopilot's output (None when it did not fly)."""
+                sim_lost: bool, estimator: Any = None) -> tuple[FloatArray, AutopilotOutput | None]:
+        """This tick's thrust (5,) and the autopilot's output (None when it did not fly);
+        ``estimator`` (a NavigationEstimator) reports its health in ESTIMATOR_STATUS."""
         plan = self.commander.plan()
         if plan.version != self._plan_version:
             waypoint = int(autopilot.wp[0]) if self._plan_version == _REAPPLY else plan.waypoint
@@ -126,8 +133,16 @@ class Operations:
                 tau = tau * np.asarray(mask)
             self._progress(int(out.waypoint[0]), bool(out.arrived[0]))
         self.battery.drain(tau, nav.nu, self._dt)
-        self._telemetry(bundle, nav, position_std, autopilot, tau, sim_lost)
+        self._telemetry(bundle, nav, position_std, autopilot, tau, sim_lost, estimator)
         return tau, out
+
+    def without_fix(self, bundle: SensorBundle, sim_lost: bool) -> None:
+        """A tick before the estimator has a fix (a vehicle restarted mid-run, until its first USBL
+        or surface GPS fix): no position to report, no arming; the sensors still report."""
+        self._sensors(bundle)
+        self.endpoint.update(Telemetry(t=bundle.t, has_fix=False, sensors_seen=self._sensors_seen,
+                                       sim_lost=sim_lost, gps=self._gps, depth=self._depth,
+                                       load=self._cpu_load()))
 
     def at_launch(self, position: FloatArray, heading: float, position_std: float) -> None:
         """Before the first sensor bundle: the vehicle knows its planned launch point (with the
@@ -162,14 +177,30 @@ class Operations:
             missions.mission_state = _COMPLETE
             missions.reached(seq)
 
-    def _telemetry(self, bundle: SensorBundle, nav: NavOutput, position_std: float,
-                   autopilot: FormationAutopilot, tau: FloatArray, sim_lost: bool) -> None:
+    def _sensors(self, bundle: SensorBundle) -> None:
+        """Which sensors reported, and the GPS receiver's and depth sensor's own last readings."""
         for name, record in _SENSOR_RECORDS.items():
             rows = getattr(bundle, record)
             if rows.shape[0]:
                 self._sensors_seen[name] = float(rows[-1, 0])
         if bundle.sonar_t is not None:
             self._sensors_seen["sonar"] = float(bundle.sonar_t)
+        if bundle.gps.shape[0]:
+            self._gps = bundle.gps[-1].copy()
+        if bundle.depth.shape[0]:
+            self._depth = bundle.depth[-1].copy()
+
+    def _cpu_load(self) -> float:
+        """The vehicle process's share of one core (all its threads), over at least the last second."""
+        wall, cpu = time.monotonic(), time.process_time()
+        if wall - self._cpu_mark[0] >= 1.0:
+            self._load = (cpu - self._cpu_mark[1]) / (wall - self._cpu_mark[0])
+            self._cpu_mark = (wall, cpu)
+        return self._load
+
+    def _telemetry(self, bundle: SensorBundle, nav: NavOutput, position_std: float,
+                   autopilot: FormationAutopilot, tau: FloatArray, sim_lost: bool, estimator: Any) -> None:
+        self._sensors(bundle)
         nearest = None
         if bundle.sonar is not None and np.isfinite(bundle.sonar).any():
             nearest = float(np.nanmin(bundle.sonar))
@@ -180,7 +211,8 @@ class Operations:
         self.endpoint.update(Telemetry(
             t=bundle.t, eta=nav.eta, nu=nav.nu, velocity_ned=nav.velocity_ned, position_std=position_std,
             has_fix=True, tau=tau, nearest_return=nearest, target=target, waypoint=wp,
-            sensors_seen=self._sensors_seen, sim_lost=sim_lost))
+            sensors_seen=self._sensors_seen, sim_lost=sim_lost, gps=self._gps, depth=self._depth,
+            estimator=estimator, load=self._cpu_load()))
 
     def snapshot(self) -> NavSnapshot | None:
         return self.endpoint.nav_snapshot()
