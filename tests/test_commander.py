@@ -138,9 +138,10 @@ def test_hold_modes_hold_this_vehicle_where_it_is() -> None:
         np.testing.assert_allclose(target, expected, atol=1e-9)
 
 
-@pytest.mark.parametrize("action, mode", [(1, FlightMode.AUTO), (2, FlightMode.POSHOLD),
-                                          (3, FlightMode.SURFACE)])
+@pytest.mark.parametrize("action, mode", [(1, FlightMode.AUTO), (2, FlightMode.AUTO),
+                                          (3, FlightMode.DEPTH_HOLD), (4, FlightMode.SURFACE)])
 def test_gcs_loss_failsafe(action: int, mode: FlightMode) -> None:
+    """FS_GCS_ENABLE as ArduSub reads it: 1 warn, 2 disarm, 3 depth hold, 4 surface."""
     c = commander(FS_GCS_ENABLE=action, FS_GCS_TIMEOUT=5.0)
     c.arm(True, nav())
     c.set_mode(FlightMode.AUTO, nav())
@@ -151,8 +152,9 @@ def test_gcs_loss_failsafe(action: int, mode: FlightMode) -> None:
     assert not c.failsafes
     c.check(105.1, nav(), False, 1.0)
     assert c.failsafes == {Failsafe.GCS_LOSS} and c.mode is mode
-    what = {1: "", 2: ": holding position", 3: ": surfacing"}[action]
+    what = {1: "", 2: ": disarming", 3: ": holding depth", 4: ": surfacing"}[action]
     assert (Severity.CRITICAL, "failsafe: ground-station link lost" + what) in c.messages
+    assert c.armed is (action != 2)
     c.gcs_heartbeat(106.0)
     assert not c.failsafes and c.mode is mode and "ground-station link back" in texts(c)
 
@@ -164,13 +166,13 @@ def test_low_battery_failsafe_latches_and_holds() -> None:
     c.check(0.0, nav(), False, 0.25)
     assert not c.failsafes
     c.check(1.0, nav(), False, 0.19)
-    assert c.failsafes == {Failsafe.LOW_BATTERY} and c.mode is FlightMode.POSHOLD
+    assert c.failsafes == {Failsafe.LOW_BATTERY} and c.mode is FlightMode.SURFACE  # FS_BATT_ENABLE 3
     c.check(2.0, nav(), False, 0.19)
-    assert texts(c).count("failsafe: battery low: holding position") == 1
+    assert texts(c).count("failsafe: battery low: surfacing") == 1
 
 
 def test_estimator_divergence_surfaces_and_clears_with_hysteresis() -> None:
-    c = commander(FS_EKF_THRESH=10.0)
+    c = commander(SH_EKF_SIGMA=10.0)
     c.arm(True, nav())
     c.set_mode(FlightMode.AUTO, nav())
     c.check(0.0, nav(std=12.0), False, 1.0)

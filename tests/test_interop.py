@@ -461,7 +461,7 @@ def test_mavsdk_connects_uploads_arms_and_flies_the_mission(tmp_path: Path) -> N
                 assert obs.recv("HEARTBEAT").custom_mode == 19  # MANUAL in ArduSub numbers ...
                 assert tel.flight_mode() == FlightMode.UNKNOWN  # ... which MAVSDK cannot name
                 # Integer parameters read right (REAL32 on the wire; bytewise INT32 read 1073741824).
-                assert params.get_param_float("FS_BATT_ENABLE") == 2.0
+                assert params.get_param_float("FS_BATT_ENABLE") == 3.0
 
                 # A raw mission ahead of the vehicle at 3-8 m, exactly one item current.
                 route = [(45.0, 70.0, 3.0), (70.0, 72.0, 5.0), (100.0, 75.0, 8.0)]

@@ -61,7 +61,7 @@ def test_integer_parameters_read_the_same_in_either_encoding(vehicle: Vehicle, g
     but PX4. On the wire every parameter is REAL32, and a PARAM_SET is taken in either encoding."""
     gcs.mav.param_request_read_send(SYSID, 1, b"FS_BATT_ENABLE", -1)
     pv = recv(gcs, "PARAM_VALUE", lambda m: m.param_id == "FS_BATT_ENABLE")
-    assert (pv.param_type, pv.param_value) == (mavlink.MAV_PARAM_TYPE_REAL32, 2.0)
+    assert (pv.param_type, pv.param_value) == (mavlink.MAV_PARAM_TYPE_REAL32, 3.0)
     bytewise_3 = struct.unpack("<f", struct.pack("<i", 3))[0]  # a subnormal float
     for value, ptype, want in [(bytewise_3, mavlink.MAV_PARAM_TYPE_INT32, 3.0),  # PX4-style
                                (1.0, mavlink.MAV_PARAM_TYPE_INT32, 1.0),  # C-cast

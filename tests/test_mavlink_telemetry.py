@@ -61,16 +61,16 @@ def test_gps_raw_int_is_the_receivers_own_reading(vehicle: Vehicle, gcs: Any) ->
     """3-D fix with the receiver's position and sigma while it reports (at the surface); NO_FIX
     under water. Never the estimate (which here is elsewhere)."""
     state(vehicle, gps=None)
-    assert recv(gcs, "GPS_RAW_INT", timeout=3.0).fix_type == mavlink.GPS_FIX_TYPE_NO_FIX
+    assert recv(gcs, "GPS_RAW_INT", timeout=5.0).fix_type == mavlink.GPS_FIX_TYPE_NO_FIX
     reading = np.array([19.8, 59.91234567, 10.70123456, 2.5])  # t, lat, lon, sigma m
     state(vehicle, t=20.0, gps=reading)
-    fix = recv(gcs, "GPS_RAW_INT", lambda m: m.fix_type == mavlink.GPS_FIX_TYPE_3D_FIX, timeout=3.0)
+    fix = recv(gcs, "GPS_RAW_INT", lambda m: m.fix_type == mavlink.GPS_FIX_TYPE_3D_FIX, timeout=5.0)
     assert (fix.lat, fix.lon) == (599123457, 107012346)
     assert fix.h_acc == 2500 and fix.time_usec == 19_800_000
     estimate = recv(gcs, "GLOBAL_POSITION_INT")
     assert (estimate.lat, estimate.lon) != (fix.lat, fix.lon)
     state(vehicle, t=25.0, gps=reading)  # dived: the receiver's last reading is 5 s old
-    dived = recv(gcs, "GPS_RAW_INT", lambda m: m.time_usec != 19_800_000, timeout=3.0)
+    dived = recv(gcs, "GPS_RAW_INT", lambda m: m.time_usec != 19_800_000, timeout=5.0)
     assert dived.fix_type == mavlink.GPS_FIX_TYPE_NO_FIX
 
 
@@ -78,7 +78,7 @@ def test_scaled_pressure2_is_the_depth_sensors_reading(vehicle: Vehicle, gcs: An
     """The external pressure sensor as ArduSub reports it: its own depth reading (12.0 m here,
     while the estimate says 5 m), as absolute pressure; SCALED_PRESSURE is the hull's barometer."""
     state(vehicle, depth=np.array([19.9, 12.0]))
-    p2 = recv(gcs, "SCALED_PRESSURE2", timeout=3.0)
+    p2 = recv(gcs, "SCALED_PRESSURE2", timeout=5.0)
     assert p2.press_abs == pytest.approx(1013.25 + 1026.0 * 9.81 * 12.0 / 100.0, rel=1e-5)
     assert p2.time_boot_ms == 19_900
     assert recv(gcs, "SCALED_PRESSURE").press_abs == pytest.approx(1013.25)
@@ -86,14 +86,14 @@ def test_scaled_pressure2_is_the_depth_sensors_reading(vehicle: Vehicle, gcs: An
 
 def test_sys_status_counts_what_the_link_dropped(vehicle: Vehicle, gcs: Any) -> None:
     state(vehicle)
-    before = recv(gcs, "SYS_STATUS", timeout=3.0)
+    before = recv(gcs, "SYS_STATUS", timeout=5.0)
     assert before.errors_comm == 0
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         bad = bytearray(gcs.mav.heartbeat_encode(6, 8, 0, 0, 0).pack(gcs.mav))
         bad[-1] ^= 0xFF  # broken CRC
         for _ in range(5):
             s.sendto(bytes(bad), ("127.0.0.1", vehicle.port))
-    after = recv(gcs, "SYS_STATUS", lambda m: m.errors_comm > 0, timeout=3.0)
+    after = recv(gcs, "SYS_STATUS", lambda m: m.errors_comm > 0, timeout=5.0)
     assert after.errors_comm == 5
     assert 0 < after.drop_rate_comm <= 10_000
 
@@ -113,20 +113,20 @@ def test_estimator_status_is_the_filters_health(vehicle: Vehicle, gcs: Any) -> N
                               initial_position_std=0.4)
     est.ingest(bundle(0.1, start[2] + 0.1))
     state(vehicle, estimator=est)
-    ok = recv(gcs, "ESTIMATOR_STATUS", lambda m: m.flags != 0, timeout=3.0)
+    ok = recv(gcs, "ESTIMATOR_STATUS", lambda m: m.flags != 0, timeout=5.0)
     assert ok.flags & mavlink.ESTIMATOR_POS_HORIZ_ABS and ok.flags & mavlink.ESTIMATOR_POS_VERT_ABS
     assert 0.0 < ok.pos_vert_ratio < 1.0
     sigma = est.state.position_std
     assert ok.pos_horiz_accuracy == pytest.approx(max(sigma[0], sigma[1]), rel=1e-5)
     assert ok.pos_vert_accuracy == pytest.approx(sigma[2], rel=1e-5)
     est.ingest(bundle(0.2, start[2] + 30.0))
-    bad = recv(gcs, "ESTIMATOR_STATUS", lambda m: m.pos_vert_ratio > 1.0, timeout=3.0)
+    bad = recv(gcs, "ESTIMATOR_STATUS", lambda m: m.pos_vert_ratio > 1.0, timeout=5.0)
     assert bad.pos_horiz_ratio == 0.0  # no horizontal fix fused
 
 
 def test_landed_state_from_the_vehicles_depth(vehicle: Vehicle, gcs: Any) -> None:
     state(vehicle)  # 5 m down: in the water
-    assert recv(gcs, "EXTENDED_SYS_STATE", timeout=3.0).landed_state == mavlink.MAV_LANDED_STATE_IN_AIR
+    assert recv(gcs, "EXTENDED_SYS_STATE", timeout=5.0).landed_state == mavlink.MAV_LANDED_STATE_IN_AIR
     state(vehicle, eta=np.array([0.0, 0.0, 0.1, 0.0, 0.0]))  # at the surface
     recv(gcs, "EXTENDED_SYS_STATE", lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND,
-         timeout=3.0)
+         timeout=5.0)

@@ -108,7 +108,7 @@ def test_ten_thousand_bad_frames_leave_the_vehicle_answering_with_its_mission(
     assert vehicle.endpoint.link.stats.bad_frames > 1000
 
 
-@pytest.mark.parametrize("action, mode_number", [(1, None), (2, 16), (3, 9)])
+@pytest.mark.parametrize("action, mode_number", [(1, None), (3, 2), (4, 9)])  # ArduSub's FS_GCS_ENABLE
 def test_ground_station_loss_failsafe(vehicle: Vehicle, connect: Callable[[int], mavutil.mavudp], action: int,
                                       mode_number: int | None) -> None:
     ep = vehicle.endpoint

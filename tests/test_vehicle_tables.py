@@ -92,7 +92,7 @@ def test_parameters_set_refuse_persist(tmp_path: Path) -> None:
         assert reason is not None and why in reason, reason
     assert table.get("CTL_SPEED") == 1.2 and seen == [("CTL_SPEED", 1.2)]
     # Kept for a vehicle started again in the same run; defaults are not written out.
-    assert json.loads(path.read_text()) == {"CTL_SPEED": 1.2}
+    assert json.loads(path.read_text()) == {"_format": 2, "CTL_SPEED": 1.2}
     again = ParamTable(vehicle_params(sc), path)
     assert again.get("CTL_SPEED") == 1.2
     assert [s.kind for s in specs if s.name == "FS_GCS_ENABLE"] == [INT32]

@@ -411,7 +411,12 @@ class TelemetryBuilder:
         t = self.telemetry
         if not t.has_fix:
             return None
-        return NavSnapshot(t.t, np.asarray(t.eta[:3]), np.asarray(t.velocity_ned), t.position_std, True)
+        variance = 0.0
+        if t.estimator is not None:  # ArduSub's variances: square roots of the test ratios
+            h = t.estimator.health()
+            variance = math.sqrt(min(h.vel_ratio, h.pos_horiz_ratio))
+        return NavSnapshot(t.t, np.asarray(t.eta[:3]), np.asarray(t.velocity_ned), t.position_std, True,
+                           variance)
 
     def sys_status(self) -> Any:
         present = _BATTERY_BIT | _PREARM_BIT

@@ -39,6 +39,7 @@ updates.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from enum import Enum
 
@@ -109,9 +110,10 @@ class EstimatorHealth:
         ATTITUDE, VELOCITY_HORIZ/VERT, POS_HORIZ_REL/ABS, POS_VERT_ABS and the predicted position
         bits while the filter runs; GPS_GLITCH when the last horizontal fix failed its gate.
     vel_ratio, pos_horiz_ratio, pos_vert_ratio : float
-        Largest innovation test ratio of the last ingest's velocity (DVL), horizontal position (GPS,
-        USBL) and vertical position (depth, USBL) measurements: ``y^2 / (gate^2 S)`` with ``y`` the
-        innovation, ``S`` its variance and ``gate`` :data:`INNOVATION_GATE`; 0 without one.
+        Innovation test ratio of the velocity (DVL), horizontal position (GPS,
+        USBL) and vertical position (depth, USBL) measurements in the latest update that fused one:
+        ``y^2 / (gate^2 S)`` with ``y`` the innovation, ``S`` its variance and ``gate``
+        :data:`INNOVATION_GATE`; 0 without one.
     pos_horiz_accuracy, pos_vert_accuracy : float
         1-sigma of the horizontal (larger axis) and vertical position, m.
     vel_variance : float
@@ -127,6 +129,7 @@ class EstimatorHealth:
     vel_variance: float
 
 
+_KEPT_UPDATES = 16  # updates kept for the test ratios (a few seconds of DVL, depth and fixes)
 _FLAGS_RUNNING = 1 | 2 | 4 | 8 | 16 | 32 | 256 | 512  # ESTIMATOR_STATUS_FLAGS: see EstimatorHealth
 _GPS_GLITCH = 1024
 
@@ -574,7 +577,8 @@ class NavigationEstimator:
         self._noise[_VAR_USBL] = _variance(sensors.usbl)
 
         #: (z, H, R, prior mean, prior covariance) of each update of the last ingest (EstimatorHealth)
-        self._fused: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]] = []
+        self._fused: deque[tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]] = \
+            deque(maxlen=_KEPT_UPDATES)
         self._carry = np.zeros(9)
         self._carry[_T] = self._carry[_T_FIX] = math.nan
         self._carry[_PSI] = initial_yaw
@@ -614,7 +618,6 @@ class NavigationEstimator:
         """
         events, kinds = _events(bundle.imu, bundle.ahrs, bundle.dvl, bundle.depth,
                                 self._gps_ned(bundle.gps), bundle.usbl)
-        self._fused.clear()
         i = 0
         while i < kinds.shape[0]:
             i, steps, F, u, Q, z, H, R = _advance(events, kinds, i, self._kf.x, self._carry, self._noise)
@@ -623,22 +626,27 @@ class NavigationEstimator:
             if z.shape[0] > 0:
                 # What the update is about to fuse, against the prior: ESTIMATOR_STATUS's test ratios,
                 # worked out only when asked (health()), so the lab pays two copies per update.
+                # The last few are kept: a group (a slower sensor's) keeps its last ratio.
                 self._fused.append((z, H, R, self._kf.x.copy(), self._kf.P.copy()))
                 self._kf.update(z, H, R)
 
     def _test_ratios(self) -> tuple[float, float, float]:
-        """The largest innovation test ratio of each group (velocity, horizontal and vertical
-        position) of the measurements fused by the last ingest."""
-        out = [0.0, 0.0, 0.0]
-        for z, H, R, x, P in self._fused:
+        """The innovation test ratio of each group (velocity, horizontal and vertical position) in
+        the latest update that fused one of its measurements (the largest of its rows); 0 if none of
+        the last :data:`_KEPT_UPDATES` did."""
+        out: list[float | None] = [None, None, None]
+        for z, H, R, x, P in reversed(self._fused):
             y = z - H @ x
             s = np.einsum("ij,jk,ik->i", H, P, H) + np.diag(R)
             ratio = y * y / (INNOVATION_GATE**2 * s)
             groups = (np.any(H[:, _VEL] != 0.0, axis=1), np.any(H[:, 0:2] != 0.0, axis=1), H[:, 2] != 0.0)
             for g, rows in enumerate(groups):
-                if rows.any():
-                    out[g] = max(out[g], float(ratio[rows].max()))
-        return out[0], out[1], out[2]
+                if out[g] is None and rows.any():
+                    out[g] = float(ratio[rows].max())
+            if all(r is not None for r in out):
+                break
+        v, h, d = (0.0 if r is None else r for r in out)
+        return v, h, d
 
     def health(self) -> EstimatorHealth:
         """The filter's health now (:class:`EstimatorHealth`)."""

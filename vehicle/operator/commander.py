@@ -11,11 +11,15 @@ Failsafes (each reported in a STATUSTEXT and, while active, in the HEARTBEAT's s
 MAV_STATE_CRITICAL):
 
 * ground-station loss -- no heartbeat from a ground station for ``FS_GCS_TIMEOUT`` s of wall time
-  while armed, after one was heard: ``FS_GCS_ENABLE`` 1 warns, 2 holds position, 3 surfaces;
+  while armed, after one was heard: ``FS_GCS_ENABLE`` as ArduSub reads it, 1 warns, 2 disarms,
+  3 holds depth (DEPTH_HOLD, ArduSub's ALT_HOLD), 4 surfaces;
 * simulator (sensor) loss -- the node's ``SIM_LOST`` state: zero thrust until it is back;
-* low battery -- below ``BATT_LOW_PCT``: ``FS_BATT_ENABLE`` 1 warns, 2 holds, 3 surfaces;
-* estimator divergence -- position 1-sigma above ``FS_EKF_THRESH``: the vehicle surfaces (a GPS
-  fix is what an AUV that no longer knows where it is needs).
+* low battery -- below ``BATT_LOW_PCT``: ``FS_BATT_ENABLE`` as ArduSub reads it, 1 warns,
+  2 disarms, 3 surfaces;
+* estimator divergence -- position 1-sigma above ``SH_EKF_SIGMA`` m, or (ArduSub's check) both the
+  velocity and the horizontal position "variance" -- the square root of the filter's innovation test
+  ratio, 1 at the gate -- at or above ``FS_EKF_THRESH`` (0 off) for 1 s of sim time: the vehicle
+  surfaces (a GPS fix is what an AUV that no longer knows where it is needs).
 
 A failsafe refuses arming while it is active; the mode it switched to stays when it clears.
 """
@@ -61,13 +65,21 @@ class Failsafe(Enum):
     ESTIMATOR = "estimator diverged"
 
 
-class FailsafeAction(IntEnum):
-    """``FS_GCS_ENABLE`` / ``FS_BATT_ENABLE`` values."""
+class FailsafeAction(Enum):
+    """What a failsafe does."""
 
-    OFF = 0
-    WARN = 1
-    HOLD = 2
-    SURFACE = 3
+    OFF = "off"
+    WARN = "warn"
+    DISARM = "disarm"
+    DEPTH_HOLD = "depth hold"
+    SURFACE = "surface"
+
+
+#: ``FS_GCS_ENABLE`` and ``FS_BATT_ENABLE`` values, as ArduSub reads them.
+GCS_ACTIONS = (FailsafeAction.OFF, FailsafeAction.WARN, FailsafeAction.DISARM, FailsafeAction.DEPTH_HOLD,
+               FailsafeAction.SURFACE)
+BATT_ACTIONS = (FailsafeAction.OFF, FailsafeAction.WARN, FailsafeAction.DISARM, FailsafeAction.SURFACE)
+_EKF_SUSTAIN_S = 1.0  # s of sim time over FS_EKF_THRESH before the failsafe (ArduSub: 10 checks at 10 Hz)
 
 
 class Severity(IntEnum):
@@ -88,6 +100,9 @@ class NavSnapshot:
     velocity: FloatArray  # (3,) NED m/s
     position_std: float  # m, largest 1-sigma of the position estimate
     has_fix: bool  # the estimator runs
+    #: the smaller of ArduSub's velocity and horizontal position "variances" (sqrt of the filter's
+    #: innovation test ratios), 0 when unknown
+    ekf_variance: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -209,6 +224,7 @@ class Commander:
         self._gcs_seen_at: float | None = None
         self._started = False  # a mission start was commanded (or autostarted)
         self.returning = False  # GUIDED is the return to launch (RTL), not a go-to
+        self._ekf_since: float | None = None  # sim time the EKF variances went over FS_EKF_THRESH
         # It boots with the scenario's mission, flown on its exact route.
         self.set_mission(scenario_mission(scenario), Route.from_scenario(scenario).start)
 
@@ -268,12 +284,12 @@ class Commander:
 
     def prearm_failure(self, nav: NavSnapshot | None) -> str | None:
         """The first arming check that fails now (None: the vehicle may be armed): no failsafe
-        active, a position estimate (a fix), and its sigma within half ``FS_EKF_THRESH``."""
+        active, a position estimate (a fix), and its sigma within half ``SH_EKF_SIGMA``."""
         if self.failsafes:
             return "failsafe active (" + ", ".join(f.value for f in self.failsafes) + ")"
         if nav is None or not nav.has_fix:
             return "no position estimate yet"
-        limit = 0.5 * self.params.get("FS_EKF_THRESH")
+        limit = 0.5 * self.params.get("SH_EKF_SIGMA")
         if not math.isfinite(nav.position_std) or nav.position_std > limit:
             return f"estimator not converged (position sigma {nav.position_std:.1f} m > {limit:.1f})"
         return None
@@ -355,24 +371,37 @@ class Commander:
         gcs_lost = (self.armed and p.get("FS_GCS_ENABLE") > 0 and self._gcs_seen_at is not None
                     and now - self._gcs_seen_at > p.get("FS_GCS_TIMEOUT"))
         if gcs_lost:
-            self._toggle(Failsafe.GCS_LOSS, True, FailsafeAction(int(p.get("FS_GCS_ENABLE"))), nav)
+            self._toggle(Failsafe.GCS_LOSS, True, GCS_ACTIONS[int(p.get("FS_GCS_ENABLE"))], nav)
         low = p.get("FS_BATT_ENABLE") > 0 and 100.0 * battery_remaining < p.get("BATT_LOW_PCT")
         if low:  # latched: a battery does not come back
-            self._toggle(Failsafe.LOW_BATTERY, True, FailsafeAction(int(p.get("FS_BATT_ENABLE"))), nav)
+            self._toggle(Failsafe.LOW_BATTERY, True, BATT_ACTIONS[int(p.get("FS_BATT_ENABLE"))], nav)
         if nav is not None and nav.has_fix:
-            thresh = p.get("FS_EKF_THRESH")
-            if nav.position_std > thresh:
+            sigma = p.get("SH_EKF_SIGMA")
+            if nav.position_std > sigma or self._ekf_over(nav):
                 self._toggle(Failsafe.ESTIMATOR, True, FailsafeAction.SURFACE, nav)
-            elif nav.position_std < 0.5 * thresh:
+            elif nav.position_std < 0.5 * sigma and self._ekf_since is None:
                 self._toggle(Failsafe.ESTIMATOR, False, FailsafeAction.OFF, nav)
+
+    def _ekf_over(self, nav: NavSnapshot) -> bool:
+        """ArduSub's EKF check: both variances at or above ``FS_EKF_THRESH`` for 1 s of sim time."""
+        thresh = self.params.get("FS_EKF_THRESH")
+        if thresh <= 0.0 or nav.ekf_variance < thresh:
+            self._ekf_since = None
+            return False
+        if self._ekf_since is None:
+            self._ekf_since = nav.t
+        return nav.t - self._ekf_since >= _EKF_SUSTAIN_S
 
     def _toggle(self, fs: Failsafe, on: bool, action: FailsafeAction, nav: NavSnapshot | None) -> None:
         if on and fs not in self.failsafes:
             self.failsafes.add(fs)
-            what = {FailsafeAction.HOLD: ": holding position", FailsafeAction.SURFACE: ": surfacing"}
+            what = {FailsafeAction.DISARM: ": disarming", FailsafeAction.DEPTH_HOLD: ": holding depth",
+                    FailsafeAction.SURFACE: ": surfacing"}
             self._say(Severity.CRITICAL, f"failsafe: {fs.value}{what.get(action, '')}")
-            if self.armed and nav is not None and action is FailsafeAction.HOLD:
-                self.set_mode(FlightMode.POSHOLD, nav)
+            if self.armed and action is FailsafeAction.DISARM:
+                self.arm(False, nav)
+            elif self.armed and nav is not None and action is FailsafeAction.DEPTH_HOLD:
+                self.set_mode(FlightMode.DEPTH_HOLD, nav)
             elif self.armed and nav is not None and action is FailsafeAction.SURFACE:
                 self.set_mode(FlightMode.SURFACE, nav)
         elif not on and fs in self.failsafes:

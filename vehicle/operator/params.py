@@ -6,6 +6,19 @@ name, is refused (the caller answers with the old value and a STATUSTEXT). Value
 the defaults are kept in ``RUN/params-<sysid>.json``, so a vehicle restarted in the same run keeps
 them. What a parameter does is applied by the vehicle through :attr:`ParamTable.on_change`; this
 module only keeps the table.
+
+A parameter with an ArduSub name means what it means in ArduSub: ``FS_GCS_ENABLE`` 0 disabled,
+1 warn only, 2 disarm, 3 enter depth hold, 4 enter surface; ``FS_BATT_ENABLE`` 0 disabled, 1 warn
+only, 2 disarm, 3 enter surface; ``BATT_CAPACITY`` in mAh (the simulated pack's energy is that
+charge at its nominal voltage, :data:`BATT_NOMINAL_V`); ``FS_EKF_THRESH`` on ArduSub's variance
+scale (0 disabled, 0.6 strict, 0.8 default, 1.0 relaxed). Where Shoal's meaning has no ArduSub
+counterpart the name is Shoal's own, ``SH_...``: ``SH_EKF_SIGMA``, the position 1-sigma (m) above
+which the estimator failsafe fires (and below half of which arming is allowed).
+
+Earlier versions (a params file without ``"_format": 2``) named the sigma ``FS_EKF_THRESH``, kept
+``BATT_CAPACITY`` in Wh and numbered the failsafe actions 0 off, 1 warn, 2 hold, 3 surface. Such a
+file is read and converted (:data:`FORMAT`); :attr:`ParamTable.converted` says what changed, one line
+per parameter, for the vehicle to announce (STATUSTEXT) and the file is rewritten.
 """
 
 from __future__ import annotations
@@ -23,6 +36,15 @@ from common.scenario import FormationShape, Scenario
 
 REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 INT32 = mavlink.MAV_PARAM_TYPE_INT32
+
+FORMAT = 2  #: the params file format written; files without it are converted (module docstring)
+BATT_NOMINAL_V = 29.6  #: V, the pack's nominal voltage: mid-way between empty and full (battery.py)
+
+
+def capacity_wh(mah: float) -> float:
+    """The energy of a ``BATT_CAPACITY`` of ``mah`` mAh at :data:`BATT_NOMINAL_V`, Wh."""
+    return mah * BATT_NOMINAL_V / 1000.0
+
 
 #: Formation shapes by their parameter value (FORM_SHAPE).
 SHAPES = (FormationShape.LINE, FormationShape.COLUMN, FormationShape.WEDGE)
@@ -62,13 +84,18 @@ def vehicle_params(scenario: Scenario) -> list[ParamSpec]:
         ParamSpec("FORM_SHAPE", INT32, float(SHAPES.index(f.shape)), 0, len(SHAPES) - 1,
                   "formation shape: 0 line, 1 column, 2 wedge"),
         ParamSpec("FORM_SPACING", r, f.spacing, 1.0, 200.0, "formation spacing, m"),
-        ParamSpec("FS_GCS_ENABLE", INT32, 0, 0, 3,
-                  "ground-station loss: 0 off, 1 warn, 2 hold position, 3 surface"),
+        ParamSpec("FS_GCS_ENABLE", INT32, 0, 0, 4,
+                  "ground-station loss (ArduSub): 0 off, 1 warn, 2 disarm, 3 depth hold, 4 surface"),
         ParamSpec("FS_GCS_TIMEOUT", r, 5.0, 0.5, 600.0, "s without a ground-station heartbeat"),
-        ParamSpec("FS_BATT_ENABLE", INT32, 2, 0, 3, "low battery: 0 off, 1 warn, 2 hold, 3 surface"),
-        ParamSpec("FS_EKF_THRESH", r, 10.0, 0.5, 1000.0,
-                  "estimator divergence: position 1-sigma above which the failsafe holds, m"),
-        ParamSpec("BATT_CAPACITY", r, 1000.0, 1.0, 100000.0, "battery capacity, Wh"),
+        ParamSpec("FS_BATT_ENABLE", INT32, 3, 0, 3,
+                  "low battery (ArduSub): 0 off, 1 warn, 2 disarm, 3 surface"),
+        ParamSpec("FS_EKF_THRESH", r, 0.8, 0.0, 1.0,
+                  "EKF failsafe (ArduSub scale): velocity and position variance at or above which it "
+                  "surfaces; 0 off"),
+        ParamSpec("SH_EKF_SIGMA", r, 10.0, 0.5, 1000.0,
+                  "estimator divergence: position 1-sigma above which the vehicle surfaces, m"),
+        ParamSpec("BATT_CAPACITY", r, 1000.0 * 1000.0 / BATT_NOMINAL_V, 10.0, 1e7,
+                  "battery capacity, mAh (at BATT_NOMINAL_V)"),
         ParamSpec("BATT_LOW_PCT", r, 15.0, 0.0, 100.0, "low-battery failsafe threshold, %"),
         ParamSpec("BATT_HOTEL_W", r, 15.0, 0.0, 1000.0, "electrical load besides propulsion, W"),
         ParamSpec("MIS_AUTOSTART", INT32, 0, 0, 1,
@@ -91,6 +118,8 @@ class ParamTable:
         self.values = [float(s.default) for s in specs]
         self.path = path
         self.on_change: Callable[[str, float], None] | None = None
+        #: What converting an earlier version's file changed, one line a parameter (module docstring).
+        self.converted: list[str] = []
         if path is not None and path.exists():
             self._load(path)
 
@@ -102,10 +131,38 @@ class ParamTable:
             return
         if not isinstance(saved, dict):
             return
+        if saved.pop("_format", None) != FORMAT:
+            saved = self._convert(saved)
         for name, value in saved.items():
             i = self.index.get(name)
             if i is not None and isinstance(value, int | float) and self.specs[i].accepts(float(value)):
                 self.values[i] = float(value)
+        if self.converted:
+            self._save()
+
+    def _convert(self, saved: dict[str, object]) -> dict[str, object]:
+        """An earlier version's values in today's names and units (module docstring)."""
+        out = dict(saved)
+        old_actions = {2: (3, "depth hold (ArduSub has no position hold)"), 3: (4, "surface")}
+        sigma = out.pop("FS_EKF_THRESH", None)
+        if isinstance(sigma, int | float):
+            out["SH_EKF_SIGMA"] = sigma
+            self.converted.append(f"FS_EKF_THRESH {sigma:g} m is now SH_EKF_SIGMA "
+                                  "(FS_EKF_THRESH is ArduSub's variance)")
+        wh = out.get("BATT_CAPACITY")
+        if isinstance(wh, int | float):
+            out["BATT_CAPACITY"] = round(wh * 1000.0 / BATT_NOMINAL_V, 1)
+            self.converted.append(f"BATT_CAPACITY {wh:g} Wh is now {out['BATT_CAPACITY']:g} mAh")
+        gcs = out.get("FS_GCS_ENABLE")
+        if gcs in old_actions:
+            new, what = old_actions[int(gcs)]  # type: ignore[arg-type]
+            out["FS_GCS_ENABLE"] = new
+            self.converted.append(f"FS_GCS_ENABLE {gcs} is now {new}: {what}")
+        batt = out.get("FS_BATT_ENABLE")
+        if batt == 2:  # hold: ArduSub's battery failsafe holds nowhere; surfacing is the safe one
+            out["FS_BATT_ENABLE"] = 3
+            self.converted.append("FS_BATT_ENABLE 2 (hold) is now 3: surface (ArduSub's 2 disarms)")
+        return out
 
     def __len__(self) -> int:
         return len(self.specs)
@@ -132,7 +189,8 @@ class ParamTable:
     def _save(self) -> None:
         if self.path is None:
             return
-        changed = {s.name: v for s, v in zip(self.specs, self.values, strict=True) if v != s.default}
+        changed: dict[str, float] = {"_format": FORMAT}
+        changed.update({s.name: v for s, v in zip(self.specs, self.values, strict=True) if v != s.default})
         tmp = self.path.with_suffix(".tmp")
         tmp.write_text(json.dumps(changed, indent=1))
         os.replace(tmp, self.path)

@@ -28,9 +28,9 @@ from vehicle.mavlink.link import Address, Inbox, MavlinkLink, MavlinkSettings, d
 from vehicle.mavlink.mission_server import MissionItem
 from vehicle.navigation.front_end import NavOutput
 from vehicle.operator.battery import Battery
-from vehicle.operator.commander import Commander, NavSnapshot
+from vehicle.operator.commander import Commander, NavSnapshot, Severity
 from vehicle.operator.modes import FlightMode
-from vehicle.operator.params import SHAPES, ParamTable, vehicle_params
+from vehicle.operator.params import SHAPES, ParamTable, capacity_wh, vehicle_params
 
 MAVLINK_TAG = "mavlink"  # inbox tag of the MAVLink socket's datagrams
 
@@ -66,7 +66,9 @@ class Operations:
         self.row = vehicle_id - 1
         self.params = ParamTable(vehicle_params(scenario), params_path)
         self.commander = Commander(scenario, vehicle_id, self.params)
-        self.battery = Battery(self.params.get("BATT_CAPACITY"), self.params.get("BATT_HOTEL_W"))
+        self.battery = Battery(capacity_wh(self.params.get("BATT_CAPACITY")), self.params.get("BATT_HOTEL_W"))
+        for line in self.params.converted:  # an earlier version's parameters: say what changed
+            self.commander.messages.append((Severity.NOTICE, f"parameter converted: {line}"))
         port = default_port(vehicle_id) if settings.port is None else settings.port
         self.link = MavlinkLink(vehicle_id, settings.host, port, targets=settings.targets, inbox=inbox,
                                 tag=MAVLINK_TAG, signing_key=settings.signing_key, tlog_path=settings.tlog)
@@ -235,8 +237,8 @@ class Operations:
     def _param_changed(self, name: str, value: float) -> None:
         if name == "BATT_CAPACITY":
             fraction = self.battery.remaining
-            self.battery.capacity_wh = value
-            self.battery.energy_wh = fraction * value
+            self.battery.capacity_wh = capacity_wh(value)
+            self.battery.energy_wh = fraction * self.battery.capacity_wh
         elif name == "BATT_HOTEL_W":
             self.battery.hotel_w = value
         elif name in _LAW_PARAMS or name in ("FORM_SHAPE", "FORM_SPACING"):
