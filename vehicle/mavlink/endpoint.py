@@ -265,11 +265,10 @@ class MavlinkEndpoint:
 
     def _on_setup_signing(self, msg: Any, address: Address, now: float) -> None:
         if not self.signing_required:
-            self.statustext(Severity.WARNING, "signing setup refused: this vehicle has no signing key "
-                                              "(start it with --signing-key-file)")
+            self.statustext(Severity.WARNING, "signing setup refused: vehicle has no signing key")
             return
         if not is_signed(msg):
-            self.statustext(Severity.WARNING, "signing setup refused: send it signed with the current key")
+            self.statustext(Severity.WARNING, "signing setup refused: not signed with the key")
             return
         self.link.set_signing_key(bytes(msg.secret_key))
         self.statustext(Severity.NOTICE, "signing key changed")

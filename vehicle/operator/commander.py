@@ -238,6 +238,7 @@ class Commander:
         if self._mission_route is not None and _same_items(items, self.mission):
             return False
         self.mission = items
+        self._started = False
         if not self._mission_route and _same_items(items, tuple(scenario_mission(self.scenario))):
             route = Route.from_scenario(self.scenario)
             self._mission_route = MissionRoute(route, [it.seq for it in items])
@@ -326,6 +327,11 @@ class Commander:
         if first_seq is not None:
             self._new_plan(self.waypoint_of(first_seq))
         return None
+
+    @property
+    def mission_started(self) -> bool:
+        """Whether a mission start was commanded (or autostarted) since the mission was loaded."""
+        return self._started
 
     def set_current(self, seq: int) -> None:
         """Fly the mission on from item ``seq`` (MISSION_SET_CURRENT, DO_SET_MISSION_CURRENT)."""

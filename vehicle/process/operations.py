@@ -80,6 +80,7 @@ class Operations:
         self._plan_version = -1
         self._waypoint = 0
         self._sensors_seen: dict[str, float] = {}
+        self._restarted = False  # the mission was (re)started since the last tick
         self._gps: Any = None  # the GPS receiver's last row (t, lat, lon, sigma)
         self._depth: Any = None  # the depth sensor's last row (t, depth)
         self._load = 0.0  # the process's share of a core over the last second or so
@@ -121,6 +122,9 @@ class Operations:
         plan = self.commander.plan()
         if plan.version != self._plan_version:
             waypoint = int(autopilot.wp[0]) if self._plan_version == _REAPPLY else plan.waypoint
+            if self._plan_version != _REAPPLY and self.commander.mode is FlightMode.AUTO:
+                self._waypoint = waypoint  # a mission (re)started here: its progress from here on
+                self._restarted = True
             self._plan_version = plan.version
             autopilot.set_route(plan.route, waypoint)
             autopilot.formation = plan.formation
@@ -134,6 +138,7 @@ class Operations:
             if mask != (1.0, 1.0, 1.0, 1.0, 1.0):
                 tau = tau * np.asarray(mask)
             self._progress(int(out.waypoint[0]), bool(out.arrived[0]))
+        self._mission_status()
         self.battery.drain(tau, nav.nu, self._dt)
         self._telemetry(bundle, nav, position_std, autopilot, tau, sim_lost, estimator)
         return tau, out
@@ -161,6 +166,24 @@ class Operations:
     def check(self, now: float, sim_lost: bool) -> None:
         """Failsafes at wall time ``now`` (also between ticks: a lost simulator sends none)."""
         self.commander.check(now, self.endpoint.nav_snapshot(), sim_lost, self.battery.remaining)
+
+    def _mission_status(self) -> None:
+        """MISSION_CURRENT's ``mission_state`` and ``mission_mode`` true to the commander: NOT_STARTED
+        until a start, ACTIVE while AUTO flies it armed, PAUSED when it left AUTO (or was disarmed)
+        after a start, COMPLETE once arrived until it is started again; mode 1 in AUTO, 2 (suspended)
+        in any other."""
+        c, missions = self.commander, self.endpoint.missions
+        auto = c.mode is FlightMode.AUTO
+        missions.mission_mode = _IN_MISSION_MODE if auto else _SUSPENDED
+        if missions.mission_state == _COMPLETE and not (auto and self._restarted):
+            return
+        self._restarted = False
+        if not c.mission_started:
+            missions.mission_state = _NOT_STARTED
+        elif auto and c.armed:
+            missions.mission_state = _ACTIVE
+        else:
+            missions.mission_state = _PAUSED
 
     def _progress(self, waypoint: int, arrived: bool) -> None:
         """MISSION_ITEM_REACHED for the waypoints passed, MISSION_CURRENT for the new one."""
@@ -269,7 +292,8 @@ class Operations:
         self.link.close()
 
 
-_COMPLETE = 5  # MISSION_STATE_COMPLETE
+_NOT_STARTED, _ACTIVE, _PAUSED, _COMPLETE = 2, 3, 4, 5  # MISSION_STATE
+_IN_MISSION_MODE, _SUSPENDED = 1, 2  # MISSION_CURRENT.mission_mode
 _REAPPLY = -2  # _plan_version: apply the current plan to a new autopilot, keeping its waypoint
 _LAW_PARAMS = frozenset({"APF_KAPPA", "APF_LAMBDA", "APF_GAMMA", "APF_REP_K", "APF_INFL_RAD", "APF_AUX_K",
                          "CNS_KP", "CNS_KV", "CTL_SPEED", "CTL_SPEED_MAX", "CTL_SEP_RAD"})
