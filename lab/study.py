@@ -12,7 +12,7 @@ import json
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import matplotlib
 
@@ -21,11 +21,15 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from common.scenario import ControllerKind
+from lab.acoustic_study import DEFAULT_PERIODS, DEFAULT_RANGES, AcousticStudyConfig, run_acoustic_study
 from lab.energy import energy_check, energy_series, plot_energy
 from lab.overrides import load_with_overrides
 from lab.runner import run_lab
 from lab.sweep import aggregate, make_tasks, plot_sweep, run_sweep, wilson_interval, write_json
 from lab.traps import escapes_markdown, run_escapes, run_traps, traps_markdown
+
+if TYPE_CHECKING:  # lab.cluster imports distributed: only a study given a cluster loads it
+    from lab.cluster import Cluster
 
 #: Sensitivity axes: label, the ``--set`` key, the values tried (the first is the scenario's own).
 SENSITIVITY: tuple[tuple[str, str, tuple[str, ...]], ...] = (
@@ -47,13 +51,15 @@ class StudyConfig:
     ideal_nav: bool
     overrides: tuple[str, ...]
     traps: Sequence[str] | None = None  # trap scenarios to fly (default: every shipped one)
+    acoustic: bool = False  # also the acoustic-link grid (lab.acoustic_study), sensitivity seeds a cell
+    cluster: Cluster | None = None  # run the sweeps' tasks there (the traps and energy check stay here)
 
 
 def _sweep(cfg: StudyConfig, controllers: Sequence[str], seeds: Sequence[int], overrides: Sequence[str],
            out: Path) -> list[dict[str, Any]]:
     out.mkdir(parents=True, exist_ok=True)
     tasks = make_tasks(cfg.scenario, controllers, seeds, overrides, cfg.ideal_nav)
-    return run_sweep(tasks, cfg.jobs, out / "runs.csv")
+    return run_sweep(tasks, cfg.jobs, out / "runs.csv", cluster=cfg.cluster)
 
 
 def _rate_cell(stats: dict[str, Any], name: str) -> str:
@@ -148,6 +154,14 @@ def run_study(cfg: StudyConfig) -> Path:
          "energy": {k: v for k, v in energy.items() if k != "increases"}, "sensitivity": sens},
         indent=2, default=str))
     report = write_report(cfg, agg, traps, energy, sens, rows, escapes)
+    if cfg.acoustic:
+        out = cfg.run_dir / "acoustic"
+        run_acoustic_study(AcousticStudyConfig(cfg.scenario, DEFAULT_PERIODS, DEFAULT_RANGES,
+                                               cfg.sensitivity_seeds, cfg.jobs, out, cfg.overrides,
+                                               cfg.ideal_nav, cluster=cfg.cluster))
+        with report.open("a") as fh:
+            fh.write(f"## Acoustic links\n\n{(out / 'acoustic.md').read_text()}\n"
+                     "![acoustic](acoustic/acoustic.png)\n")
     return report
 
 

@@ -17,6 +17,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from common.scenario import load_scenario
+from tests.waiting import wait_for
 from vehicle.mavlink.endpoint import MavlinkEndpoint, Telemetry
 from vehicle.mavlink.link import MavlinkLink
 from vehicle.operator.battery import Battery
@@ -112,3 +113,17 @@ def heartbeat_now(conn: mavutil.mavudp) -> mavlink.MAVLink_message:
     ack = command(conn, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HEARTBEAT)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED
     return recv(conn, "HEARTBEAT")
+
+
+def until_second_heartbeat(conn: mavutil.mavudp) -> list[str]:
+    """The types of every message received up to the second HEARTBEAT from now."""
+    seen: list[str] = []
+
+    def second() -> bool:
+        msg = conn.recv_match(blocking=True, timeout=0.5)
+        if msg is not None:
+            seen.append(msg.get_type())
+        return seen.count("HEARTBEAT") >= 2
+
+    wait_for("two HEARTBEATs", second, 10.0, interval=0.0)
+    return seen

@@ -18,7 +18,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from pymavlink.dialects.v20 import development as dev
 
 from tests import endpoint_support
-from tests.endpoint_support import SYSID, Vehicle, command, heartbeat_now, recv
+from tests.endpoint_support import SYSID, Vehicle, command, heartbeat_now, recv, until_second_heartbeat
 from tests.test_interop import mavproxy
 from vehicle.mavlink.endpoint import CAPABILITIES
 
@@ -186,9 +186,8 @@ def test_message_intervals_and_data_streams(vehicle: Vehicle, gcs: Any) -> None:
     assert interval(mavlink.MAVLINK_MSG_ID_HEARTBEAT) == 1_000_000
     off = command(gcs, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_HEARTBEAT, -1)
     assert off.result == DENIED
-    recv(gcs, "HEARTBEAT")  # sent after the refusal: the stream stopped short of it
-    assert gcs.recv_match(type="ATTITUDE", blocking=True, timeout=1.0) is None
-    recv(gcs, "HEARTBEAT")
+    after = until_second_heartbeat(gcs)  # over a second of streams: no ATTITUDE, HEARTBEAT still on
+    assert "ATTITUDE" not in after and "SYS_STATUS" not in after, after
     gcs.mav.request_data_stream_send(SYSID, 1, mavlink.MAV_DATA_STREAM_EXTRA1, 5, 1)
     assert interval(mavlink.MAVLINK_MSG_ID_ATTITUDE) == 200_000
     recv(gcs, "ATTITUDE")

@@ -16,10 +16,10 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from common.mavlink.signing import key_from_passphrase
 from tests import endpoint_support
-from tests.endpoint_support import SYSID, Vehicle, command, heartbeat_now, recv
+from tests.endpoint_support import SYSID, Vehicle, command, heartbeat_now, recv, until_second_heartbeat
 from vehicle.mavlink.endpoint import CAPABILITIES, Telemetry
-from vehicle.mavlink.link import key_from_passphrase
 
 vehicle, gcs = endpoint_support.vehicle, endpoint_support.gcs  # the fixtures
 
@@ -118,9 +118,10 @@ def test_requests_intervals_and_unknown_commands(vehicle: Vehicle, gcs: mavutil.
     # ATTITUDE off, then back to its default
     ack = command(gcs, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE, -1)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED
-    # A heartbeat sent after the ACK marks where the stream must have stopped.
-    recv(gcs, "HEARTBEAT")
-    assert gcs.recv_match(type="ATTITUDE", blocking=True, timeout=1.0) is None
+    # Everything after the ACK up to the second 1 Hz HEARTBEAT (a second or more of the vehicle's
+    # streams, ten ATTITUDE periods) holds no ATTITUDE.
+    after = until_second_heartbeat(gcs)
+    assert "ATTITUDE" not in after, after
     command(gcs, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE, 0)
     recv(gcs, "ATTITUDE")
 
@@ -144,10 +145,11 @@ def test_global_position_is_the_exact_geodetic_conversion(vehicle: Vehicle, gcs:
 
 def test_messages_for_another_system_are_ignored(vehicle: Vehicle, gcs: mavutil.mavudp) -> None:
     gcs.mav.command_long_send(SYSID + 1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-    assert gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=1.0) is None
-    # broadcast (0) is for everyone
-    ack = command(gcs, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION, target=0)
-    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    # broadcast (0) is for everyone; its ACK is the first (the endpoint answers in order)
+    gcs.mav.command_long_send(0, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+                              0, 0, 0, 0, 0, 0)
+    ack = recv(gcs, "COMMAND_ACK")
+    assert (ack.command, ack.result) == (mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_RESULT_ACCEPTED)
 
 
 KEY = key_from_passphrase("a shared secret")

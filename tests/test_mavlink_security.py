@@ -10,9 +10,9 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from common.mavlink.signing import key_from_passphrase
 from tests import endpoint_support
 from tests.endpoint_support import SYSID, Vehicle, command, heartbeat_now, recv
-from vehicle.mavlink.link import key_from_passphrase
 from vehicle.operator.commander import Failsafe
 
 vehicle, gcs = endpoint_support.vehicle, endpoint_support.gcs  # the fixtures

@@ -6,7 +6,6 @@ from the vehicle's own depth."""
 from __future__ import annotations
 
 import socket
-import time
 from typing import Any
 
 import numpy as np
@@ -15,7 +14,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from common.wire import Sample, SensorBundle, empty_samples
 from tests import endpoint_support
-from tests.endpoint_support import SYSID, Vehicle, command, recv
+from tests.endpoint_support import SYSID, Vehicle, command, recv, until_second_heartbeat
 from vehicle.mavlink.endpoint import Telemetry
 from vehicle.navigation.estimator import NavigationEstimator
 
@@ -39,10 +38,9 @@ def test_no_position_and_no_arming_before_a_fix(vehicle: Vehicle, gcs: Any) -> N
     LOCAL_POSITION_NED, the pre-arm bit clear, arming refused with the reason; then a fix."""
     state(vehicle, has_fix=False, position_std=float("inf"))
     recv(gcs, "HEARTBEAT")  # from here on the vehicle has no fix
-    deadline = time.monotonic() + 1.5  # 15 position periods at the default 10 Hz
-    while time.monotonic() < deadline:
-        m = gcs.recv_match(blocking=True, timeout=0.2)
-        assert m is None or m.get_type() not in ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"), m
+    after = until_second_heartbeat(gcs)  # over a second: ten position periods at the default 10 Hz
+    assert "GLOBAL_POSITION_INT" not in after and "LOCAL_POSITION_NED" not in after, after
+    assert "ATTITUDE" in after  # the streams go on
     st = recv(gcs, "SYS_STATUS")
     assert st.onboard_control_sensors_present & PREARM and not st.onboard_control_sensors_health & PREARM
     ack = command(gcs, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)

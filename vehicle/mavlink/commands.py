@@ -44,13 +44,14 @@ from typing import Any
 import pymap3d
 from pymavlink.dialects.v20 import common as mavlink
 
+from common.mavlink.modes import ModeEncoding
 from common.scenario import Scenario
 from vehicle.mavlink.link import Address, MavlinkLink, is_signed
 from vehicle.mavlink.mission_server import MissionServer
 from vehicle.mavlink.standard_modes import RTL_STANDARD, is_rtl_command, is_rtl_custom
 from vehicle.mavlink.telemetry import StreamSchedule
 from vehicle.operator.commander import RATED_DEPTH_M, Commander, NavSnapshot, Severity
-from vehicle.operator.modes import FlightMode, ModeEncoding, mode_from_command, mode_from_custom
+from vehicle.operator.modes import FlightMode, mode_from_command, mode_from_custom
 from vehicle.operator.params import ParamTable
 
 #: Frames whose altitude is minus the depth (see the module docstring).

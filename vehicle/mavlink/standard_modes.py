@@ -43,8 +43,10 @@ from typing import Any
 
 from pymavlink.dialects.v20 import development as dev
 
+from common.mavlink import modes as spelling
+from common.mavlink.modes import ModeEncoding
 from vehicle.operator.commander import Commander
-from vehicle.operator.modes import FlightMode, ModeEncoding, custom_mode
+from vehicle.operator.modes import FlightMode, custom_mode
 from vehicle.operator.params import ParamTable
 
 MSG_AVAILABLE_MODES = dev.MAVLINK_MSG_ID_AVAILABLE_MODES
@@ -63,9 +65,10 @@ MODES: tuple[tuple[str, FlightMode, int], ...] = (
     ("SURFACE", FlightMode.SURFACE, dev.MAV_STANDARD_MODE_LAND),
 )
 RTL_STANDARD = dev.MAV_STANDARD_MODE_SAFE_RECOVERY
-_PX4_AUTO, _PX4_AUTO_RTL = 4, 5
+_ARDUSUB_RTL = 6  # ArduCopter's RTL; ArduSub has no RTL and leaves 6 free (common.mavlink.modes)
 #: The custom mode of RTL in each spelling (module docstring).
-RTL_CUSTOM = {ModeEncoding.ARDUSUB: 6, ModeEncoding.PX4: _PX4_AUTO << 16 | _PX4_AUTO_RTL << 24}
+RTL_CUSTOM = {ModeEncoding.ARDUSUB: _ARDUSUB_RTL,
+              ModeEncoding.PX4: spelling.px4_custom_mode(spelling.PX4_MAIN_AUTO, spelling.PX4_AUTO_RTL)}
 
 
 def reported_custom(commander: Commander, encoding: ModeEncoding) -> int:
@@ -77,8 +80,8 @@ def is_rtl_command(param2: float, param3: float, encoding: ModeEncoding) -> bool
     """Whether DO_SET_MODE(custom, ``param2``, ``param3``) asks for RTL: PX4's AUTO.RTL in either
     spelling, or 6 in the ArduSub one."""
     if float(param3) != 0.0:
-        return float(param2) == _PX4_AUTO and float(param3) == _PX4_AUTO_RTL
-    return encoding is ModeEncoding.ARDUSUB and float(param2) == RTL_CUSTOM[ModeEncoding.ARDUSUB]
+        return float(param2) == spelling.PX4_MAIN_AUTO and float(param3) == spelling.PX4_AUTO_RTL
+    return encoding is ModeEncoding.ARDUSUB and float(param2) == _ARDUSUB_RTL
 
 
 def is_rtl_custom(custom: int) -> bool:

@@ -55,12 +55,13 @@ import numpy as np
 import pymap3d
 from pymavlink.dialects.v20 import common as mavlink
 
+from common.mavlink.modes import ModeEncoding
 from common.scenario import Scenario
 from vehicle.mavlink.link import LinkStats
 from vehicle.mavlink.standard_modes import MSG_CURRENT_MODE, reported_custom
 from vehicle.operator.battery import Battery
 from vehicle.operator.commander import Commander, NavSnapshot
-from vehicle.operator.modes import ModeEncoding, base_mode
+from vehicle.operator.modes import base_mode
 from vehicle.operator.params import ParamTable
 
 _S = mavlink
