@@ -16,8 +16,9 @@ Formats (:func:`read_mission`, :func:`write_mission`; by content, then by extens
 ``.plan``  QGroundControl's JSON: ``fileType: "Plan"``, ``mission.items`` of ``SimpleItem``
            (``command``, ``frame``, seven ``params`` with null for NaN, ``autoContinue``,
            ``doJumpId``) and ``mission.plannedHomePosition`` ``[lat, lon, alt]``. DO_JUMP's
-           param 1 names a ``doJumpId``, as QGroundControl writes it; ``ComplexItem`` (surveys)
-           is refused with its index.
+           param 1 names a ``doJumpId``, as QGroundControl writes it. The older SimpleItem form
+           QGroundControl also reads -- four ``params`` and ``coordinate`` ``[lat, lon, alt]`` --
+           is read too. ``ComplexItem`` (surveys) is refused with its index.
 ``.waypoints`` (or ``.txt``, ``.wpl``: any file starting ``QGC WPL 110``)  tab-separated
            ``seq current frame command p1 p2 p3 p4 lat lon alt autocontinue``. Line 0 is the
            home position, as QGroundControl reads a 110 file (ArduPilot writes its home there,
@@ -28,6 +29,10 @@ Formats (:func:`read_mission`, :func:`write_mission`; by content, then by extens
            column changes. An optional header line (its first cell not a number) names the
            columns, in any order (``latitude``, ``longitude``/``lng`` also); any other name is
            refused. Only missions of those two commands can be written as CSV.
+
+What an AUV cannot fly is refused with the item and the reason (:func:`check_flyable`): take-off,
+landing, camera and mount commands (:data:`UNFLYABLE`), and a position above the sea surface (z > 0;
+the home line of a WPL file, ArduPilot's home on land, is not checked).
 
 A file with nothing but whitespace reads as a mission without items. Writing takes the format
 from the extension, which must be ``.plan``, ``.waypoints`` or ``.csv`` (:func:`write_format`).
@@ -352,6 +357,38 @@ def write_mission(path: str | Path, plan: MissionPlan, *, vehicle_type: int = ma
 # ---- QGroundControl .plan -------------------------------------------------------------------------------
 
 
+#: Commands no AUV flies (take-off and landing, camera and mount control): a file holding one is
+#: refused, naming the item, rather than uploaded to be refused by the vehicle or skipped in silence.
+UNFLYABLE = frozenset({
+    mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_CMD_NAV_VTOL_TAKEOFF,
+    mavlink.MAV_CMD_NAV_VTOL_LAND, mavlink.MAV_CMD_NAV_TAKEOFF_LOCAL, mavlink.MAV_CMD_NAV_LAND_LOCAL,
+    mavlink.MAV_CMD_DO_MOUNT_CONFIGURE, mavlink.MAV_CMD_DO_MOUNT_CONTROL,
+    mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, mavlink.MAV_CMD_DO_SET_ROI,
+    mavlink.MAV_CMD_DO_SET_ROI_LOCATION,
+    mavlink.MAV_CMD_DO_DIGICAM_CONFIGURE, mavlink.MAV_CMD_DO_DIGICAM_CONTROL,
+    mavlink.MAV_CMD_DO_SET_CAM_TRIGG_DIST, mavlink.MAV_CMD_IMAGE_START_CAPTURE,
+    mavlink.MAV_CMD_IMAGE_STOP_CAPTURE, mavlink.MAV_CMD_VIDEO_START_CAPTURE,
+    mavlink.MAV_CMD_VIDEO_STOP_CAPTURE,
+})
+
+
+def command_name(command: int) -> str:
+    """MAV_CMD's name for ``command`` (``MAV_CMD_`` dropped), or its number."""
+    entry = mavlink.enums["MAV_CMD"].get(command)
+    return entry.name.removeprefix("MAV_CMD_") if entry is not None else f"command {command}"
+
+
+def check_flyable(item: MissionItem, where: str) -> None:
+    """Refuse (MissionFileError naming ``where``) a command no AUV flies, or a position above the sea
+    surface (z > 0: a Shoal vehicle's z is minus its depth)."""
+    if item.command in UNFLYABLE:
+        raise MissionFileError(f"{where}: {command_name(item.command)} ({item.command}) cannot be flown by "
+                               "an underwater vehicle: remove it from the mission")
+    if item.is_global and item.z > 0.0:
+        raise MissionFileError(f"{where}: {command_name(item.command)} at altitude {item.z:g} m is above the "
+                               "sea surface: give positions as z = -depth (0 or below)")
+
+
 def _number(value: Any, where: str, *, integer: bool = False, nullable: bool = False) -> float:
     if value is None and nullable:
         return math.nan
@@ -395,9 +432,22 @@ def parse_plan(text: str, name: str = "<plan>") -> MissionPlan:
             if not lo <= value <= hi:
                 raise MissionFileError(f"{where}.{key}: expected {lo}..{hi}, got {value}")
         params = raw.get("params")
-        if not isinstance(params, list) or len(params) != 7:
-            raise MissionFileError(f"{where}.params: expected a list of 7 numbers (null for none)")
-        p = [_number(v, f"{where}.params[{k}]", nullable=True) for k, v in enumerate(params)]
+        coordinate = raw.get("coordinate")
+        if coordinate is not None:
+            # The older SimpleItem form QGroundControl still reads (its own test plans use it):
+            # params 1-4, and x/y/z as "coordinate" [lat, lon, alt].
+            if not isinstance(params, list) or len(params) != 4:
+                raise MissionFileError(f"{where}.params: expected a list of 4 numbers with \"coordinate\" "
+                                       "(null for none)")
+            if not isinstance(coordinate, list) or len(coordinate) != 3:
+                raise MissionFileError(f"{where}.coordinate: expected [lat, lon, alt]")
+            p = [_number(v, f"{where}.params[{k}]", nullable=True) for k, v in enumerate(params)]
+            p += [_number(v, f"{where}.coordinate[{k}]") for k, v in enumerate(coordinate)]
+        elif not isinstance(params, list) or len(params) != 7:
+            raise MissionFileError(f"{where}.params: expected a list of 7 numbers (null for none), or 4 "
+                                   "with a \"coordinate\"")
+        else:
+            p = [_number(v, f"{where}.params[{k}]", nullable=True) for k, v in enumerate(params)]
         auto = raw.get("autoContinue", True)
         if not isinstance(auto, bool):
             raise MissionFileError(f"{where}.autoContinue: expected true or false")
@@ -415,9 +465,11 @@ def parse_plan(text: str, name: str = "<plan>") -> MissionPlan:
                                        f"{p[0]:g}, which no item has")
             p = [float(target), *p[1:]]
         try:
-            items.append(MissionItem.from_degrees(i, frame, command, p, autocontinue=auto))
+            item = MissionItem.from_degrees(i, frame, command, p, autocontinue=auto)
         except ValueError as e:
             raise MissionFileError(f"{name}: mission.items[{i}].params: {e}") from None
+        check_flyable(item, f"{name}: mission.items[{i}]")
+        items.append(item)
     home = None
     hp = mission.get("plannedHomePosition")
     if hp is not None:
@@ -503,9 +555,12 @@ def parse_wpl(text: str, name: str = "<wpl>", *, keep_seq0: bool = False) -> Mis
         if seq != len(items):
             raise MissionFileError(f"{name}: line {lineno}: seq {seq}, expected {len(items)}")
         try:
-            items.append(MissionItem.from_degrees(seq, frame, command, p, current=current, autocontinue=auto))
+            item = MissionItem.from_degrees(seq, frame, command, p, current=current, autocontinue=auto)
         except ValueError as e:
             raise MissionFileError(f"{name}: line {lineno}: {e}") from None
+        if seq > 0 or keep_seq0:  # line 0 is the home (ArduPilot's: its altitude is the ground's)
+            check_flyable(item, f"{name}: line {lineno} (seq {seq})")
+        items.append(item)
     if keep_seq0 or not items:
         return MissionPlan(items)
     rest = [replace(it, seq=i) for i, it in enumerate(items[1:])]

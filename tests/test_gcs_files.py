@@ -301,3 +301,72 @@ def test_chunked_statustexts_are_joined_in_chunk_order() -> None:
     assert texts.add(chunk("c" * 50, 5, 0)) is None  # three pending: the oldest (sysid 5's) dropped
     assert texts.add(chunk("end", 4, 1)) == "b" * 50 + "end"
     assert texts.add(chunk("end", 4, 1, sysid=5)) is None  # its first chunk is gone
+
+
+def older_form_item(command: int, frame: int, coordinate: list[float], params4: list[float | None],
+                    jump_id: int) -> dict[str, object]:
+    """A SimpleItem in the older form QGroundControl still reads (its MissionManager unit-test plans,
+    such as SectionTest.plan, are written so): four params and a coordinate."""
+    return {"autoContinue": True, "command": command, "coordinate": coordinate, "doJumpId": jump_id,
+            "frame": frame, "params": params4, "type": "SimpleItem"}
+
+
+def test_plan_reads_the_older_simpleitem_form_with_coordinate() -> None:
+    older = [older_form_item(16, 3, [47.63369112, -122.08925023, -20], [0, 0, 0, None], 1),
+             older_form_item(16, 3, [47.63345253, -122.08725467, -20], [2, 0, 0, None], 2)]
+    newer = [{"autoContinue": True, "command": 16, "doJumpId": 1, "frame": 3, "type": "SimpleItem",
+              "params": [0, 0, 0, None, 47.63369112, -122.08925023, -20]},
+             {"autoContinue": True, "command": 16, "doJumpId": 2, "frame": 3, "type": "SimpleItem",
+              "params": [2, 0, 0, None, 47.63345253, -122.08725467, -20]}]
+    assert parse_plan(plan_doc(older)).items == parse_plan(plan_doc(newer)).items
+    bad = [older_form_item(16, 3, [47.6, -122.0, -20], [0, 0, 0, 0, 0, 0, 0], 1)]  # type: ignore[list-item]
+    with pytest.raises(MissionFileError, match=r"items\[0\]\.params: expected a list of 4 numbers with"):
+        parse_plan(plan_doc(bad))
+    bad = [older_form_item(16, 3, [47.6, -122.0], [0, 0, 0, 0], 1)]
+    with pytest.raises(MissionFileError, match=r"items\[0\]\.coordinate: expected \[lat, lon, alt\]"):
+        parse_plan(plan_doc(bad))
+
+
+def test_a_drone_plan_is_refused_naming_the_item_and_why() -> None:
+    """A plan as QGroundControl writes it for a multicopter (SectionTest.plan's items: a take-off, a
+    mount control, positions 20 m up): the first thing an AUV cannot fly is named."""
+    takeoff = older_form_item(22, 3, [47.63311996, -122.090763, 20], [0, 0, 0, None], 1)
+    waypoint_up = older_form_item(16, 3, [47.63369112, -122.08925023, 20], [0, 0, 0, None], 2)
+    mount = older_form_item(205, 2, [0, 0, 2], [0, 0, 0, 0], 3)
+    with pytest.raises(MissionFileError, match=r"items\[0\]: NAV_TAKEOFF \(22\) cannot be flown"):
+        parse_plan(plan_doc([takeoff, waypoint_up, mount]))
+    with pytest.raises(MissionFileError, match=r"items\[0\]: NAV_WAYPOINT at altitude 20 m is above the sea"):
+        parse_plan(plan_doc([waypoint_up, mount]))
+    down = older_form_item(16, 3, [47.63369112, -122.08925023, -20], [0, 0, 0, None], 1)
+    with pytest.raises(MissionFileError, match=r"items\[1\]: DO_MOUNT_CONTROL \(205\) cannot be flown"):
+        parse_plan(plan_doc([down, mount]))
+
+
+def test_wpl_written_by_pymavlinks_mavwp_as_mavproxy_saves_it(tmp_path: Path) -> None:
+    """A QGC WPL 110 file written by pymavlink's own writer (``mavwp.MAVWPLoader.save``, what
+    MAVProxy's ``wp save`` calls), ArduPilot's home row at seq 0 at the ground's altitude."""
+    from pymavlink import mavwp  # noqa: PLC0415 -- the writer under test, not ours
+
+    loader = mavwp.MAVWPLoader()
+    rel = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
+    rows = [(0, mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_NAV_WAYPOINT, 47.3977419, 8.5455938, 488.0),  # home
+            (1, rel, mavlink.MAV_CMD_NAV_WAYPOINT, 47.3987419, 8.5465938, -5.0),
+            (2, rel, mavlink.MAV_CMD_DO_CHANGE_SPEED, 0.0, 0.0, 0.0),
+            (3, rel, mavlink.MAV_CMD_NAV_WAYPOINT, 47.3997, 8.547, -3.0)]
+    for seq, frame, command, lat, lon, alt in rows:
+        p2 = 1.2 if command == mavlink.MAV_CMD_DO_CHANGE_SPEED else 0.0
+        loader.add(mavlink.MAVLink_mission_item_message(1, 1, seq, frame, command, int(seq == 0), 1, 0, p2,
+                                                        0, 0, lat, lon, alt))
+    path = tmp_path / "mavproxy.waypoints"
+    loader.save(str(path))
+    plan = read_mission(path)
+    assert plan.home is not None and plan.home.z == 488.0  # on land: not a mission item, not checked
+    assert [(it.seq, it.command) for it in plan.items] == [(0, 16), (1, 178), (2, 16)]
+    assert abs(plan.items[0].x - 473987419) <= 1 and plan.items[0].z == -5.0  # degE7, to its rounding
+    assert plan.items[1].param2 == pytest.approx(1.2)
+    up = mavwp.MAVWPLoader()
+    for seq, alt in ((0, 488.0), (1, 30.0)):
+        up.add(mavlink.MAVLink_mission_item_message(1, 1, seq, 3, 16, 0, 1, 0, 0, 0, 0, 47.4, 8.5, alt))
+    up.save(str(path))
+    with pytest.raises(MissionFileError, match=r"line 3 \(seq 1\): NAV_WAYPOINT at altitude 30 m is above"):
+        read_mission(path)
