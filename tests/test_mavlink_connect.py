@@ -20,6 +20,7 @@ from pymavlink.dialects.v20 import development as dev
 from tests import endpoint_support
 from tests.endpoint_support import SYSID, Vehicle, command, heartbeat_now, recv, until_second_heartbeat
 from tests.test_interop import mavproxy
+from tests.waiting import wait_for
 from vehicle.mavlink.endpoint import CAPABILITIES
 
 vehicle, gcs = endpoint_support.vehicle, endpoint_support.gcs  # the fixtures
@@ -257,3 +258,19 @@ def test_a_common_dialect_client_reads_the_stream_past_the_development_messages(
     got = until_marker(gcs)
     assert any(m.get_type() == "COMMAND_ACK" for m in got)
     assert heartbeat_now(gcs).custom_mode == 19
+
+
+def test_mavproxy_set_streamrate_and_signing_setup(vehicle: Vehicle, tmp_path: Path) -> None:
+    """MAVProxy's ``set streamrate`` (REQUEST_DATA_STREAM for every group) sets the vehicle's rates;
+    its ``signing setup`` on a vehicle without signing is refused and it prints why."""
+    schedule = vehicle.endpoint.schedule
+    with mavproxy(vehicle.port, tmp_path) as mp:
+        mp.expect("Received", timeout=30.0)  # connected, parameters fetched
+        mp.send("set streamrate 2")
+        wait_for("streamrate 2 Hz", lambda: schedule.interval_us(mavlink.MAVLINK_MSG_ID_ATTITUDE) == 500_000,
+                 15.0)
+        assert schedule.interval_us(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT) == 500_000
+        assert schedule.interval_us(mavlink.MAVLINK_MSG_ID_HEARTBEAT) == 1_000_000
+        mp.send("module load signing")
+        mp.send("signing setup notsecret")
+        mp.expect("signing setup refused: vehicle has no signing key", timeout=15.0)
