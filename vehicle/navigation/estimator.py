@@ -577,6 +577,7 @@ class NavigationEstimator:
         self._noise[_VAR_USBL] = _variance(sensors.usbl)
 
         #: (z, H, R, prior mean, prior covariance) of each update of the last ingest (EstimatorHealth)
+        self._health: EstimatorHealth | None = None  # health() of the state since the last ingest
         self._fused: deque[tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]] = \
             deque(maxlen=_KEPT_UPDATES)
         self._carry = np.zeros(9)
@@ -618,6 +619,7 @@ class NavigationEstimator:
         """
         events, kinds = _events(bundle.imu, bundle.ahrs, bundle.dvl, bundle.depth,
                                 self._gps_ned(bundle.gps), bundle.usbl)
+        self._health = None
         i = 0
         while i < kinds.shape[0]:
             i, steps, F, u, Q, z, H, R = _advance(events, kinds, i, self._kf.x, self._carry, self._noise)
@@ -649,12 +651,15 @@ class NavigationEstimator:
         return v, h, d
 
     def health(self) -> EstimatorHealth:
-        """The filter's health now (:class:`EstimatorHealth`)."""
+        """The filter's health now (:class:`EstimatorHealth`; worked out once per ingest)."""
+        if self._health is not None:
+            return self._health
         P = self._kf.P
         v, h, d = self._test_ratios()
         flags = _FLAGS_RUNNING | (_GPS_GLITCH if h > 1.0 else 0)
-        return EstimatorHealth(flags, v, h, d, float(np.sqrt(max(P[0, 0], P[1, 1]))), float(np.sqrt(P[2, 2])),
-                               float(np.max(np.diag(P)[_VEL])))
+        self._health = EstimatorHealth(flags, v, h, d, float(np.sqrt(max(P[0, 0], P[1, 1]))),
+                                       float(np.sqrt(P[2, 2])), float(np.max(np.diag(P)[_VEL])))
+        return self._health
 
     def _gps_ned(self, gps: FloatArray) -> FloatArray:
         """GPS rows (k, 4) ``t, lat, lon, sigma`` (s, deg, deg, m) as ``t, n, e, sigma`` (NED m)."""
