@@ -39,6 +39,7 @@ updates.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from enum import Enum
 
@@ -91,6 +92,46 @@ _T, _T_FIX, _THETA, _PSI, _Q_RATE, _R_RATE, _F_B = range(7)
 #: DVL and depth measurement variances (m^2/s^2, m^2), and the GPS and USBL variance floors (m^2; a worse
 #: reported sigma wins).
 _ACCEL_PSD, _BIAS_PSD, _DVL_BIAS_VAR, _YAW_BIAS_VAR, _VAR_DVL, _VAR_DEPTH, _VAR_GPS, _VAR_USBL = range(8)
+
+
+#: The innovation gate of ESTIMATOR_STATUS's test ratios, in standard deviations (PX4's EKF2 default
+#: for position and velocity: a ratio above 1 is an innovation beyond 5 sigma).
+INNOVATION_GATE = 5.0
+
+
+@dataclass(frozen=True)
+class EstimatorHealth:
+    """What ESTIMATOR_STATUS reports of the filter (values only; the flags are MAVLink's
+    ESTIMATOR_STATUS_FLAGS).
+
+    Attributes
+    ----------
+    flags : int
+        ATTITUDE, VELOCITY_HORIZ/VERT, POS_HORIZ_REL/ABS, POS_VERT_ABS and the predicted position
+        bits while the filter runs; GPS_GLITCH when the last horizontal fix failed its gate.
+    vel_ratio, pos_horiz_ratio, pos_vert_ratio : float
+        Innovation test ratio of the velocity (DVL), horizontal position (GPS,
+        USBL) and vertical position (depth, USBL) measurements in the latest update that fused one:
+        ``y^2 / (gate^2 S)`` with ``y`` the innovation, ``S`` its variance and ``gate``
+        :data:`INNOVATION_GATE`; 0 without one.
+    pos_horiz_accuracy, pos_vert_accuracy : float
+        1-sigma of the horizontal (larger axis) and vertical position, m.
+    vel_variance : float
+        Largest variance of the NED velocity, (m/s)^2.
+    """
+
+    flags: int
+    vel_ratio: float
+    pos_horiz_ratio: float
+    pos_vert_ratio: float
+    pos_horiz_accuracy: float
+    pos_vert_accuracy: float
+    vel_variance: float
+
+
+_KEPT_UPDATES = 16  # updates kept for the test ratios (a few seconds of DVL, depth and fixes)
+_FLAGS_RUNNING = 1 | 2 | 4 | 8 | 16 | 32 | 256 | 512  # ESTIMATOR_STATUS_FLAGS: see EstimatorHealth
+_GPS_GLITCH = 1024
 
 
 class FilterKind(Enum):
@@ -535,6 +576,10 @@ class NavigationEstimator:
         self._noise[_VAR_GPS] = _variance(sensors.gps)
         self._noise[_VAR_USBL] = _variance(sensors.usbl)
 
+        #: (z, H, R, prior mean, prior covariance) of each update of the last ingest (EstimatorHealth)
+        self._health: EstimatorHealth | None = None  # health() of the state since the last ingest
+        self._fused: deque[tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]] = \
+            deque(maxlen=_KEPT_UPDATES)
         self._carry = np.zeros(9)
         self._carry[_T] = self._carry[_T_FIX] = math.nan
         self._carry[_PSI] = initial_yaw
@@ -574,13 +619,47 @@ class NavigationEstimator:
         """
         events, kinds = _events(bundle.imu, bundle.ahrs, bundle.dvl, bundle.depth,
                                 self._gps_ned(bundle.gps), bundle.usbl)
+        self._health = None
         i = 0
         while i < kinds.shape[0]:
             i, steps, F, u, Q, z, H, R = _advance(events, kinds, i, self._kf.x, self._carry, self._noise)
             if steps > 0:
                 self._kf.predict(F, u, Q)
             if z.shape[0] > 0:
+                # What the update is about to fuse, against the prior: ESTIMATOR_STATUS's test ratios,
+                # worked out only when asked (health()), so the lab pays two copies per update.
+                # The last few are kept: a group (a slower sensor's) keeps its last ratio.
+                self._fused.append((z, H, R, self._kf.x.copy(), self._kf.P.copy()))
                 self._kf.update(z, H, R)
+
+    def _test_ratios(self) -> tuple[float, float, float]:
+        """The innovation test ratio of each group (velocity, horizontal and vertical position) in
+        the latest update that fused one of its measurements (the largest of its rows); 0 if none of
+        the last :data:`_KEPT_UPDATES` did."""
+        out: list[float | None] = [None, None, None]
+        for z, H, R, x, P in reversed(self._fused):
+            y = z - H @ x
+            s = np.einsum("ij,jk,ik->i", H, P, H) + np.diag(R)
+            ratio = y * y / (INNOVATION_GATE**2 * s)
+            groups = (np.any(H[:, _VEL] != 0.0, axis=1), np.any(H[:, 0:2] != 0.0, axis=1), H[:, 2] != 0.0)
+            for g, rows in enumerate(groups):
+                if out[g] is None and rows.any():
+                    out[g] = float(ratio[rows].max())
+            if all(r is not None for r in out):
+                break
+        v, h, d = (0.0 if r is None else r for r in out)
+        return v, h, d
+
+    def health(self) -> EstimatorHealth:
+        """The filter's health now (:class:`EstimatorHealth`; worked out once per ingest)."""
+        if self._health is not None:
+            return self._health
+        P = self._kf.P
+        v, h, d = self._test_ratios()
+        flags = _FLAGS_RUNNING | (_GPS_GLITCH if h > 1.0 else 0)
+        self._health = EstimatorHealth(flags, v, h, d, float(np.sqrt(max(P[0, 0], P[1, 1]))),
+                                       float(np.sqrt(P[2, 2])), float(np.max(np.diag(P)[_VEL])))
+        return self._health
 
     def _gps_ned(self, gps: FloatArray) -> FloatArray:
         """GPS rows (k, 4) ``t, lat, lon, sigma`` (s, deg, deg, m) as ``t, n, e, sigma`` (NED m)."""

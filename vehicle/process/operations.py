@@ -11,9 +11,11 @@ the thrust channels. Mission progress goes out as MISSION_ITEM_REACHED / MISSION
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -26,9 +28,9 @@ from vehicle.mavlink.endpoint import MavlinkEndpoint, Telemetry
 from vehicle.mavlink.link import Address, Inbox, MavlinkLink, MavlinkSettings, default_port
 from vehicle.navigation.front_end import NavOutput
 from vehicle.operator.battery import Battery
-from vehicle.operator.commander import Commander, NavSnapshot
+from vehicle.operator.commander import Commander, NavSnapshot, Severity
 from vehicle.operator.modes import FlightMode
-from vehicle.operator.params import SHAPES, ParamTable, vehicle_params
+from vehicle.operator.params import SHAPES, ParamTable, capacity_wh, vehicle_params
 
 MAVLINK_TAG = "mavlink"  # inbox tag of the MAVLink socket's datagrams
 
@@ -64,7 +66,9 @@ class Operations:
         self.row = vehicle_id - 1
         self.params = ParamTable(vehicle_params(scenario), params_path)
         self.commander = Commander(scenario, vehicle_id, self.params)
-        self.battery = Battery(self.params.get("BATT_CAPACITY"), self.params.get("BATT_HOTEL_W"))
+        self.battery = Battery(capacity_wh(self.params.get("BATT_CAPACITY")), self.params.get("BATT_HOTEL_W"))
+        for line in self.params.converted:  # an earlier version's parameters: say what changed
+            self.commander.messages.append((Severity.NOTICE, f"parameter converted: {line}"))
         port = default_port(vehicle_id) if settings.port is None else settings.port
         self.link = MavlinkLink(vehicle_id, settings.host, port, targets=settings.targets, inbox=inbox,
                                 tag=MAVLINK_TAG, signing_key=settings.signing_key, tlog_path=settings.tlog)
@@ -76,6 +80,11 @@ class Operations:
         self._plan_version = -1
         self._waypoint = 0
         self._sensors_seen: dict[str, float] = {}
+        self._restarted = False  # the mission was (re)started since the last tick
+        self._gps: Any = None  # the GPS receiver's last row (t, lat, lon, sigma)
+        self._depth: Any = None  # the depth sensor's last row (t, depth)
+        self._load = 0.0  # the process's share of a core over the last second or so
+        self._cpu_mark = (time.monotonic(), time.process_time())
 
     @property
     def port(self) -> int:
@@ -107,11 +116,15 @@ class Operations:
 
     def control(self, bundle: SensorBundle, nav: NavOutput, position_std: float,
                 autopilot: FormationAutopilot, fleet: FleetView,
-                sim_lost: bool) -> tuple[FloatArray, AutopilotOutput | None]:
-        """This tick's thrust (5,) and the autopilot's output (None when it did not fly)."""
+                sim_lost: bool, estimator: Any = None) -> tuple[FloatArray, AutopilotOutput | None]:
+        """This tick's thrust (5,) and the autopilot's output (None when it did not fly);
+        ``estimator`` (a NavigationEstimator) reports its health in ESTIMATOR_STATUS."""
         plan = self.commander.plan()
         if plan.version != self._plan_version:
             waypoint = int(autopilot.wp[0]) if self._plan_version == _REAPPLY else plan.waypoint
+            if self._plan_version != _REAPPLY and self.commander.mode is FlightMode.AUTO:
+                self._waypoint = waypoint  # a mission (re)started here: its progress from here on
+                self._restarted = True
             self._plan_version = plan.version
             autopilot.set_route(plan.route, waypoint)
             autopilot.formation = plan.formation
@@ -125,9 +138,18 @@ class Operations:
             if mask != (1.0, 1.0, 1.0, 1.0, 1.0):
                 tau = tau * np.asarray(mask)
             self._progress(int(out.waypoint[0]), bool(out.arrived[0]))
+        self._mission_status()
         self.battery.drain(tau, nav.nu, self._dt)
-        self._telemetry(bundle, nav, position_std, autopilot, tau, sim_lost)
+        self._telemetry(bundle, nav, position_std, autopilot, tau, sim_lost, estimator)
         return tau, out
+
+    def without_fix(self, bundle: SensorBundle, sim_lost: bool) -> None:
+        """A tick before the estimator has a fix (a vehicle restarted mid-run, until its first USBL
+        or surface GPS fix): no position to report, no arming; the sensors still report."""
+        self._sensors(bundle)
+        self.endpoint.update(Telemetry(t=bundle.t, has_fix=False, sensors_seen=self._sensors_seen,
+                                       sim_lost=sim_lost, gps=self._gps, depth=self._depth,
+                                       load=self._cpu_load()))
 
     def at_launch(self, position: FloatArray, heading: float, position_std: float) -> None:
         """Before the first sensor bundle: the vehicle knows its planned launch point (with the
@@ -144,6 +166,24 @@ class Operations:
     def check(self, now: float, sim_lost: bool) -> None:
         """Failsafes at wall time ``now`` (also between ticks: a lost simulator sends none)."""
         self.commander.check(now, self.endpoint.nav_snapshot(), sim_lost, self.battery.remaining)
+
+    def _mission_status(self) -> None:
+        """MISSION_CURRENT's ``mission_state`` and ``mission_mode`` true to the commander: NOT_STARTED
+        until a start, ACTIVE while AUTO flies it armed, PAUSED when it left AUTO (or was disarmed)
+        after a start, COMPLETE once arrived until it is started again; mode 1 in AUTO, 2 (suspended)
+        in any other."""
+        c, missions = self.commander, self.endpoint.missions
+        auto = c.mode is FlightMode.AUTO
+        missions.mission_mode = _IN_MISSION_MODE if auto else _SUSPENDED
+        if missions.mission_state == _COMPLETE and not (auto and self._restarted):
+            return
+        self._restarted = False
+        if not c.mission_started:
+            missions.mission_state = _NOT_STARTED
+        elif auto and c.armed:
+            missions.mission_state = _ACTIVE
+        else:
+            missions.mission_state = _PAUSED
 
     def _progress(self, waypoint: int, arrived: bool) -> None:
         """MISSION_ITEM_REACHED for the waypoints passed, MISSION_CURRENT for the new one."""
@@ -162,14 +202,30 @@ class Operations:
             missions.mission_state = _COMPLETE
             missions.reached(seq)
 
-    def _telemetry(self, bundle: SensorBundle, nav: NavOutput, position_std: float,
-                   autopilot: FormationAutopilot, tau: FloatArray, sim_lost: bool) -> None:
+    def _sensors(self, bundle: SensorBundle) -> None:
+        """Which sensors reported, and the GPS receiver's and depth sensor's own last readings."""
         for name, record in _SENSOR_RECORDS.items():
             rows = getattr(bundle, record)
             if rows.shape[0]:
                 self._sensors_seen[name] = float(rows[-1, 0])
         if bundle.sonar_t is not None:
             self._sensors_seen["sonar"] = float(bundle.sonar_t)
+        if bundle.gps.shape[0]:
+            self._gps = bundle.gps[-1].copy()
+        if bundle.depth.shape[0]:
+            self._depth = bundle.depth[-1].copy()
+
+    def _cpu_load(self) -> float:
+        """The vehicle process's share of one core (all its threads), over at least the last second."""
+        wall, cpu = time.monotonic(), time.process_time()
+        if wall - self._cpu_mark[0] >= 1.0:
+            self._load = (cpu - self._cpu_mark[1]) / (wall - self._cpu_mark[0])
+            self._cpu_mark = (wall, cpu)
+        return self._load
+
+    def _telemetry(self, bundle: SensorBundle, nav: NavOutput, position_std: float,
+                   autopilot: FormationAutopilot, tau: FloatArray, sim_lost: bool, estimator: Any) -> None:
+        self._sensors(bundle)
         nearest = None
         if bundle.sonar is not None and np.isfinite(bundle.sonar).any():
             nearest = float(np.nanmin(bundle.sonar))
@@ -180,7 +236,8 @@ class Operations:
         self.endpoint.update(Telemetry(
             t=bundle.t, eta=nav.eta, nu=nav.nu, velocity_ned=nav.velocity_ned, position_std=position_std,
             has_fix=True, tau=tau, nearest_return=nearest, target=target, waypoint=wp,
-            sensors_seen=self._sensors_seen, sim_lost=sim_lost))
+            sensors_seen=self._sensors_seen, sim_lost=sim_lost, gps=self._gps, depth=self._depth,
+            estimator=estimator, load=self._cpu_load()))
 
     def snapshot(self) -> NavSnapshot | None:
         return self.endpoint.nav_snapshot()
@@ -203,8 +260,8 @@ class Operations:
     def _param_changed(self, name: str, value: float) -> None:
         if name == "BATT_CAPACITY":
             fraction = self.battery.remaining
-            self.battery.capacity_wh = value
-            self.battery.energy_wh = fraction * value
+            self.battery.capacity_wh = capacity_wh(value)
+            self.battery.energy_wh = fraction * self.battery.capacity_wh
         elif name == "BATT_HOTEL_W":
             self.battery.hotel_w = value
         elif name in _LAW_PARAMS or name in ("FORM_SHAPE", "FORM_SPACING"):
@@ -235,7 +292,8 @@ class Operations:
         self.link.close()
 
 
-_COMPLETE = 5  # MISSION_STATE_COMPLETE
+_NOT_STARTED, _ACTIVE, _PAUSED, _COMPLETE = 2, 3, 4, 5  # MISSION_STATE
+_IN_MISSION_MODE, _SUSPENDED = 1, 2  # MISSION_CURRENT.mission_mode
 _REAPPLY = -2  # _plan_version: apply the current plan to a new autopilot, keeping its waypoint
 _LAW_PARAMS = frozenset({"APF_KAPPA", "APF_LAMBDA", "APF_GAMMA", "APF_REP_K", "APF_INFL_RAD", "APF_AUX_K",
                          "CNS_KP", "CNS_KV", "CTL_SPEED", "CTL_SPEED_MAX", "CTL_SEP_RAD"})
