@@ -6,6 +6,7 @@ stack on an acoustic medium is in ``tests/test_process_stack.py``."""
 from __future__ import annotations
 
 import itertools
+import json
 import math
 import tomllib
 from collections.abc import Callable, Iterator
@@ -32,6 +33,7 @@ from lab.acoustic_study import (
     acoustic_markdown,
     cell_overrides,
     parse_values,
+    run_acoustic_study,
     study_tasks,
 )
 from lab.cli import main as lab_main
@@ -310,3 +312,27 @@ def test_study_cells_are_valid_scenarios_and_bad_grids_one_line_errors(
                              "success_ci95": [0.2, 0.8],
                              "final_formation_error_m": {"p25": 0.1, "p50": 0.2, "p75": 0.3}}], cfg)
     assert "| 8 | 50% [20, 80] |" in md and "| 8 | 0.20 [0.10, 0.30] |" in md
+
+
+@pytest.mark.slow
+def test_study_writes_its_table_and_plot_and_resumes(tmp_path: Path,
+                                                    pair_scenario: Callable[..., Path]) -> None:
+    path = pair_scenario(duration=15.0)
+    cfg = AcousticStudyConfig(str(path), [0.0, 2.0], [math.inf, 8.0], [0], 1, tmp_path / "out",
+                              progress=False)
+    cells = run_acoustic_study(cfg)
+    assert [(c["tdma_period_s"], c["loss_range_50_m"]) for c in cells] == [(0.0, None), (0.0, 8.0),
+                                                                              (2.0, None), (2.0, 8.0)]
+    assert all(c["runs"] == 1 and c["errors"] == 0 and c["success_ci95"] is not None for c in cells)
+    # a 50 % range inside the pair's 10 m spacing changes the flight
+    errors = [c["final_formation_error_m"]["p50"] for c in cells]
+    assert errors[0] != errors[1] and errors[2] != errors[3]
+    md = (tmp_path / "out" / "acoustic.md").read_text()
+    assert "| TDMA period (s) | no range loss | 50 % at 8 m |" in md
+    assert (tmp_path / "out" / "acoustic.png").stat().st_size > 0
+    doc = json.loads((tmp_path / "out" / "acoustic.json").read_text())
+    assert doc["cells"] == cells
+    # rerun: every row is in runs.csv already, nothing is flown again
+    table = (tmp_path / "out" / "runs.csv").read_text()
+    assert run_acoustic_study(cfg) == cells
+    assert (tmp_path / "out" / "runs.csv").read_text() == table
