@@ -176,22 +176,28 @@ def acoustic_markdown(cells: list[dict[str, Any]], cfg: AcousticStudyConfig) -> 
 
 def plot_acoustic(cells: list[dict[str, Any]], path: Path) -> None:
     """Success rate (with its Wilson interval) and median final formation error against the TDMA
-    period, one line per range-loss setting."""
+    period (evenly spaced, one column a period), one line per range-loss setting, nudged sideways
+    so that equal values stay apart."""
     periods, ranges = _grid(cells)
+    column = {p: i for i, p in enumerate(periods)}
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.8))
-    for r in ranges:
+    for m, r in enumerate(ranges):
         sel = [c for c in cells if c["loss_range_50_m"] == r and c["success_rate"] is not None]
-        x = np.array([c["tdma_period_s"] for c in sel])
+        nudge = 0.08 * (m - 0.5 * (len(ranges) - 1))
+        x = np.array([column[c["tdma_period_s"]] + nudge for c in sel])
         rate = np.array([100 * c["success_rate"] for c in sel])
         lo = np.array([100 * c["success_ci95"][0] for c in sel])
         hi = np.array([100 * c["success_ci95"][1] for c in sel])
         ax1.errorbar(x, rate, yerr=[rate - lo, hi - rate], fmt="o-", capsize=3, label=_range_label(r))
-        err = [(c["tdma_period_s"], c["final_formation_error_m"]["p50"]) for c in sel
+        err = [(column[c["tdma_period_s"]] + nudge, c["final_formation_error_m"]["p50"]) for c in sel
                if c["final_formation_error_m"] is not None]
         if err:
             ax2.plot(*zip(*err, strict=True), "o-", label=_range_label(r))
-    ax1.set(xlabel="TDMA period (s)", ylabel="success rate (%)", ylim=(0, 105), xticks=periods)
-    ax2.set(xlabel="TDMA period (s)", ylabel="final formation error, median (m)", xticks=periods)
+    ticks, labels = list(range(len(periods))), [f"{p:g}" for p in periods]
+    ax1.set(xlabel="TDMA period (s)", ylabel="success rate (%)", ylim=(0, 105))
+    ax2.set(xlabel="TDMA period (s)", ylabel="final formation error, median (m)")
+    for ax in (ax1, ax2):
+        ax.set_xticks(ticks, labels)
     ax2.set_yscale("log")
     for ax in (ax1, ax2):
         ax.grid(alpha=0.3)
