@@ -31,6 +31,16 @@ def kernel(fn: Callable[P, R]) -> Callable[P, R]:
     return numba.njit(cache=True, error_model="numpy")(fn)  # type: ignore[no-any-return]
 
 
+def stage(fn: Callable[P, R]) -> Callable[P, R]:
+    """:func:`kernel`, inlined into the kernel that calls it (numba's ``inline="always"``).
+
+    For the stages of a larger kernel (the control law's): a call between two kernels stays a call
+    in the machine code, and the law's stages as calls cost a quarter of its time again (measured:
+    ~18 us against ~14 us for four vehicles).
+    """
+    return numba.njit(cache=True, error_model="numpy", inline="always")(fn)  # type: ignore[no-any-return]
+
+
 # The fleet launcher compiles every kernel once before it starts its children, so that they load the
 # machine code instead of all compiling at once on two cores. Loading the cache there still costs
 # its imports and a second or so; a stamp beside numba's cache says whether it is worth doing.
@@ -48,9 +58,9 @@ def _sources_digest() -> str:
     h = hashlib.sha256(f"{numba.__version__} {sys.version}".encode())
     root = Path(__file__).resolve().parent.parent
     for package in _KERNEL_PACKAGES:
-        for source in sorted((root / package).glob("*.py")):
+        for source in sorted((root / package).rglob("*.py")):  # the sub-packages too (vehicle/guidance)
             st = source.stat()
-            h.update(f"{package}/{source.name} {st.st_size} {st.st_mtime_ns}\n".encode())
+            h.update(f"{source.relative_to(root)} {st.st_size} {st.st_mtime_ns}\n".encode())
     return h.hexdigest()
 
 

@@ -203,7 +203,7 @@ def auxiliary_field_1(theta1: float, theta2: float, speed: float, g_v: float, ac
     at angle ``beta``, while ``active`` (an obstacle reference point within ``d``).
 
     ``side``, where non-zero, replaces the turn eq. (22) would choose now by a turn committed earlier
-    (see :class:`vehicle.guidance.autopilot.FormationAutopilot`: *correction 3*).
+    (see :func:`vehicle.guidance.law_field.auxiliary_push_1`: *correction 3*).
     """
     turn = side if side != 0 else auxiliary_side_1(theta1, theta2)
     if not active or turn == 0:
