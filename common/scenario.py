@@ -56,6 +56,14 @@ class ObstacleKind(Enum):
 class ControllerKind(Enum):
     APF = "apf"  # classic field: attraction plus repulsion
     IAPF = "iapf"  # improved field: plus the auxiliary field of eqs. 21-23
+    # iapf led by route guidance on the vehicles' own sonar map (a route around what has been seen,
+    # shape changes for gaps; vehicle/guidance/route_state.py); without a route guide, iapf exactly
+    PLANNED = "planned"
+
+    @property
+    def improved_field(self) -> bool:
+        """Whether the law adds the auxiliary field (eqs. 21-23) and the stall escape: iapf, planned."""
+        return self is not ControllerKind.APF
 
 
 class ClockMode(Enum):

@@ -41,7 +41,7 @@ def _add_fleet_args(p: argparse.ArgumentParser, *, up: bool) -> None:
     p.add_argument("--vehicles", type=positive(int), default=None, metavar="N",
                    help="fleet size (default: the scenario's; starts and slots are generated for another N)")
     p.add_argument("--controller", choices=[c.value for c in ControllerKind], default=None,
-                   help="apf or iapf (default: the scenario's)")
+                   help="apf, iapf or planned (default: the scenario's)")
     p.add_argument("--seed", type=seed, default=None, help="re-seed every draw (default: the scenario's)")
     p.add_argument("--clock", choices=[c.value for c in ClockMode], default=None,
                    help="lockstep or realtime (default: " + ("realtime" if up else "the scenario's") + ")")

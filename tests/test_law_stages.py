@@ -51,6 +51,13 @@ def test_the_lab_flies_bit_for_bit_as_before_the_split(case: str) -> None:
     assert _digest(run_lab(_cases()[case]).record) == GOLDEN[case]
 
 
+def test_planned_without_a_route_guide_flies_as_iapf() -> None:
+    paper = _cases()["paper_200s"]
+    assert paper.controller.kind is ControllerKind.IAPF
+    planned = paper.with_overrides(controller=ControllerKind.PLANNED)
+    assert _digest(run_lab(planned).record) == GOLDEN["paper_200s"]
+
+
 # ---- the planner hand-off -------------------------------------------------------------------------
 
 def _one_vehicle(waypoints: np.ndarray) -> tuple[FormationAutopilot, np.ndarray, FleetView]:

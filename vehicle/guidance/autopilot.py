@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from common.auv_model import BoolArray, FloatArray, IntArray, VehicleParams
-from common.scenario import Controller, ControllerKind, Scenario
+from common.scenario import Controller, Scenario
 from vehicle.guidance.consensus import adjacency, formation_offsets
 from vehicle.guidance.law import control_law_flat
 from vehicle.guidance.law_state import (
@@ -120,7 +120,7 @@ def law_gains(scenario: Scenario) -> LawGains:
     """The scalars of the control law of ``scenario``."""
     c, f = scenario.controller, scenario.formation
     return LawGains(
-        iapf=c.kind is ControllerKind.IAPF, kappa=float(c.kappa), lam=float(c.lam),
+        iapf=c.kind.improved_field, kappa=float(c.kappa), lam=float(c.lam),
         gamma2=float(c.gamma**2 * c.repulsion_scale), repulsion_k=float(c.repulsion_k),
         influence_radius=float(c.influence_radius), k_o=float(c.k_o), k_p=float(c.k_p),
         k_v=float(c.k_v), omega=float(c.omega), gain=float(field_gain(c)),

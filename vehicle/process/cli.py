@@ -44,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fly the scenario with N vehicles (default: the scenario's fleet); give every "
                         "process of the fleet the same N")
     p.add_argument("--controller", choices=[c.value for c in ControllerKind], default=None,
-                   help="apf or iapf (default: the scenario's [controller] kind)")
+                   help="apf, iapf or planned (default: the scenario's [controller] kind)")
     p.add_argument("--seed", type=seed, default=None,
                    help="re-seed controller and comms loss (default: the scenario's seeds); "
                         "give the simulator the same one")
