@@ -6,7 +6,12 @@ autopilot. The loop feeds it the datagrams of the MAVLink socket (:meth:`Operati
 it for telemetry (:meth:`Operations.poll`) and asks it, every tick, what to fly
 (:meth:`Operations.control`): the autopilot's route and formation flag follow the commander's
 plan, thrust is zero unless the vehicle is armed and the simulator is there, and the mode picks
-the thrust channels. Mission progress goes out as MISSION_ITEM_REACHED / MISSION_CURRENT.
+the thrust channels. Mission progress goes out as MISSION_ITEM_REACHED / MISSION_CURRENT (with its
+``mission_state`` and ``mission_mode`` true to the commander).
+
+What it reports is the vehicle's own knowledge: the estimate once the estimator has a fix (before
+that, :meth:`Operations.without_fix`: no position, no arming), and the sensors' own last readings
+(the GPS receiver's fix, the depth sensor's depth) for GPS_RAW_INT and SCALED_PRESSURE2.
 """
 
 from __future__ import annotations
