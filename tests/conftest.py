@@ -1,4 +1,5 @@
-"""Shared fixtures: free ports and the small scenarios of the process-stack tests."""
+"""Shared fixtures: free ports, the small scenarios of the process-stack tests, and the compiled kernels
+the process-level tests' children load."""
 
 from __future__ import annotations
 
@@ -12,7 +13,11 @@ from pathlib import Path
 
 import pytest
 
+from common.kernel import kernels_compiled, mark_kernels_compiled
+from common.scenario import load_scenario
 from fleet.launcher import free_port
+from sim.engine import warm_up as warm_sim
+from vehicle.process.node import warm_up as warm_vehicle
 
 #: A small process-stack scenario: two vehicles, one obstacle off their route, 20 s of sim time.
 PAIR_SCENARIO = """\
@@ -44,6 +49,20 @@ duration = {duration}
 seed = 3
 vehicle_timeout = {vehicle_timeout}
 """
+
+
+@pytest.fixture(scope="session")
+def compiled_kernels() -> None:
+    """numba's kernels compiled (or loaded from its cache) in this process before a test starts a fleet,
+    as ``shoal-fleet`` prepares them: from a fresh clone, the first fleet's launcher would otherwise
+    compile them inside that test's own waits, and each simulator or vehicle started by hand would
+    compile them itself while the others wait for it. Once per pytest process (an xdist worker)."""
+    if kernels_compiled():
+        return
+    scenario = load_scenario("paper")
+    warm_sim(scenario)
+    warm_vehicle(scenario, 1)  # every vehicle runs the same kernels on the same array types
+    mark_kernels_compiled()
 
 
 @pytest.fixture

@@ -24,8 +24,9 @@ from tests.waiting import ended, wait_for
 
 START_S = 120.0
 
-# A fleet of processes: one such test at a time on the two cores (make test: -n 2 --dist loadgroup).
-pytestmark = pytest.mark.xdist_group("fleet")
+# A fleet of processes: one such test at a time on the two cores (make test: -n 2 --dist loadgroup),
+# with the kernels compiled beforehand.
+pytestmark = [pytest.mark.xdist_group("fleet"), pytest.mark.usefixtures("compiled_kernels")]
 
 
 def _manifest(run_dir: Path) -> dict[str, Any] | None:

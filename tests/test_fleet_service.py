@@ -31,8 +31,9 @@ from vehicle.process.node import read_nav
 
 WAIT_S = 90.0  # wall s for any one condition, generous for a loaded 2-core machine
 
-# A fleet of processes: one such test at a time on the two cores (make test: -n 2 --dist loadgroup).
-pytestmark = pytest.mark.xdist_group("fleet")
+# A fleet of processes: one such test at a time on the two cores (make test: -n 2 --dist loadgroup),
+# with the kernels compiled beforehand.
+pytestmark = [pytest.mark.xdist_group("fleet"), pytest.mark.usefixtures("compiled_kernels")]
 
 #: Three vehicles line abreast on a long, open route: long enough in sim time that a vehicle killed
 #: early and started again rejoins a formation still under way, even in lockstep.

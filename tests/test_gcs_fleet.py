@@ -24,8 +24,9 @@ from tests.waiting import ended, wait_for
 
 START_S = 120.0  # first run on a fresh checkout compiles the kernels
 
-# A fleet of processes: one such test at a time on the two cores (make test: -n 2 --dist loadgroup).
-pytestmark = pytest.mark.xdist_group("fleet")
+# A fleet of processes: one such test at a time on the two cores (make test: -n 2 --dist loadgroup),
+# with the kernels compiled beforehand.
+pytestmark = [pytest.mark.xdist_group("fleet"), pytest.mark.usefixtures("compiled_kernels")]
 ROUTE = "lat,lon,depth,speed\n59.9015,10.7012,5,1.5\n59.9027,10.7012,5,1.5\n"
 
 

@@ -68,8 +68,10 @@ ORIGIN = (59.9, 10.7)  # the paper scenario's [world] origin
 OBSERVER = (254, 190)  # the pymavlink client's system and component ids
 
 # Each test waits WAIT_S for the fleet and for arming, and STEP_S for each of some thirty exchanges.
-# A fleet of processes: one such test at a time on the two cores (make test: -n 2 --dist loadgroup).
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(900), pytest.mark.xdist_group("fleet")]
+# A fleet of processes: one such test at a time on the two cores (make test: -n 2 --dist loadgroup),
+# with the kernels compiled beforehand.
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900), pytest.mark.xdist_group("fleet"),
+              pytest.mark.usefixtures("compiled_kernels")]
 
 
 # ---------------------------------------------------------------------------------------- the fleet

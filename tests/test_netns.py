@@ -23,8 +23,9 @@ from tests.waiting import wait_for
 CUT_S = 5.0
 DURATION_S = 300.0  # sim s; the lockstep clock waits out the cut, so the run always spans it
 
-# A fleet of processes: one such test at a time on the two cores (make test: -n 2 --dist loadgroup).
-pytestmark = pytest.mark.xdist_group("fleet")
+# A fleet of processes: one such test at a time on the two cores (make test: -n 2 --dist loadgroup),
+# with the kernels compiled beforehand.
+pytestmark = [pytest.mark.xdist_group("fleet"), pytest.mark.usefixtures("compiled_kernels")]
 
 
 def _rows(run_dir: Path) -> int:

@@ -105,9 +105,11 @@ def venv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Venv]:
     root = base / "venv"
     _run([sys.executable, "-m", "venv", str(root)], cwd=base, timeout=120)
     probe = Venv(root, root)
-    # The user's `pip install .`: the wheel and whatever its metadata asks for, nothing else.
-    _run([str(probe.python), "-m", "pip", "install", "--quiet", str(wheel)], cwd=base, env=_env(probe),
-         timeout=600)
+    # The user's `pip install .`: the wheel and whatever its metadata asks for, nothing else. Without
+    # byte-compiling every installed module (scipy's, pymavlink's dialects, ...: most of the install's
+    # time on two cores): Python compiles what the tests import, as it would the user's.
+    _run([str(probe.python), "-m", "pip", "install", "--quiet", "--no-compile", str(wheel)], cwd=base,
+         env=_env(probe), timeout=600)
     purelib = _run([str(probe.python), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
                    cwd=base, env=_env(probe), timeout=60)
     yield Venv(root, Path(purelib.stdout.strip()).resolve())

@@ -33,8 +33,9 @@ from vehicle.process import cli as vehicle_cli
 _WALL = {"wall_time_s", "real_time_factor", "sim", "fleet"}
 RUN_TIMEOUT_S = 40.0  # wall s for one short run, generous for a loaded 2-core machine
 
-# A fleet of processes: one such test at a time on the two cores (make test: -n 2 --dist loadgroup).
-pytestmark = pytest.mark.xdist_group("fleet")
+# A fleet of processes: one such test at a time on the two cores (make test: -n 2 --dist loadgroup),
+# with the kernels compiled beforehand.
+pytestmark = [pytest.mark.xdist_group("fleet"), pytest.mark.usefixtures("compiled_kernels")]
 
 
 class Stack:
