@@ -129,8 +129,10 @@ def _step_each(pilots: list[FormationAutopilot], eta: FloatArray, nu: FloatArray
     """Each vehicle's own autopilot on its own fleet view, the outputs stacked by fleet row."""
     outs = [p.step(eta[i:i + 1], nu[i:i + 1], vel[i:i + 1], views[i], [points[i]])
             for i, p in enumerate(pilots)]
-    return AutopilotOutput(*(np.concatenate([getattr(o, f) for o in outs])
-                             for f in ("tau", "offset", "waypoint", "arrived", "obstacle_in_view", "force")))
+    fields = ("tau", "offset", "waypoint", "arrived", "obstacle_in_view", "force")
+    stacked = {f: np.concatenate([getattr(o, f) for o in outs]) for f in fields}
+    routes = tuple(r for o in outs for r in (o.route or (None,) * o.tau.shape[0]))
+    return AutopilotOutput(**stacked, route=routes if any(r is not None for r in routes) else None)
 
 
 @kernel
