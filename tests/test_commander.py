@@ -2,15 +2,26 @@
 
 from __future__ import annotations
 
+import queue
+import time
+from collections.abc import Callable, Iterator
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import pytest
+from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from common.scenario import load_scenario
-from vehicle.guidance.autopilot import Route, formation_slots
+from common.auv_model import VehicleParams
+from common.scenario import FormationShape, load_scenario
+from common.wire import SensorBundle
+from tests.netns import wait_for
+from vehicle.guidance.autopilot import AutopilotOutput, FleetView, FormationAutopilot, Route, formation_slots
+from vehicle.guidance.route_state import RouteEvent, RouteEventKind, RouteState, RouteStatus
+from vehicle.mavlink.link import MavlinkSettings
 from vehicle.mavlink.mission_server import MissionItem
+from vehicle.navigation.front_end import NavOutput
 from vehicle.operator.commander import (
     Commander,
     Failsafe,
@@ -21,6 +32,7 @@ from vehicle.operator.commander import (
 )
 from vehicle.operator.modes import FlightMode
 from vehicle.operator.params import ParamTable, vehicle_params
+from vehicle.process.operations import Operations
 
 SC = load_scenario("paper")
 
@@ -189,3 +201,164 @@ def test_a_new_mission_changes_the_plan() -> None:
     items = [replace(_item(0, mavlink.MAV_CMD_NAV_WAYPOINT, 59.9005, 10.7), current=1)]
     assert c.set_mission(items, np.array([0.0, 0.0, 5.0]))
     assert c.plan().version > before and c.plan().route.waypoints.shape == (1, 3)
+
+
+# ---- route guidance: its events through the real endpoint, over UDP ------------------------------
+
+class _Vehicle:
+    """Vehicle 1's operator side (:class:`Operations`, a real MAVLink socket) and autopilot, ticked by
+    the test, with a ground station that has said hello."""
+
+    def __init__(self) -> None:
+        self.inbox: queue.Queue[tuple[str, tuple[str, int], bytes]] = queue.Queue()
+        self.ops = Operations(SC, 1, MavlinkSettings(port=0, targets=()), self.inbox)
+        self.pilot = FormationAutopilot(SC, np.array([0]), VehicleParams.from_toml())
+        self.gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{self.ops.port}", source_system=255,
+                                              source_component=190)
+        self.start = np.array(SC.vehicles[0].start, dtype=float)
+        self.k = 0
+
+    def close(self) -> None:
+        self.gcs.close()
+        self.ops.close()
+
+    def pump(self) -> None:
+        """What the vehicle loop does between ticks: the datagrams in, then what is due out."""
+        while not self.inbox.empty():
+            _tag, address, data = self.inbox.get_nowait()
+            self.ops.receive(address, data, time.monotonic())
+        self.ops.poll(time.monotonic())
+
+    def hello(self) -> None:
+        self.gcs.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+        def heard() -> bool:
+            self.pump()
+            return bool(self.ops.endpoint.link.clients())
+
+        wait_for(heard, 5.0, "the vehicle to hear the ground station", interval=0.01)
+
+    def tick(self, position: np.ndarray) -> AutopilotOutput | None:
+        self.k += 1
+        eta = np.array([*position, 0.0, 0.0])
+        z = np.zeros
+        bundle = SensorBundle(1, self.k, 0.1 * self.k, z((0, 7)), z((0, 6)), z((0, 2)), z((0, 3)), z((0, 4)),
+                              z((0, 5)))
+        n = SC.n_vehicles
+        fleet = FleetView(np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, dtype=int),
+                          np.zeros(n, dtype=bool))
+        _, out = self.ops.control(bundle, NavOutput(eta, np.zeros(5), np.zeros(3), np.zeros((0, 3))), 0.5,
+                                  self.pilot, fleet, False)
+        self.pump()
+        return out
+
+    def until(self, kind: str, cond: Callable[[Any], bool]) -> list[Any]:
+        """Every message up to the first ``kind`` that satisfies ``cond`` (that one last)."""
+        seen = []
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            self.pump()
+            msg = self.gcs.recv_match(blocking=True, timeout=0.05)
+            if msg is None:
+                continue
+            seen.append(msg)
+            if msg.get_type() == kind and cond(msg):
+                return seen
+        pytest.fail(f"no {kind} as expected within 5 s; got {[m.get_type() for m in seen]}")
+
+
+@pytest.fixture
+def flying() -> Iterator[_Vehicle]:
+    """Vehicle 1 armed in AUTO on a two-item mission (seq 0 and 1), a ground station listening."""
+    v = _Vehicle()
+    try:
+        v.hello()
+        two = replace(SC, mission=replace(SC.mission, waypoints=((150.0, 70.0, 5.0), (300.0, 70.0, 5.0))))
+        v.ops.adopt_mission(tuple(scenario_mission(two)), Route.from_scenario(two).start)
+        snapshot = NavSnapshot(0.0, v.start, np.zeros(3), 0.5, True)
+        assert v.ops.commander.arm(True, snapshot) is None
+        assert v.ops.commander.set_mode(FlightMode.AUTO, snapshot) is None
+        v.tick(v.start)
+        yield v
+    finally:
+        v.close()
+
+
+def _state(v: _Vehicle, status: RouteStatus, *events: RouteEvent, item: int = 0) -> RouteState:
+    target = v.pilot.waypoints[item]
+    return RouteState(status, item, target, FormationShape.COLUMN, 6.0, 1, events)
+
+
+def _text(msg: Any) -> str:
+    return str(msg.text).rstrip("\x00")
+
+
+def test_route_events_are_said_in_statustext_naming_the_item(flying: _Vehicle) -> None:
+    v = flying
+    for kind, severity, text in [
+        (RouteEventKind.REPLANNED, mavlink.MAV_SEVERITY_NOTICE, "item 0: route replanned round an obstacle"),
+        (RouteEventKind.SHAPE_CHANGED, mavlink.MAV_SEVERITY_NOTICE, "item 0: column 6 m for a gap"),
+        (RouteEventKind.SHAPE_RESTORED, mavlink.MAV_SEVERITY_NOTICE, "item 0: back to column 6 m"),
+        (RouteEventKind.NO_ROUTE, mavlink.MAV_SEVERITY_WARNING, "item 0: no route found, holding"),
+    ]:
+        v.pilot.lead(0, _state(v, RouteStatus.DETOUR, RouteEvent(kind, 0, "guide's own words")))
+        v.tick(v.start)
+        said = v.until("STATUSTEXT", lambda m, text=text: _text(m) == text)[-1]
+        assert said.severity == severity
+    # an event is said once: the next ticks carry the state without it
+    v.tick(v.start)
+    v.tick(v.start)
+    assert v.ops.commander.messages == []
+
+
+def test_an_item_inside_an_obstacle_is_given_up_for_the_next(flying: _Vehicle) -> None:
+    v = flying
+    v.pilot.lead(0, _state(v, RouteStatus.ITEM_BLOCKED, RouteEvent(RouteEventKind.ITEM_BLOCKED, 0, "")))
+    v.tick(v.start)  # the event: the commander plans on from item 1 ...
+    v.tick(v.start)  # ... which the autopilot flies from the next tick
+    seen = v.until("MISSION_CURRENT", lambda m: m.seq == 1)
+    assert "MISSION_ITEM_REACHED" not in [m.get_type() for m in seen]  # given up, not reached
+    said = [m for m in seen if m.get_type() == "STATUSTEXT" and _text(m).startswith("item")]
+    assert [(_text(m), m.severity) for m in said] == [("item 0: inside an obstacle, skipped",
+                                                       mavlink.MAV_SEVERITY_WARNING)]
+    assert v.pilot.wp[0] == 1 and v.ops.endpoint.missions.current == 1
+
+
+def test_a_last_item_inside_an_obstacle_holds_the_formation_short_of_it(flying: _Vehicle) -> None:
+    v = flying
+    v.ops.commander.set_current(1)
+    v.tick(v.start)
+    v.until("MISSION_CURRENT", lambda m: m.seq == 1)
+    here = v.start + np.array([100.0, 0.0, 0.0])
+    v.pilot.lead(0, _state(v, RouteStatus.ITEM_BLOCKED, RouteEvent(RouteEventKind.ITEM_BLOCKED, 1, ""),
+                           item=1))
+    v.tick(here)
+    said = v.until("STATUSTEXT", lambda m: _text(m) == "item 1: inside an obstacle, holding off it")[-1]
+    assert said.severity == mavlink.MAV_SEVERITY_WARNING
+    v.pilot.lead(0, None)  # the guide let go: the commander's route alone holds it there
+    v.tick(here)
+    target = v.pilot.waypoints[1] + v.pilot.slots[1, 0]
+    assert np.linalg.norm(target - here) < 0.5  # its slot at the new last waypoint is where it is
+    # sitting there it "arrives", but the item was given up: never reached, the mission not complete
+    seen = []
+    for _ in range(5):
+        out = v.tick(here)
+        assert out is not None and out.arrived[0]
+        seen += v.until("MISSION_CURRENT", lambda m: m.seq == 1)
+    assert "MISSION_ITEM_REACHED" not in [m.get_type() for m in seen]
+    assert v.ops.endpoint.missions.mission_state != mavlink.MISSION_STATE_COMPLETE
+
+
+def test_form_shape_from_a_ground_station_still_reshapes_a_guided_formation(flying: _Vehicle) -> None:
+    v = flying
+    v.pilot.lead(0, _state(v, RouteStatus.DIRECT))  # the guide flies the route's own slots
+    line = v.pilot.slots[0].copy()
+    v.gcs.mav.param_set_send(1, 1, b"FORM_SHAPE", 1.0, mavlink.MAV_PARAM_TYPE_REAL32)  # column
+    v.until("PARAM_VALUE", lambda m: m.param_id == "FORM_SHAPE" and m.param_value == 1.0)
+    v.ops.retune(v.pilot)  # the vehicle loop's retune on a changed formation parameter
+    v.pilot.lead(0, _state(v, RouteStatus.DIRECT))
+    column = v.pilot.slots[0]
+    assert not np.allclose(column, line)
+    out = v.tick(v.start)
+    assert out is not None
+    np.testing.assert_array_equal(v.pilot.handoff.slots[0], column)

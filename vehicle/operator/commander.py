@@ -18,12 +18,18 @@ MAV_STATE_CRITICAL):
   fix is what an AUV that no longer knows where it is needs).
 
 A failsafe refuses arming while it is active; the mode it switched to stays when it clears.
+
+Route guidance (the ``planned`` controller) reports what it changes as
+:class:`~vehicle.guidance.route_state.RouteEvent` s (:meth:`Commander.route_event`): a STATUSTEXT
+each, naming the mission item by its seq (the number a ground station shows); a mission item inside
+an obstacle is given up for the next one, or, if it was the last, the formation holds where it is,
+short of it (never reported reached).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum, IntEnum
 
 import numpy as np
@@ -32,8 +38,9 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from common.auv_model import FloatArray
 from common.scenario import Scenario
-from vehicle.guidance.autopilot import Route
+from vehicle.guidance.autopilot import Route, formation_slots
 from vehicle.guidance.consensus import formation_offsets
+from vehicle.guidance.route_state import RouteEvent, RouteEventKind, RouteState
 from vehicle.mavlink.mission_server import MissionItem
 from vehicle.operator.modes import FlightMode
 from vehicle.operator.params import ParamTable
@@ -208,6 +215,8 @@ class Commander:
         self._hold: Route | None = None
         self._gcs_seen_at: float | None = None
         self._started = False  # a mission start was commanded (or autostarted)
+        #: Route waypoints of the mission that route guidance found inside an obstacle (given up).
+        self.blocked: set[int] = set()
         # It boots with the scenario's mission, flown on its exact route.
         self.set_mission(scenario_mission(scenario), Route.from_scenario(scenario).start)
 
@@ -221,6 +230,7 @@ class Commander:
         if self._mission_route is not None and _same_items(items, self.mission):
             return False
         self.mission = items
+        self.blocked = set()
         if not self._mission_route and _same_items(items, tuple(scenario_mission(self.scenario))):
             route = Route.from_scenario(self.scenario)
             self._mission_route = MissionRoute(route, [it.seq for it in items])
@@ -333,6 +343,55 @@ class Commander:
         if Failsafe.GCS_LOSS in self.failsafes:
             self.failsafes.discard(Failsafe.GCS_LOSS)
             self._say(Severity.NOTICE, "ground-station link back")
+
+    # ---- route guidance ----------------------------------------------------------------------------
+
+    def route_event(self, event: RouteEvent, state: RouteState, nav: NavSnapshot | None) -> None:
+        """What route guidance changed (``state``: its answer of the tick): a STATUSTEXT naming the
+        mission item; an item inside an obstacle is given up (AUTO only): the mission goes on from
+        the next one, or the formation holds where it is if it was the last."""
+        seq = self.seq_of(event.item)
+        kind = event.kind
+        if kind is RouteEventKind.REPLANNED:
+            self._say(Severity.NOTICE, f"item {seq}: route replanned round an obstacle")
+        elif kind is RouteEventKind.NO_ROUTE:
+            self._say(Severity.WARNING, f"item {seq}: no route found, holding")
+        elif kind is RouteEventKind.SHAPE_CHANGED:
+            self._say(Severity.NOTICE, f"item {seq}: {state.shape.value} {state.spacing_m:.0f} m for a gap")
+        elif kind is RouteEventKind.SHAPE_RESTORED:
+            self._say(Severity.NOTICE, f"item {seq}: back to {state.shape.value} {state.spacing_m:.0f} m")
+        elif kind is RouteEventKind.ITEM_BLOCKED:
+            self._item_blocked(event.item, seq, nav)
+
+    def _item_blocked(self, waypoint: int, seq: int, nav: NavSnapshot | None) -> None:
+        last = len(self.nav_seq) - 1
+        if self.mode is not FlightMode.AUTO or self._mission_route is None or waypoint in self.blocked:
+            self._say(Severity.WARNING, f"item {seq}: inside an obstacle")
+            return
+        self.blocked.add(waypoint)
+        if waypoint < last:
+            self._say(Severity.WARNING, f"item {seq}: inside an obstacle, skipped")
+            self._new_plan(waypoint + 1)
+            return
+        self._say(Severity.WARNING, f"item {seq}: inside an obstacle, holding off it")
+        if nav is None:
+            return
+        # The last item: its waypoint becomes the formation centre as this vehicle sees it now (its
+        # position less its slot), so the formation stays where it is, short of the obstacle. The
+        # route keeps its length: MISSION_CURRENT stays on the item.
+        # The slot turns with the leg's course, which the new waypoint changes: a fixed point, found
+        # in a few passes while the slot is shorter than the leg (else as near as ten passes get).
+        route = self._mission_route.route
+        position = np.asarray(nav.position, dtype=float)
+        for _ in range(10):
+            waypoints = route.waypoints.copy()
+            waypoints[last] = position - formation_slots(route, self.scenario)[last, self.row]
+            moved = float(np.linalg.norm(waypoints[last] - route.waypoints[last]))
+            route = replace(route, waypoints=waypoints)
+            if moved < 0.01:
+                break
+        self._mission_route = MissionRoute(route, self._mission_route.nav_seq)
+        self._new_plan(last)
 
     # ---- failsafes ---------------------------------------------------------------------------------
 

@@ -6,7 +6,9 @@ autopilot. The loop feeds it the datagrams of the MAVLink socket (:meth:`Operati
 it for telemetry (:meth:`Operations.poll`) and asks it, every tick, what to fly
 (:meth:`Operations.control`): the autopilot's route and formation flag follow the commander's
 plan, thrust is zero unless the vehicle is armed and the simulator is there, and the mode picks
-the thrust channels. Mission progress goes out as MISSION_ITEM_REACHED / MISSION_CURRENT.
+the thrust channels. Mission progress goes out as MISSION_ITEM_REACHED / MISSION_CURRENT, always of
+the user's items; what route guidance changes (:attr:`AutopilotOutput.route`) goes to the commander,
+which says it in a STATUSTEXT and gives up an item inside an obstacle.
 """
 
 from __future__ import annotations
@@ -124,6 +126,11 @@ class Operations:
             mask = plan.thrust_mask
             if mask != (1.0, 1.0, 1.0, 1.0, 1.0):
                 tau = tau * np.asarray(mask)
+            state = None if out.route is None else out.route[0]
+            if state is not None and state.events:
+                snapshot = NavSnapshot(bundle.t, nav.eta[:3], nav.velocity_ned, position_std, True)
+                for event in state.events:
+                    self.commander.route_event(event, state, snapshot)
             self._progress(int(out.waypoint[0]), bool(out.arrived[0]))
         self.battery.drain(tau, nav.nu, self._dt)
         self._telemetry(bundle, nav, position_std, autopilot, tau, sim_lost)
@@ -151,14 +158,16 @@ class Operations:
             self._waypoint = waypoint
             return
         missions = self.endpoint.missions
+        blocked = self.commander.blocked  # given up, inside an obstacle: never reached
         while self._waypoint < waypoint:
-            missions.reached(self.commander.seq_of(self._waypoint))
+            if self._waypoint not in blocked:
+                missions.reached(self.commander.seq_of(self._waypoint))
             self._waypoint += 1
         self._waypoint = min(self._waypoint, waypoint)  # a new route, or the current item set back
         seq = self.commander.seq_of(waypoint)
         if missions.current != seq and seq < len(missions.items):
             missions.set_current(seq)
-        if arrived and missions.mission_state != _COMPLETE:
+        if arrived and waypoint not in blocked and missions.mission_state != _COMPLETE:
             missions.mission_state = _COMPLETE
             missions.reached(seq)
 
