@@ -26,6 +26,7 @@ from vehicle.guidance.law import control_law_flat
 from vehicle.guidance.law_state import (
     Handoff,
     LawGains,
+    LawMemory,
     LawRoute,
     new_memory,
     no_handoff,
@@ -155,11 +156,12 @@ class FormationAutopilot:
         self.graph = adjacency(n, f.graph, shape=f.shape, degree=f.degree)
         self._no_graph = np.zeros_like(self.graph)
         self.formation = True  # consensus on: the formation flies together (off: each on its own)
-        self.memory = new_memory(r)
-        #: The planner hand-off the law reads every tick (:meth:`lead` writes it).
-        self.handoff: Handoff = no_handoff(r, n)
+        self._memory = new_memory(r)
+        self._handoff = no_handoff(r, n)
         self._route_states: list[RouteState | None] = [None] * r
         self._leading = False  # some row is led: the output carries the route states
+        # The hand-off's and the memory's arrays, as the law takes them (both are updated in place).
+        self._kept = (*self._handoff, *self._memory)
         self.set_route(Route.from_scenario(scenario))
         self.gains = law_gains(scenario)
         self._rng = [np.random.default_rng(np.random.SeedSequence([c.seed, int(row), 22]))
@@ -168,6 +170,16 @@ class FormationAutopilot:
         # draws one by one).
         self._r_n = np.empty((0, r))  # (block, R)
         self._r_n_next = 0
+
+    @property
+    def memory(self) -> LawMemory:
+        """The law's memory (its arrays are updated in place every tick)."""
+        return self._memory
+
+    @property
+    def handoff(self) -> Handoff:
+        """The planner hand-off the law reads every tick (:meth:`lead` writes it)."""
+        return self._handoff
 
     @property
     def wp(self) -> IntArray:
@@ -242,10 +254,8 @@ class FormationAutopilot:
         """The estimated horizontal current (R, 2), NED m/s (:mod:`vehicle.guidance.law_observer`)."""
         return self.memory.current.copy()
 
-    def _route_output(self) -> tuple[RouteState | None, ...] | None:
+    def _route_output(self) -> tuple[RouteState | None, ...]:
         """The route states given by :meth:`lead` for this tick; their events are reported once."""
-        if not self._leading:
-            return None
         states = self._route_states
         out = tuple(states)
         self._route_states = [None if s is None else replace(s, events=()) for s in states]
@@ -283,5 +293,6 @@ class FormationAutopilot:
             _c(fleet.position), _c(fleet.velocity), _c(fleet.offset),
             np.ascontiguousarray(fleet.waypoint, dtype=np.int64),
             np.ascontiguousarray(fleet.known, dtype=np.bool_), self._graph_for(fleet),
-            *self._route, pts, mask, r_n, *self.handoff, *self.memory)
-        return AutopilotOutput(tau, offset, self.wp.copy(), arrived, in_view, force, self._route_output())
+            *self._route, pts, mask, r_n, *self._kept)
+        return AutopilotOutput(tau, offset, self.memory.wp.copy(), arrived, in_view, force,
+                               self._route_output() if self._leading else None)
