@@ -30,7 +30,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager, suppress
+from contextlib import contextmanager, nullcontext, suppress
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -193,8 +193,10 @@ def build_parser() -> argparse.ArgumentParser:
 class Session:
     """The ground station of one CLI run and what the arguments say about its vehicles."""
 
-    def __init__(self, args: argparse.Namespace) -> None:
+    def __init__(self, args: argparse.Namespace, stop: threading.Event | None = None) -> None:
         self.args = args
+        #: set by Ctrl-C or SIGTERM where the command ends on them (``watch``); None elsewhere
+        self.stop = stop
         endpoints = list(args.connect)
         self.expected: list[int] | None = None
         # --all: the vehicles not heard, each reported in its turn by for_each
@@ -349,11 +351,7 @@ def cmd_status(session: Session) -> int:
 
 
 def cmd_watch(session: Session) -> int:
-    # Ctrl-C (or SIGTERM) sets an event instead of raising KeyboardInterrupt wherever the main thread
-    # is: an exception raised inside a lock's internals (the live table's, an event's) can hang the
-    # exit. From the start: a SIGTERM while the first look waits for telemetry killed the process.
-    with stopped_by_signals() as stop:
-        return _watch(session, stop)
+    return _watch(session, session.stop if session.stop is not None else threading.Event())
 
 
 def _watch(session: Session, stop: threading.Event) -> int:
@@ -581,9 +579,18 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
     except SystemExit as e:
         return int(e.code) if isinstance(e.code, int) else (0 if e.code is None else EXIT_USAGE)
+    # watch: Ctrl-C (or SIGTERM) sets an event instead of raising KeyboardInterrupt wherever the main
+    # thread is (an exception raised inside a lock's internals, the live table's or an event's, can
+    # hang the exit), and from before the session opens: its link threads start at once, and a
+    # SIGTERM that came before the handlers killed the process (exit -15).
+    with stopped_by_signals() if args.command == "watch" else nullcontext() as stop:
+        return _run(args, stop)
+
+
+def _run(args: argparse.Namespace, stop: threading.Event | None) -> int:
     session = None
     try:
-        session = Session(args)
+        session = Session(args, stop)
         return int(args.run(session))
     except _USAGE_ERRORS as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
