@@ -56,6 +56,7 @@ class ObstacleKind(Enum):
 class ControllerKind(Enum):
     APF = "apf"  # classic field: attraction plus repulsion
     IAPF = "iapf"  # improved field: plus the auxiliary field of eqs. 21-23
+    PLANNED = "planned"  # improved field plus route planning on the sonar map (vehicle/guidance/)
 
 
 class ClockMode(Enum):

@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 MAGIC = b"SH"
-VERSION = 4
+VERSION = 5
 DEFAULT_PREFIX = "shoal"
 STATUS_PERIOD_S = 1.0  #: s wall between the repeats of SimStatus and VehicleStatus
 
@@ -232,6 +232,31 @@ class NavState:
     velocity: tuple[float, float, float]  # NED m/s (estimate)
     offset: tuple[float, float, float]  # corrected desired formation offset h_j, NED m
     flags: int = 0  # bit 0 arrived, bit 1 obstacle in view, bit 2 no position fix yet, 8..15 waypoint
+    # The planned controller's blocks (vehicle/guidance/route_guide.py): at most DIGEST_MAX cells of
+    # the sender's sonar map, (K, 2) int16 (north, east) cell indices, and the route plan it flies.
+    digest: NDArray[np.int16] | None = None
+    plan: PlanBlock | None = None
+
+
+#: Cells a NavState digest may carry at most, and route points a plan block.
+DIGEST_MAX = 64
+PLAN_POINTS_MAX = 32
+PLAN_STATUS_MAX = 3  # RouteStatus values 0..3
+PLAN_SHAPE_MAX = 2  # FormationShape codes 0..2 (line, column, wedge)
+
+
+@dataclass(frozen=True)
+class PlanBlock:
+    """The route plan a vehicle flies, as its neighbours receive it (see route_guide.Plan)."""
+
+    owner: int  # fleet row of the planner
+    version: int
+    item: int  # the user's item (0-based) it leads to
+    status: int  # RouteStatus value
+    shape: int  # FormationShape code
+    spacing: float  # m
+    leg: int  # index into points of the point the formation heads for
+    points: NDArray[np.float64]  # (K, 2) NED m
 
 
 #: Columns of FleetMission.items: a MISSION_ITEM_INT as stored (x, y degE7; z m, negative down).
@@ -284,8 +309,9 @@ _REC = struct.Struct("<BH")  # record type, row count
 _SONAR = struct.Struct("<dHH")
 _ACT = struct.Struct("<I5dBB")  # step, tau, arrived, a NavState follows
 _NAV = struct.Struct("<Id9dI")
+_NAV_EXTRA = struct.Struct("<BB")  # digest cells, plan follows
+_PLAN = struct.Struct("<BIHBBdBB")  # owner, version, item, status, shape, spacing, leg, points
 _VEHICLE = struct.Struct("<H")
-_RELAYED = struct.Struct(_VEHICLE.format + _NAV.format[1:])  # vehicle, then a NavState body
 _TRUTH = struct.Struct("<IdH")
 _STATUS = struct.Struct("<IdQQI")
 _VEHICLE_STATUS = struct.Struct("<BqHI")
@@ -337,7 +363,16 @@ def encode(msg: Message) -> bytes:
 
 
 def _nav_body(msg: NavState) -> bytes:
-    return _NAV.pack(msg.step, msg.t, *msg.position, *msg.velocity, *msg.offset, msg.flags)
+    digest = (np.zeros((0, 2), dtype="<i2") if msg.digest is None
+              else np.ascontiguousarray(msg.digest, dtype="<i2").reshape(-1, 2))
+    parts = [_NAV.pack(msg.step, msg.t, *msg.position, *msg.velocity, *msg.offset, msg.flags),
+             _NAV_EXTRA.pack(digest.shape[0], msg.plan is not None), digest.tobytes()]
+    if msg.plan is not None:
+        p = msg.plan
+        pts = np.ascontiguousarray(p.points, dtype="<f8").reshape(-1, 2)
+        parts += [_PLAN.pack(p.owner, p.version, p.item, p.status, p.shape, p.spacing, p.leg, pts.shape[0]),
+                  pts.tobytes()]
+    return b"".join(parts)
 
 
 def encode_neighbours(states: tuple[NavState, ...] | list[NavState]) -> bytes:
@@ -363,15 +398,40 @@ def encode_bundle(msg: SensorBundle, neighbours: bytes) -> bytes:
     return b"".join(parts)
 
 
-def _nav_state(vehicle: int, vals: tuple) -> NavState:  # type: ignore[type-arg]
-    """A NavState from the fields of a NavState body (step, t, 9 floats, flags)."""
-    step, t, *xs, flags = vals
+def _nav_state(vehicle: int, buf: bytes, off: int) -> tuple[NavState, int]:
+    """The NavState body at ``off`` of ``buf`` (step, t, 9 floats, flags, then its digest and plan
+    blocks), and the offset after it."""
+    step, t, *xs, flags = _unpack(_NAV, buf, off)
+    off += _NAV.size
     # A NaN or an infinity anywhere makes the sum so (as would a sum past 1e308 m: no position either);
     # a vehicle decodes every neighbour's state every tick, and numpy's isfinite costs 10 times this.
     if not math.isfinite(sum(xs)):
         raise WireError("non-finite navigation state")
-    return NavState(vehicle, step, t, (xs[0], xs[1], xs[2]), (xs[3], xs[4], xs[5]), (xs[6], xs[7], xs[8]),
-                    flags)
+    cells, has_plan = _unpack(_NAV_EXTRA, buf, off)
+    off += _NAV_EXTRA.size
+    if cells > DIGEST_MAX or has_plan > 1:
+        raise WireError(f"malformed digest block ({cells} cells, plan flag {has_plan})")
+    if len(buf) < off + 4 * cells:
+        raise WireError("truncated digest")
+    digest = np.frombuffer(buf, dtype="<i2", count=2 * cells, offset=off).reshape(cells, 2).astype(np.int16)
+    off += 4 * cells
+    plan = None
+    if has_plan:
+        owner, version, item, status, shape, spacing, leg, count = _unpack(_PLAN, buf, off)
+        off += _PLAN.size
+        if (count == 0 or count > PLAN_POINTS_MAX or leg >= count or status > PLAN_STATUS_MAX
+                or shape > PLAN_SHAPE_MAX or not (math.isfinite(spacing) and spacing > 0.0)):
+            raise WireError("malformed plan block")
+        if len(buf) < off + 16 * count:
+            raise WireError("truncated plan")
+        points = np.frombuffer(buf, dtype="<f8", count=2 * count, offset=off).reshape(count, 2).copy()
+        off += 16 * count
+        if not np.all(np.isfinite(points)):
+            raise WireError("non-finite plan")
+        plan = PlanBlock(owner, version, item, status, shape, spacing, leg, points)
+    state = NavState(vehicle, step, t, (xs[0], xs[1], xs[2]), (xs[3], xs[4], xs[5]), (xs[6], xs[7], xs[8]),
+                     flags, digest if cells else None, plan)
+    return state, off
 
 
 def _unpack(s: struct.Struct, buf: bytes, offset: int) -> tuple:  # type: ignore[type-arg]
@@ -424,15 +484,17 @@ def decode(buf: bytes) -> Message:
     if kind is Kind.ACTUATORS:
         step, *tau, arrived, has_state = _unpack(_ACT, buf, off)
         off += _ACT.size
-        _expect_end(buf, off + (_NAV.size if has_state else 0))
-        state = _nav_state(vehicle, _NAV.unpack_from(buf, off)) if has_state else None
+        state = None
+        if has_state:
+            state, off = _nav_state(vehicle, buf, off)
+        _expect_end(buf, off)
         if not all(np.isfinite(tau)):
             raise WireError("non-finite actuator command")
         return ActuatorCommand(vehicle, step, tuple(tau), bool(arrived), state)  # type: ignore[arg-type]
     if kind is Kind.NAV:
-        vals = _unpack(_NAV, buf, off)
-        _expect_end(buf, off + _NAV.size)
-        return _nav_state(vehicle, vals)
+        state, off = _nav_state(vehicle, buf, off)
+        _expect_end(buf, off)
+        return state
     if kind is Kind.TRUTH:
         step, t, n = _unpack(_TRUTH, buf, off)
         off += _TRUTH.size
@@ -453,11 +515,12 @@ def _decode_bundle(buf: bytes, off: int, vehicle: int) -> SensorBundle:
         rec, count = _unpack(_REC, buf, off)
         off += _REC.size
         if rec == Sample.NEIGHBOURS:
-            if len(buf) < off + count * _RELAYED.size:
-                raise WireError("truncated neighbours record")
-            neighbours = tuple(_nav_state(v[0], v[1:]) for v in
-                               _RELAYED.iter_unpack(buf[off:off + count * _RELAYED.size]))
-            off += count * _RELAYED.size
+            relayed = []
+            for _ in range(count):
+                (sender,) = _unpack(_VEHICLE, buf, off)
+                state, off = _nav_state(sender, buf, off + _VEHICLE.size)
+                relayed.append(state)
+            neighbours = tuple(relayed)
             continue
         if rec == Sample.SONAR:
             sonar_t, layers, beams = _unpack(_SONAR, buf, off)

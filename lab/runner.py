@@ -24,7 +24,9 @@ from lab.metrics import STUCK_SPEED, STUCK_TIME_S, rms_distance, summarize
 from sim.engine import SimEngine
 from sim.truthlog import write_world
 from vehicle.guidance.autopilot import AutopilotOutput, FleetView, FormationAutopilot
+from vehicle.guidance.route_guide import Plan
 from vehicle.navigation.front_end import VehicleNav
+from vehicle.navigation.sonar_map import CellArray
 
 STALL_END_S = 3.0 * STUCK_TIME_S  # s every unarrived vehicle must sit still before a run is ended
 
@@ -91,6 +93,7 @@ def run_lab(
     rows = np.arange(n)
     autopilot = FormationAutopilot(scenario, rows, params)
     navs = [VehicleNav(scenario, i, ideal=ideal_nav) for i in range(n)]
+    autopilot.attach_maps([nav.map for nav in navs])
     loss = scenario.comms.loss_probability
     steps = round(scenario.sim.duration * scenario.sim.control_rate) + 1
     rec = RunRecord.allocate(steps, n)
@@ -100,6 +103,9 @@ def run_lab(
     msg_off = autopilot.slots[0].copy()
     msg_wp = np.zeros(n, dtype=int)
     msg_known = np.zeros(n, dtype=bool)
+    # The planned controller's blocks of the messages: each vehicle's plan and sonar-map digest.
+    msg_plan: list[Plan | None] = [None] * n
+    msg_digest: list[CellArray | None] = [None] * n
     result = engine.initial()
     settled_since: float | None = None
     still_ticks = np.zeros(n, dtype=np.int64)
@@ -123,13 +129,17 @@ def run_lab(
         # autopilot overwrites a vehicle's own row with its own estimate).
         heard = (np.array([not message_lost(engine.seed, j + 1, k - 1, loss) for j in range(n)])
                  if loss > 0.0 else msg_known)
-        fleet = FleetView(msg_pos, msg_vel, msg_off, msg_wp, msg_known & heard)
+        fleet = FleetView(msg_pos, msg_vel, msg_off, msg_wp, msg_known & heard, plans=tuple(msg_plan),
+                          digests=tuple(msg_digest), t=tr.t)
         out: AutopilotOutput = autopilot.step(eta, nu, vel, fleet, points)
         rec.t[k], rec.eta[k], rec.nu[k], rec.tau[k] = tr.t, tr.eta, tr.nu, out.tau
         rec.est_pos[k], rec.offset[k], rec.obstacle_in_view[k] = eta[:, :3], out.offset, out.obstacle_in_view
         rec.rows = k + 1
         msg_pos, msg_vel, msg_off, msg_wp = eta[:, :3].copy(), vel.copy(), out.offset, out.waypoint
         msg_known = np.ones(n, dtype=bool)
+        if autopilot.guides is not None:
+            msg_plan = [g.plan for g in autopilot.guides]
+            msg_digest = [nav.map.digest() for nav in navs]
         if out.arrived.all():
             settled_since = tr.t if settled_since is None else settled_since
             if tr.t - settled_since >= scenario.mission.settle_time:

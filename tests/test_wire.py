@@ -169,27 +169,28 @@ def test_bundle_answered_mask_round_trips() -> None:
         assert out.answered == mask
 
 
-#: Golden payloads of wire VERSION 4 (2: the ActuatorCommand carries the arrival flag; 3: it carries
+#: Golden payloads of wire VERSION 5 (2: the ActuatorCommand carries the arrival flag; 3: it carries
 #: the vehicle's NavState, and a bundle the NavStates relayed to it; 4: SimStatus and VehicleStatus
-#: carry the process id). If a layout changes, these fail: bump VERSION with it, so that a peer of
+#: carry the process id; 5: the NavState carries a sonar-map digest and a route plan block).
+#: If a layout changes, these fail: bump VERSION with it, so that a peer of
 #: the other layout gets WireError("wire version ...") instead of a silently misparsed message.
 #: The NavState body of the golden payloads: step 9, t 0.9, position, velocity, offset, flags 0x100.
 _GOLDEN_NAV = ("09000000cdccccccccccec3f000000000000f03f00000000000000400000000000001440"
                "000000000000e03f00000000000000000000000000000000000000000000000000000000"
-               "00001440000000000000000000010000")
-GOLDEN_V4 = {
-    "clock": "534804010000000007000000000000000000e03f01",
-    "actuators": "534804030200000009000000000000000000f03f00000000000000c0000000000000e03f"
+               "00001440000000000000000000010000" "0000")
+GOLDEN_V5 = {
+    "clock": "534805010000000007000000000000000000e03f01",
+    "actuators": "534805030200000009000000000000000000f03f00000000000000c0000000000000e03f"
                  "000000000000000000000000000024400001" + _GOLDEN_NAV,
-    "sensors": "534804020300000005000000000000000000e03f0600000000000000" "080100" "0200" + _GOLDEN_NAV,
-    "vehicle_status": "5348040703000000" "02" "7800000000000000" "e338" "697a0000",
-    "sim_status": "5348040600000000" "07000000" "000000000000e03f" "0b00000000000000" "0400000000000000"
+    "sensors": "534805020300000005000000000000000000e03f0600000000000000" "080100" "0200" + _GOLDEN_NAV,
+    "vehicle_status": "5348050703000000" "02" "7800000000000000" "e338" "697a0000",
+    "sim_status": "5348050600000000" "07000000" "000000000000e03f" "0b00000000000000" "0400000000000000"
                   "6a7a0000",
 }
 
 
 def test_layout_matches_the_golden_payloads_of_this_version() -> None:
-    assert VERSION == 4, "new wire version: replace GOLDEN_V4 with the new layout's payloads"
+    assert VERSION == 5, "new wire version: replace GOLDEN_V5 with the new layout's payloads"
     nav = NavState(2, 9, 0.9, (1.0, 2.0, 5.0), (0.5, 0.0, 0.0), (0.0, 5.0, 0.0), 1 << 8)
     bundle = replace(_empty_bundle(), vehicle=3, step=5, t=0.5, answered=6, neighbours=(nav,))
     got = {
@@ -199,8 +200,8 @@ def test_layout_matches_the_golden_payloads_of_this_version() -> None:
         "vehicle_status": encode(VehicleStatus(3, VehicleState.ACTIVE, 120, 14563, 31337)).hex(),
         "sim_status": encode(SimStatus(7, 0.5, 0b1011, 0b0100, 31338)).hex(),
     }
-    assert got == GOLDEN_V4
-    for hexed in GOLDEN_V4.values():
+    assert got == GOLDEN_V5
+    for hexed in GOLDEN_V5.values():
         assert encode(decode(bytes.fromhex(hexed))).hex() == hexed
 
 

@@ -41,6 +41,9 @@ from vehicle.guidance.potential_field import (
     auxiliary_side_1,
     repulsive_gradient_1,
 )
+from vehicle.guidance.route_guide import PLANNED_REPULSION_K, Plan, RouteGuide, planned_stand_off
+from vehicle.guidance.route_state import RouteState, RouteStatus
+from vehicle.navigation.sonar_map import CellArray, SonarMap
 
 _DEPTH_GAIN = 0.2  # 1/s, k_z of the depth-hold velocity
 _MAX_DEPTH_RATE = 0.5  # m/s
@@ -74,6 +77,11 @@ class FleetView:
     # (N,) who flies the formation (armed, in a formation mode); None: every known vehicle. The
     # others are still kept clear of (F_in), but their slots do not pull (consensus).
     in_formation: BoolArray | None = None
+    # What the ``planned`` controller hears besides (N,): each neighbour's plan and sonar-map digest
+    # of its last message (None: none, or not heard), and the sim time of the tick, s.
+    plans: tuple[Plan | None, ...] | None = None
+    digests: tuple[CellArray | None, ...] | None = None
+    t: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -177,6 +185,7 @@ def _control_law(
     wp: IntArray, held: FloatArray, aux_side: IntArray, psi_hold: FloatArray, current: FloatArray,
     prev_eta: FloatArray, prev_nu: FloatArray, prev_tau: FloatArray, has_prev: bool,
     virtual: FloatArray, virtual_count: IntArray, stalled_for: FloatArray, stall_anchor: FloatArray,
+    route_on: BoolArray, route_hold: BoolArray, route_target: FloatArray, route_brake: FloatArray,
 ) -> tuple[FloatArray, FloatArray, BoolArray, BoolArray, FloatArray]:
     """Steps 1-5 of the module docstring for each controlled row; updates the law's state in place.
 
@@ -188,6 +197,12 @@ def _control_law(
     vehicle has stayed within ``_STALL_RADIUS`` of ``stall_anchor`` (R, 2) NED m. Returns ``tau``
     (R, 5), the corrected offsets (R, 3), ``arrived`` and ``obstacle_in_view`` (R,) and the field
     force (R, 3).
+
+    The planner's hand-off (``planned``): where ``route_on`` (R,), row ``i`` flies
+    ``route_target[i, :3] + route_target[i, 3:]`` (the formation centre's carrot and the row's slot
+    about it, NED m) instead of its slot at the waypoint, brakes over ``route_brake`` (R,) m, and flies
+    no auxiliary field (the route already goes round what was seen); where ``route_hold`` too, it holds
+    there and the waypoint does not advance.
     """
     n_rows, n = rows.shape[0], fleet_position.shape[0]
     last = waypoints.shape[0] - 1
@@ -231,12 +246,14 @@ def _control_law(
             if fleet_known[j]:
                 nb_wp = max(nb_wp, fleet_waypoint[j])
         wp[i] = max(wp[i], min(nb_wp, last))
-        target = waypoints[wp[i]] + slots[wp[i], row]
-        if np.linalg.norm(pos - target) < acceptance[wp[i]]:
+        routed = route_on[i]
+        target = route_target[i, :3] + route_target[i, 3:] if routed else waypoints[wp[i]] + slots[wp[i], row]
+        if np.linalg.norm(pos - target) < acceptance[wp[i]] and not route_hold[i]:
             if held[i] >= hold[wp[i]] - 1e-9 and wp[i] < last:
                 wp[i] += 1
                 held[i] = 0.0
-                target = waypoints[wp[i]] + slots[wp[i], row]
+                if not routed:
+                    target = waypoints[wp[i]] + slots[wp[i], row]
             else:
                 held[i] += g.dt
         else:
@@ -296,7 +313,7 @@ def _control_law(
                 virtual[i, slot, 2] = pos[2]
                 virtual_count[i] += 1
                 stalled_for[i] = 0.0
-        if g.iapf:
+        if g.iapf and not routed:
             speed = math.hypot(vel[0], vel[1])
             if speed > _MIN_TRAVEL_SPEED:
                 theta1 = math.atan2(vel[1], vel[0])
@@ -329,7 +346,7 @@ def _control_law(
         # 2. corrected desired offset H = D + F
         sx, sy = g.formation_correction * obs_x, g.formation_correction * obs_y
         scale = min(1.0, g.max_offset_shift / max(math.hypot(sx, sy), 1e-9))
-        offset_out[i] = slots[wp[i], row]
+        offset_out[i] = route_target[i, 3:] if routed else slots[wp[i], row]
         offset_out[i, 0] += scale * sx
         offset_out[i, 1] += scale * sy
         offsets = fleet_offset.copy()
@@ -347,6 +364,8 @@ def _control_law(
         vx = gain / g.omega * (-ax + obs_x) + scale * fvx
         vy = gain / g.omega * (-ay + obs_y) + scale * fvy
         rho = math.hypot(target[0] - pos[0], target[1] - pos[1])
+        if routed and not route_hold[i]:
+            rho = max(rho, route_brake[i])
         cap = min(g.max_speed, math.sqrt(2.0 * g.brake_accel * rho) + 0.05)
         scale = min(1.0, cap / max(math.hypot(vx, vy), 1e-9))
         # The neighbours' repulsion is added after the braking cap: two vehicles closing on their
@@ -387,9 +406,13 @@ def _control_law(
 def law_gains(scenario: Scenario) -> LawGains:
     """The scalars of the control law of ``scenario``."""
     c, f = scenario.controller, scenario.formation
+    planned = c.kind is ControllerKind.PLANNED
     return LawGains(
-        iapf=c.kind is ControllerKind.IAPF, kappa=float(c.kappa), lam=float(c.lam),
-        gamma2=float(c.gamma**2 * c.repulsion_scale), repulsion_k=float(c.repulsion_k),
+        iapf=c.kind is not ControllerKind.APF, kappa=float(c.kappa), lam=float(c.lam),
+        gamma2=float(c.gamma**2 * c.repulsion_scale),
+        # The planned route keeps the formation clear of what was seen: the repulsion is the last
+        # resort only, short-ranged, so that gaps the route goes through stay open to the field.
+        repulsion_k=PLANNED_REPULSION_K if planned else float(c.repulsion_k),
         influence_radius=float(c.influence_radius), k_o=float(c.k_o), k_p=float(c.k_p),
         k_v=float(c.k_v), omega=float(c.omega), gain=float(field_gain(c)),
         cruise_speed=float(c.cruise_speed), max_speed=float(c.max_speed),
@@ -442,6 +465,62 @@ class FormationAutopilot:
         self._virtual_count = np.zeros(r, dtype=np.int64)
         self._stalled_for = np.zeros(r)
         self._stall_anchor = np.full((r, 2), np.nan)  # NaN: the first tick sets it
+        # The planned controller's route guidance (attach_maps), one guide per row, and its hand-off.
+        self.guides: list[RouteGuide] | None = None
+        self.maps: list[SonarMap] = []
+        self.route_states: list[RouteState | None] = [None] * r
+        self._route_on = np.zeros(r, dtype=np.bool_)
+        self._route_hold = np.zeros(r, dtype=np.bool_)
+        self._route_target = np.zeros((r, 6))
+        self._route_brake = np.zeros(r)
+
+    def attach_maps(self, maps: list[SonarMap]) -> None:
+        """Give each row its sonar map (R maps): the ``planned`` controller then guides the formation
+        along routes round what the maps hold (:mod:`vehicle.guidance.route_guide`); any other
+        controller ignores them."""
+        sc = self._scenario
+        if sc.controller.kind is not ControllerKind.PLANNED:
+            return
+        self.maps = list(maps)
+        f = sc.formation
+        clearance = planned_stand_off(sc.controller)
+        self.guides = [RouteGuide(int(row), sc.n_vehicles, f.shape, f.spacing, clearance,
+                                  float(sc.mission.acceptance_radius)) for row in self.rows]
+
+    def _guide(self, eta: FloatArray, fleet: FleetView) -> None:
+        """Each row's route guide for this tick: the law's hand-off arrays and ``route_states``."""
+        assert self.guides is not None
+        n = fleet.position.shape[0]
+        member = fleet.known.copy() if fleet.in_formation is None else fleet.known & fleet.in_formation
+        last = self.waypoints.shape[0] - 1
+        for i, (guide, row) in enumerate(zip(self.guides, self.rows, strict=True)):
+            smap = self.maps[i]
+            if fleet.digests is not None:
+                for j in range(n):
+                    d = fleet.digests[j]
+                    if j != row and fleet.known[j] and d is not None:
+                        smap.merge(d)
+            pos = fleet.position.copy()
+            pos[row] = eta[i, :3]
+            inside = member.copy()
+            inside[row] = True
+            centre = pos[inside].mean(axis=0)
+            leader = int(np.flatnonzero(inside)[0]) == row
+            heard: list[Plan | None] = []
+            if fleet.plans is not None:
+                heard = [fleet.plans[j] for j in range(n) if j != row and fleet.known[j]]
+            item = int(self.wp[i])
+            state, target = guide.step(fleet.t, smap, centre, self.waypoints[item], item, item == last,
+                                       leader, heard, self.slots[item, row])
+            if state.status is RouteStatus.ITEM_BLOCKED and item < last:
+                self.wp[i] = item + 1  # given up: on to the next item (its guide starts afresh)
+                target = None
+            self.route_states[i] = state
+            self._route_on[i] = target is not None
+            self._route_hold[i] = state.status in (RouteStatus.NO_ROUTE, RouteStatus.ITEM_BLOCKED)
+            if target is not None:
+                self._route_target[i, :3], self._route_target[i, 3:] = target.target, target.offset
+                self._route_brake[i] = target.brake_m
 
     def set_route(self, route: Route, waypoint: int = 0) -> None:
         """Fly ``route`` from its waypoint ``waypoint`` on (a new mission, a go-to, a hold point)."""
@@ -516,6 +595,8 @@ class FormationAutopilot:
             self._r_n_next = 0
         r_n = self._r_n[self._r_n_next]
         self._r_n_next += 1
+        if self.guides is not None:
+            self._guide(eta, fleet)
         tau, offset, arrived, in_view, force = _control_law(
             self.gains, self.params.coefficients, self.tau_max, self.rows, eta, nu,
             _c(velocity_ned), _c(fleet.position), _c(fleet.velocity), _c(fleet.offset),
@@ -523,7 +604,8 @@ class FormationAutopilot:
             self._graph_for(fleet), self.waypoints, self.slots,
             self._acceptance, self._hold, self._speed, pts, mask, r_n,
             self.wp, self._held, self._aux_side, self._psi_hold, self._current, *self._prev, self._has_prev,
-            self._virtual, self._virtual_count, self._stalled_for, self._stall_anchor)
+            self._virtual, self._virtual_count, self._stalled_for, self._stall_anchor,
+            self._route_on, self._route_hold, self._route_target, self._route_brake)
         self._prev = (eta, nu, tau.copy())  # the caller may modify what it is given
         self._has_prev = True
         return AutopilotOutput(tau, offset, self.wp.copy(), arrived, in_view, force)

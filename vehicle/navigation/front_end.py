@@ -1,4 +1,4 @@
-"""A vehicle's navigation and perception front end: the estimator and the sonar obstacle memory.
+"""A vehicle's navigation and perception front end: the estimator, the sonar obstacle memory and map.
 
 Both the vehicle process (:mod:`vehicle.process.node`) and the lab runner feed each sensor bundle through
 :meth:`VehicleNav.update`; the lab may pass the true state instead of estimating ("ideal
@@ -22,6 +22,7 @@ from common.scenario import Scenario
 from common.wire import SensorBundle
 from vehicle.navigation.estimator import NavigationEstimator, to_eta_nu
 from vehicle.navigation.perception import ObstacleMemory
+from vehicle.navigation.sonar_map import SonarMap
 
 #: m, 1-sigma of a vehicle's planned launch point, where its estimator starts a run
 LAUNCH_POSITION_STD = 1.0
@@ -50,6 +51,8 @@ class VehicleNav:
             np.asarray(start.start, dtype=float), start.heading, initial_position_std=LAUNCH_POSITION_STD)
         self._ideal = ideal
         self.memory = ObstacleMemory(scenario.sensors.sonar)
+        # What the vehicle has seen for good (the memory forgets after memory_s): the route planner's map.
+        self.map = SonarMap()
         self.radius = scenario.controller.influence_radius
 
     @classmethod
@@ -87,6 +90,8 @@ class VehicleNav:
             vel = est.velocity_ned
         if bundle.sonar is not None and bundle.sonar_t is not None:
             self.memory.add_scan(bundle.sonar_t, bundle.sonar.astype(np.float64), eta[:3], eta[3], eta[4])
+            self.map.add_scan(bundle.sonar, self.memory.directions, eta[:3], eta[3], eta[4],
+                              self.memory.vertical_band)
         return NavOutput(eta, nu, vel, self.memory.reference_points(bundle.t, eta[:3], self.radius))
 
     def _estimator_at_fix(self, bundle: SensorBundle) -> NavigationEstimator | None:

@@ -53,9 +53,12 @@ from common.auv_model import FloatArray, VehicleParams
 from common.inbox import Inbox
 from common.scenario import Scenario
 from vehicle.guidance.autopilot import FleetView, FormationAutopilot
+from vehicle.guidance.route_guide import Plan
+from vehicle.guidance.route_planner import warm_up as warm_planner
 from vehicle.mavlink.link import MavlinkSettings
 from vehicle.mavlink.mission_server import MissionItem
 from vehicle.navigation.front_end import LAUNCH_POSITION_STD, NavOutput, VehicleNav
+from vehicle.navigation.sonar_map import CellArray
 from vehicle.operator.commander import NavSnapshot
 from vehicle.operator.modes import FlightMode
 from vehicle.process.operations import MAVLINK_TAG, Operations
@@ -159,6 +162,7 @@ class VehicleNode:
         self._params = params
         self.nav = VehicleNav(scenario, self.row)
         self.autopilot = FormationAutopilot(scenario, np.array([self.row]), params)
+        self.autopilot.attach_maps([self.nav.map])
         self._seed = scenario.sim.seed
         self._loss = scenario.comms.loss_probability
         self._dt = 1.0 / scenario.sim.control_rate
@@ -465,6 +469,7 @@ class VehicleNode:
         wp = self.autopilot.wp.copy()
         self.autopilot = FormationAutopilot(self.scenario, np.array([self.row]),
                                             self._params or VehicleParams.from_toml())
+        self.autopilot.attach_maps([self.nav.map])
         self.autopilot.wp[:] = wp
         self.ops.reset_plan()
 
@@ -487,14 +492,17 @@ class VehicleNode:
 
     # ---- control tick ------------------------------------------------------------------------------
 
-    def _fleet_view(self, step: int) -> FleetView:
-        """Neighbours' NavState of ``step - 1`` (unknown when lost, late or never sent)."""
+    def _fleet_view(self, step: int, t: float = 0.0) -> FleetView:
+        """Neighbours' NavState of ``step - 1`` (unknown when lost, late or never sent); ``t`` s, the
+        sim time of ``step`` (for the route guide only)."""
         pos = self._default_pos.copy()
         vel = np.zeros((self.n, 3))
         off = self._default_off.copy()
         wp = np.zeros(self.n, dtype=int)
         known = np.zeros(self.n, dtype=bool)
         member = np.zeros(self.n, dtype=bool)
+        plans: list[Plan | None] = [None] * self.n
+        digests: list[CellArray | None] = [None] * self.n
         mission = self._mission_version[0] & _MISSION_MASK
         for sender, by_step in self._nav.items():
             # Lockstep waited for step - 1 exactly. A lost message leaves the neighbour unknown, as in
@@ -509,12 +517,14 @@ class VehicleNode:
             j = sender - 1
             pos[j], vel[j], off[j] = msg.position, msg.velocity, msg.offset
             known[j] = True
+            plans[j] = None if msg.plan is None else Plan.from_block(msg.plan)
+            digests[j] = msg.digest
             # A neighbour's waypoint moves this vehicle on only if it flies the same mission with the
             # formation: one still on an older mission, or holding, would skip the new one's items.
             member[j] = bool(msg.flags & FLAG_IN_FORMATION)
             if member[j] and (msg.flags >> MISSION_SHIFT) & _MISSION_MASK == mission:
                 wp[j] = (msg.flags >> WAYPOINT_SHIFT) & 0xFF
-        return FleetView(pos, vel, off, wp, known, member)
+        return FleetView(pos, vel, off, wp, known, member, tuple(plans), tuple(digests), t)
 
     def _tick(self, bundle: wire.SensorBundle) -> None:
         if self.stats.steps == 0 and bundle.step > 0:
@@ -538,7 +548,8 @@ class VehicleNode:
         self._operator_start(position_std, nav)
         self.ops.retune(self.autopilot)
         tau, out = self.ops.control(bundle, nav, position_std, self.autopilot,
-                                    self._fleet_view(bundle.step), self.state is wire.VehicleState.SIM_LOST)
+                                    self._fleet_view(bundle.step, bundle.t),
+                                    self.state is wire.VehicleState.SIM_LOST)
         wp = int(self.autopilot.wp[0])
         if out is None:  # not flying: the nominal slot, for the neighbours
             flags, offset = 0, self.autopilot.slots[wp, self.row]
@@ -549,8 +560,13 @@ class VehicleNode:
         if self.ops.in_formation:
             flags |= FLAG_IN_FORMATION
         flags |= (wp & 0xFF) << WAYPOINT_SHIFT | (self._mission_version[0] & _MISSION_MASK) << MISSION_SHIFT
+        digest, plan = None, None
+        if self.autopilot.guides is not None:  # the planned controller shares its map and its plan
+            digest = self.nav.map.digest()
+            own = self.autopilot.guides[0].plan
+            plan = None if own is None else own.to_block()
         state = wire.NavState(self.id, bundle.step, bundle.t, _vec3(nav.eta[:3]),
-                              _vec3(nav.velocity_ned), _vec3(offset), flags)
+                              _vec3(nav.velocity_ned), _vec3(offset), flags, digest, plan)
         self._answer(state, tuple(float(x) for x in tau))  # type: ignore[arg-type]
         self._record(bundle.t, nav.eta[:3])
 
@@ -694,6 +710,8 @@ def warm_up(scenario: Scenario, vehicle_id: int, params: VehicleParams | None = 
     start = np.asarray(scenario.vehicles[row].start, dtype=float)
     nav = VehicleNav(scenario, row)
     pilot = FormationAutopilot(scenario, np.array([row]), params or VehicleParams.from_toml())
+    pilot.attach_maps([nav.map])
+    warm_planner()
     n = scenario.n_vehicles
     fleet = FleetView(np.array([v.start for v in scenario.vehicles], dtype=float), np.zeros((n, 3)),
                       pilot.slots[0].copy(), np.zeros(n, dtype=int), np.ones(n, dtype=bool))

@@ -1,0 +1,426 @@
+"""The ``planned`` controller's behaviour: lead the formation centre round what the sonar has seen.
+
+One :class:`RouteGuide` per controlled row, MOOS-IvP style: a behaviour that watches the formation
+and, on events only, asks the planner (:mod:`vehicle.guidance.route_planner`) for a route; every
+tick it turns the agreed route into a target for the row (:class:`RouteTarget`) and a
+:class:`~vehicle.guidance.route_state.RouteState` for the operator side.
+
+Events that plan (the leader only, at most every ``CHECK_S`` s of sim time):
+
+* the straight way from the formation centre to the user's item is blocked on the map at the
+  formation's clearance (half-width plus stand-off), or the remaining planned route is;
+* no progress: the centre has not come ``PROGRESS_M`` closer to its target in ``STALL_S`` s;
+* the user's item lies inside an obstacle: on an occupied cell, or enclosed by seen cells (no way
+  out of it even for a lone vehicle) -- it is given up (``ITEM_BLOCKED``), the formation goes on to
+  the next item or, for the last, holds where it is, outside the obstacle;
+* after ``MAX_STALLS`` re-plans for want of progress to one item, it is given up the same way:
+  the formation never circles an obstacle for ever.
+
+Width counts: the leader plans with the formation's clearance first; if no route fits, with one
+vehicle's stand-off and the formation in a column; if none either, ``NO_ROUTE``: the formation holds
+(and tries again when the map has changed). After the gap -- the rest of the way to the item clear at
+the formation's clearance -- the scenario's shape is restored.
+
+Agreement. Only the leader -- the lowest fleet row alive in the formation -- plans; its plan is a
+:class:`Plan` block in its NavState, versioned (one more than any version it has heard). Every
+vehicle flies the best plan it has heard (highest version; equal versions: lowest owner) and repeats
+it in its own NavState, so that one lost message does not split the fleet, and a new leader (the old
+one gone) goes on from the fleet's latest version. Progress along a plan (its ``leg``) is shared the
+same way: the most advanced wins. So the vehicles never split round one obstacle in opposite
+directions.
+
+Following a plan. The slots bend with the route: a slot ``along`` ahead of and ``lateral`` to the
+centre (the shape's offsets for a course of 0) is flown at the route point ``along`` ahead of the
+centre's carrot, shifted ``lateral`` along that point's normal -- a column follows the route's
+turns one behind the other, every vehicle inside the clearance the route was planned with. The carrot
+is ``LOOKAHEAD_M`` along the route from the centre's projection on it, close enough not to cut a
+corner through the clearance; the law brakes on the remaining route length, not on the carrot.
+
+Everything is a function of the sim time, the estimates and the messages, so the lab and the process
+stack guide alike bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from common.auv_model import FloatArray
+from common.scenario import Controller, FormationShape
+from common.wire import PlanBlock
+from vehicle.guidance.consensus import formation_offsets
+from vehicle.guidance.route_planner import plan_route
+from vehicle.guidance.route_state import RouteEvent, RouteEventKind, RouteState, RouteStatus
+from vehicle.navigation.sonar_map import CELL_M, SonarMap
+
+#: 1/m^2, ``K`` of the planned controller's repulsion (the field's 0.05 holds a vehicle 12 m off every
+#: surface and closes a 24 m gap; at 0.5 the repulsion outweighs the attraction within 4.4 m only, and
+#: still stops a vehicle at cruise speed and the law's 0.4 m/s^2 short of the surface)
+PLANNED_REPULSION_K = 0.5
+STAND_OFF_MARGIN_M = 1.0  #: m a route keeps beyond the field's stand-off, for one vehicle
+CHECK_S = 1.0  #: s of sim time between the leader's looks at the map
+STALL_S = 25.0  #: s without PROGRESS_M of progress before a re-plan
+PROGRESS_M = 3.0  #: m
+MAX_STALLS = 4  #: re-plans for want of progress to one item before it is given up
+DETOUR_RATIO = 1.3  #: a route in shape this much longer than the column's is not taken ...
+DETOUR_SLACK_M = 40.0  #: ... beyond this many metres
+LOOKAHEAD_M = 8.0  #: m, the carrot's lead along the route
+REACHED_M = 6.0  #: m, a route point is passed within this of the centre
+MAX_ROUTE_POINTS = 12  #: route points a plan carries at most
+ITEM_MARGIN_M = 2.5  #: m, an item this close to an occupied cell is inside the obstacle
+_CHECK_TOLERANCE = CELL_M  # m: a planned route runs on its clearance's edge; the check allows a cell
+
+
+_SHAPES = (FormationShape.LINE, FormationShape.COLUMN, FormationShape.WEDGE)  # wire codes 0, 1, 2
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The formation's agreed route to one user item, as shared in the NavState."""
+
+    owner: int  # fleet row of the vehicle that planned it
+    version: int  # one more than every version its owner had heard
+    item: int  # the user's item (0-based) it leads to
+    status: RouteStatus  # DETOUR, NO_ROUTE or ITEM_BLOCKED
+    shape: FormationShape
+    spacing: float  # m
+    leg: int  # index into ``points`` of the point the centre heads for: progress, the highest wins
+    points: FloatArray  # (K, 2) NED m: the route's start (the centre when planned), then its points
+
+    def key(self) -> tuple[int, int]:
+        """Order of the plans: the latest version, then the lowest owner."""
+        return self.version, -self.owner
+
+    def to_block(self) -> PlanBlock:
+        """The plan as the NavState carries it."""
+        return PlanBlock(self.owner, self.version, self.item, self.status.value, _SHAPES.index(self.shape),
+                         self.spacing, self.leg, self.points)
+
+    @classmethod
+    def from_block(cls, b: PlanBlock) -> Plan:
+        """The plan a neighbour's NavState carried (the wire checked its ranges)."""
+        return cls(b.owner, b.version, b.item, RouteStatus(b.status), _SHAPES[b.shape], b.spacing, b.leg,
+                   np.ascontiguousarray(b.points, dtype=np.float64))
+
+
+@dataclass(frozen=True)
+class RouteTarget:
+    """What the law flies for one row this tick when a route is active.
+
+    ``target`` (3,) NED m is the centre's carrot, ``offset`` (3,) the row's slot about it (the
+    target of the row is their sum), ``brake_m`` the distance left to brake over, m."""
+
+    target: FloatArray
+    offset: FloatArray
+    brake_m: float
+
+
+def stand_off(gamma2: float, repulsion_k: float, attraction: float, radius: float) -> float:
+    """Distance (m) from a surface within which one reference point's repulsion
+    ``gamma2 K d exp(-K d^2 / 2)`` outweighs the far-field ``attraction`` (m/s^2); 0 if never."""
+    d = np.linspace(0.0, radius, 2001)
+    above = np.nonzero(gamma2 * repulsion_k * d * np.exp(-0.5 * repulsion_k * d * d) >= attraction)[0]
+    return float(d[above[-1]]) if above.size else 0.0
+
+
+def planned_stand_off(c: Controller) -> float:
+    """One vehicle's clearance on a route (m): the planned field's stand-off plus a margin."""
+    return stand_off(c.gamma**2 * c.repulsion_scale, PLANNED_REPULSION_K, c.kappa / c.lam**2,
+                     c.influence_radius) + STAND_OFF_MARGIN_M
+
+
+def _segment_clear(cells: FloatArray, a: FloatArray, b: FloatArray, clearance: float,
+                   relaxed: bool = True) -> bool:
+    """Whether the segment ``a``-``b`` (2,) NED m keeps ``clearance`` m from every cell centre of
+    ``cells`` (M, 2) NED m -- or, ``relaxed``, from a start already closer (the formation alongside
+    an obstacle), comes no closer than that start."""
+    if cells.shape[0] == 0:
+        return True
+    d = b - a
+    ll = float(d @ d)
+    rel = cells - a
+    s = np.clip(rel @ d / ll, 0.0, 1.0) if ll > 0.0 else np.zeros(cells.shape[0])
+    gap = rel - s[:, None] * d[None, :]
+    nearest = float(np.min(np.einsum("ij,ij->i", gap, gap)))
+    at_start = float(np.min(np.einsum("ij,ij->i", rel, rel)))
+    need = min(clearance, math.sqrt(at_start) - _CHECK_TOLERANCE) if relaxed else clearance
+    return nearest >= need * abs(need)
+
+
+def _arc(points: FloatArray) -> FloatArray:
+    """Cumulative length (K,) m along the polyline ``points`` (K, 2)."""
+    seg = np.hypot(*np.diff(points, axis=0).T) if points.shape[0] > 1 else np.zeros(0)
+    return np.concatenate([[0.0], np.cumsum(seg)])
+
+
+def _point_at(points: FloatArray, arc: FloatArray, s: float) -> tuple[FloatArray, FloatArray]:
+    """The point (2,) at arc length ``s`` along ``points`` (straight on past either end) and the unit
+    direction (2,) of travel there."""
+    k = int(np.clip(np.searchsorted(arc, s, side="right") - 1, 0, points.shape[0] - 2))
+    d = points[k + 1] - points[k]
+    length = max(float(arc[k + 1] - arc[k]), 1e-9)
+    u = d / length
+    return points[k] + (s - arc[k]) * u, u
+
+
+class RouteGuide:
+    """The route behaviour of fleet row ``row``.
+
+    Parameters
+    ----------
+    row : the row guided
+    n : fleet size
+    shape, spacing : the scenario's formation (restored after a gap)
+    stand_off_m : one vehicle's clearance from a surface, m (the field's stand-off plus a margin)
+    acceptance : m, the mission's acceptance radius (a route ends there)
+    """
+
+    def __init__(self, row: int, n: int, shape: FormationShape, spacing: float, stand_off_m: float,
+                 acceptance: float) -> None:
+        self.row, self.n = row, n
+        self.shape, self.spacing = shape, spacing
+        self.single_clearance = stand_off_m
+        slots = formation_offsets(n, shape, spacing, 0.0)
+        self.wide_clearance = float(np.max(np.hypot(slots[:, 0], slots[:, 1]))) + stand_off_m
+        self.acceptance = acceptance
+        self.plan: Plan | None = None  # the plan flown (and repeated to the neighbours)
+        self._next_check = 0.0
+        self._progress = (math.inf, 0.0)  # (best distance to the target, m; sim time of it, s)
+        self._stalls: dict[int, int] = {}  # item -> re-plans for want of progress to it
+        self._state: RouteState | None = None
+        self._item = -1
+        self.last_plan_ms = 0.0  # CPU time of the latest planner call, ms
+        self.plan_ms_max = 0.0
+
+    # ---- agreement --------------------------------------------------------------------------------
+
+    def _adopt(self, heard: list[Plan | None], item: int) -> None:
+        """Fly the best plan heard for ``item`` (or drop the plan of an item left behind)."""
+        best = self.plan if self.plan is not None and self.plan.item == item else None
+        for p in heard:
+            if p is None or p.item != item:
+                continue
+            if best is None or p.key() > best.key():
+                best = p
+            elif p.key() == best.key() and p.leg > best.leg:
+                best = Plan(best.owner, best.version, best.item, best.status, best.shape, best.spacing,
+                            p.leg, best.points)
+        if best is not self.plan:
+            self.plan = best
+            self._progress = (math.inf, 0.0)
+
+    def _latest_version(self, heard: list[Plan | None]) -> int:
+        return max([p.version for p in heard if p is not None] + [self.plan.version if self.plan else 0])
+
+    # ---- planning (leader only) ------------------------------------------------------------------
+
+    def _new_plan(self, sonar_map: SonarMap, centre: FloatArray, goal: FloatArray, item: int,
+                  version: int, status_if_none: RouteStatus) -> Plan:
+        """Plan from ``centre`` to ``goal`` (2,): at the formation's clearance and in a column; the
+        formation keeps its shape unless only the column gets through, or its route is
+        ``DETOUR_RATIO`` times (plus ``DETOUR_SLACK_M``) longer -- a gate ahead, not round the world."""
+        routes = []
+        for shape, clearance in ((self.shape, self.wide_clearance),
+                                 (FormationShape.COLUMN, self.single_clearance)):
+            res = plan_route(sonar_map, centre, goal, clearance)
+            self.last_plan_ms = res.cpu_ms
+            self.plan_ms_max = max(self.plan_ms_max, res.cpu_ms)
+            if res.route is not None:
+                pts = np.vstack([centre[None, :], res.route[:MAX_ROUTE_POINTS]])
+                routes.append((shape, pts, float(_arc(pts)[-1])))
+        if not routes:
+            return Plan(self.row, version, item, status_if_none, self.shape, self.spacing, 0,
+                        centre[None, :].copy())
+        shape, pts, length = routes[0]
+        if len(routes) == 2 and shape is self.shape and length > DETOUR_RATIO * routes[1][2] + DETOUR_SLACK_M:
+            shape, pts, length = routes[1]
+        return Plan(self.row, version, item, RouteStatus.DETOUR, shape, self.spacing, 1, pts)
+
+    def _item_blocked(self, sonar_map: SonarMap, goal: FloatArray, centre: FloatArray) -> bool:
+        """The item is on an occupied cell, or enclosed by seen cells (no way out even alone)."""
+        if sonar_map.is_occupied(float(goal[0]), float(goal[1]), ITEM_MARGIN_M):
+            return True
+        if len(sonar_map) == 0 or float(np.hypot(*(goal - centre))) > 120.0:
+            return False
+        res = plan_route(sonar_map, goal, centre, 0.5 * CELL_M)
+        self.plan_ms_max = max(self.plan_ms_max, res.cpu_ms)
+        return res.route is None
+
+    def _lead(self, t: float, sonar_map: SonarMap, centre: FloatArray, goal: FloatArray, item: int,
+              heard: list[Plan | None]) -> None:
+        """The leader's look at the map: plan, restore the shape or give the item up, on the module's
+        events; a decision is a new plan version, which every vehicle then flies."""
+        if t < self._next_check:
+            return
+        self._next_check = t + CHECK_S
+        p = self.plan
+        if p is not None and p.status is RouteStatus.ITEM_BLOCKED:
+            return
+        version = self._latest_version(heard) + 1
+        if float(np.hypot(*(goal - centre))) <= self.acceptance:
+            return
+        if self._item_blocked(sonar_map, goal, centre) or self._stalls.get(item, 0) >= MAX_STALLS:
+            self.plan = self._plan_of(RouteStatus.ITEM_BLOCKED, version, item, centre)
+            return
+        cells = (sonar_map.occupied().astype(np.float64) + 0.5) * CELL_M
+        wide = self.wide_clearance - _CHECK_TOLERANCE
+        stalled = t - self._progress[1] >= STALL_S
+        if p is None or p.status is RouteStatus.DIRECT:
+            if stalled or not _segment_clear(cells, centre, goal, wide):
+                self._replan(sonar_map, centre, goal, item, version, stalled)
+            return
+        if p.status is RouteStatus.NO_ROUTE:
+            self._replan(sonar_map, centre, goal, item, version, False)
+            return
+        # DETOUR: back to the straight way once it is clear for the whole formation (for a column,
+        # from its tail on); else a new plan when the rest of the route is blocked or no way is made.
+        back = self._tail_point(centre) if p.shape is not self.shape else centre
+        if (_segment_clear(cells, centre, goal, wide, relaxed=False)
+                and _segment_clear(cells, back, goal, wide, relaxed=False)):
+            self.plan = self._plan_of(RouteStatus.DIRECT, version, item, centre)
+            return
+        clearance = self.wide_clearance if p.shape is self.shape else self.single_clearance
+        clearance -= _CHECK_TOLERANCE
+        route = np.vstack([centre[None, :], p.points[p.leg:]])
+        blocked = any(not _segment_clear(cells, route[k], route[k + 1], clearance)
+                      for k in range(route.shape[0] - 1))
+        if blocked or stalled:
+            self._replan(sonar_map, centre, goal, item, version, stalled)
+
+    def _plan_of(self, status: RouteStatus, version: int, item: int, centre: FloatArray) -> Plan:
+        """A plan without a route (DIRECT, NO_ROUTE, ITEM_BLOCKED), anchored at ``centre``."""
+        return Plan(self.row, version, item, status, self.shape, self.spacing, 0, centre[None, :].copy())
+
+    def _replan(self, sonar_map: SonarMap, centre: FloatArray, goal: FloatArray, item: int,
+                version: int, stalled: bool) -> None:
+        """A new plan; a failed re-plan while already holding changes nothing (no new version)."""
+        if stalled:
+            self._stalls[item] = self._stalls.get(item, 0) + 1
+        plan = self._new_plan(sonar_map, centre, goal, item, version, RouteStatus.NO_ROUTE)
+        held = self.plan is not None and self.plan.status is RouteStatus.NO_ROUTE
+        if plan.status is RouteStatus.NO_ROUTE and held:
+            return
+        self.plan = plan
+        self._progress = (math.inf, 0.0)
+
+    def _tail_point(self, centre: FloatArray) -> FloatArray:
+        """Where the tail of the column flown is: back along the route from ``centre``."""
+        p = self.plan
+        assert p is not None
+        half = 0.5 * (self.n - 1) * p.spacing
+        pts = p.points
+        arc = _arc(pts)
+        leg = min(max(p.leg, 1), pts.shape[0] - 1)
+        d = pts[leg] - pts[leg - 1]
+        ll = float(d @ d)
+        u = float(np.clip((centre - pts[leg - 1]) @ d / ll, 0.0, 1.0)) if ll > 0.0 else 0.0
+        tail, _ = _point_at(pts, arc, arc[leg - 1] + u * math.sqrt(ll) - half)
+        return tail
+
+    # ---- every tick -----------------------------------------------------------------------------
+
+    def step(self, t: float, sonar_map: SonarMap, centre: FloatArray, goal: FloatArray, item: int,
+             last_item: bool, leader: bool, heard: list[Plan | None], own_slot: FloatArray
+             ) -> tuple[RouteState, RouteTarget | None]:
+        """One tick of the behaviour.
+
+        Parameters
+        ----------
+        t : sim time, s
+        sonar_map : the row's map (its own returns and its neighbours' digests)
+        centre : (3,) the formation centre as this row estimates it (its own and the neighbours'
+            positions), NED m
+        goal : (3,) the user's current item, NED m
+        item : its index; ``last_item``: whether it is the mission's last
+        leader : whether this row is the lowest alive in the formation
+        heard : the neighbours' plans of the last tick (None: none, or not heard)
+        own_slot : (3,) the row's slot of the law's own table at this item (for holding), NED m
+
+        Returns
+        -------
+        The route state, and the row's target when the route overrides the law's (None: the law
+        flies the user's item with its own slots).
+        """
+        c2, g2 = np.asarray(centre[:2], dtype=np.float64), np.asarray(goal[:2], dtype=np.float64)
+        if item != self._item:
+            self._item, self.plan, self._progress, self._next_check = item, None, (math.inf, t), t
+        self._adopt(heard, item)
+        if leader:
+            self._lead(t, sonar_map, c2, g2, item, heard)
+        target: RouteTarget | None = None
+        p = self.plan
+        status = RouteStatus.DIRECT if p is None else p.status
+        shape, spacing = (self.shape, self.spacing) if p is None else (p.shape, p.spacing)
+        aim = g2
+        if p is not None and p.status is RouteStatus.DETOUR:
+            target, aim = self._follow(c2, goal)
+        elif p is not None and (p.status is RouteStatus.NO_ROUTE
+                                or (p.status is RouteStatus.ITEM_BLOCKED and last_item)):
+            hold = np.array([p.points[0, 0], p.points[0, 1], goal[2]])
+            target = RouteTarget(hold, np.asarray(own_slot, dtype=np.float64).copy(), 0.0)
+            aim = p.points[0]
+        dist = float(np.hypot(*(aim - c2)))
+        if dist < self._progress[0] - PROGRESS_M:
+            self._progress = (dist, t)
+        state = RouteState(status, item, np.array([aim[0], aim[1], goal[2]]) if target is None else
+                           target.target, shape, spacing, 0 if p is None else p.version,
+                           self._events(status, item, shape, p))
+        self._state = state
+        return state, target
+
+    def _follow(self, c2: FloatArray, goal: FloatArray) -> tuple[RouteTarget, FloatArray]:
+        """The row's target along the plan's route and the route point the centre heads for."""
+        p = self.plan
+        assert p is not None
+        pts = p.points
+        arc = _arc(pts)
+        leg = min(max(p.leg, 1), pts.shape[0] - 1)
+        # Progress: the centre's projection on the current leg; a leg is done at its end or near it.
+        while True:
+            d = pts[leg] - pts[leg - 1]
+            ll = float(d @ d)
+            u = float(np.clip((c2 - pts[leg - 1]) @ d / ll, 0.0, 1.0)) if ll > 0.0 else 1.0
+            s_c = arc[leg - 1] + u * math.sqrt(ll)
+            if leg == pts.shape[0] - 1 or (u < 1.0 and float(np.hypot(*(pts[leg] - c2))) >= REACHED_M):
+                break
+            leg += 1
+        if leg != p.leg:
+            self.plan = Plan(p.owner, p.version, p.item, p.status, p.shape, p.spacing, leg, pts)
+        total = float(arc[-1])
+        carrot_s = min(s_c + LOOKAHEAD_M, total)
+        carrot, _ = _point_at(pts, arc, carrot_s)
+        slots = formation_offsets(self.n, p.shape, p.spacing, 0.0)
+        along, lateral = float(slots[self.row, 0]), float(slots[self.row, 1])
+        on_route, heading = _point_at(pts, arc, carrot_s + along)
+        mine = on_route + lateral * np.array([-heading[1], heading[0]])
+        offset = np.array([mine[0] - carrot[0], mine[1] - carrot[1], 0.0])
+        # Brake on what is left of the route (the carrot runs ahead and would never let it stop).
+        brake = max(total - carrot_s - along, 0.0) + float(np.hypot(*(carrot - c2)))
+        return RouteTarget(np.array([carrot[0], carrot[1], goal[2]]), offset, brake), pts[leg]
+
+    def _events(self, status: RouteStatus, item: int, shape: FormationShape, plan: Plan | None
+                ) -> tuple[RouteEvent, ...]:
+        """The changes since the last tick, one event each."""
+        prev = self._state
+        events: list[RouteEvent] = []
+        what = f"item {item + 1}"  # the operator's numbering
+        version = 0 if plan is None else plan.version
+        new_plan = plan is not None and (prev is None or prev.version != version)
+        if new_plan and status is RouteStatus.DETOUR:
+            events.append(RouteEvent(RouteEventKind.REPLANNED, item, f"Route: leg to {what} re-planned"))
+        if new_plan and status is RouteStatus.NO_ROUTE:
+            events.append(RouteEvent(RouteEventKind.NO_ROUTE, item, f"Route: no way to {what}, holding"))
+        if new_plan and status is RouteStatus.ITEM_BLOCKED:
+            events.append(RouteEvent(RouteEventKind.ITEM_BLOCKED, item,
+                                     f"Route: item {item + 1} inside an obstacle, skipped"))
+        prev_shape = self.shape if prev is None else prev.shape
+        if shape is not prev_shape:
+            if shape is self.shape:
+                events.append(RouteEvent(RouteEventKind.SHAPE_RESTORED, item,
+                                         f"Formation: back to {shape.value}"))
+            else:
+                events.append(RouteEvent(RouteEventKind.SHAPE_CHANGED, item,
+                                         f"Formation: {shape.value} for a gap"))
+        return tuple(events)
