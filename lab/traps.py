@@ -1,11 +1,13 @@
-"""Designed traps: every shipped ``common/scenarios/traps/*.toml`` flown by the classic and improved field.
+"""Designed traps: every shipped ``common/scenarios/traps/*.toml`` flown by the classic and improved field
+and the planned controller.
 
 Each trap is a small scenario built round one known failure of potential-field navigation (an
 obstacle on the line to the goal, a concave cup, a gap narrower than the formation, an obstacle on
 one wing's track; the header of each file says what it tests). :func:`run_traps` flies each one
-with ``apf`` (attraction plus repulsion) and ``iapf`` (plus the auxiliary field of eqs. 21-23) and
-keeps the ground-truth outcome of :func:`lab.metrics.summarize`; :func:`traps_markdown` tabulates
-the two side by side with a verdict derived from those metrics only.
+with ``apf`` (attraction plus repulsion), ``iapf`` (plus the auxiliary field of eqs. 21-23) and
+``planned`` (plus route planning on the sonar map, :mod:`vehicle.guidance.route_guide`) and keeps the
+ground-truth outcome of :func:`lab.metrics.summarize`; :func:`traps_markdown` tabulates them side by
+side with a verdict derived from those metrics only.
 """
 
 from __future__ import annotations
@@ -17,8 +19,8 @@ import numpy as np
 from common.scenario import Controller, ControllerKind, Scenario, load_scenario, shipped_scenarios
 from lab.runner import run_lab
 
-#: Controllers compared, classic first: the verdict reads "classic ..., improved ...".
-CONTROLLERS = (ControllerKind.APF, ControllerKind.IAPF)
+#: Controllers compared, classic first: the verdict reads "classic ..., improved ..., planned ...".
+CONTROLLERS = (ControllerKind.APF, ControllerKind.IAPF, ControllerKind.PLANNED)
 
 #: ``controller.stall_escape_time`` (s) of the second look at a trap the improved field fails.
 ESCAPE_TIME = 10.0
@@ -49,14 +51,18 @@ def _fly(name: str, scenario: Scenario, label: str, ideal_nav: bool) -> dict[str
     }
 
 
-def run_traps(names: list[str] | None = None, ideal_nav: bool = True) -> list[dict[str, object]]:
-    """Fly each trap with both controllers; one row per (trap, controller), traps in ``names`` order.
+def run_traps(names: list[str] | None = None, ideal_nav: bool = True,
+              controllers: tuple[ControllerKind, ...] = CONTROLLERS, vehicles: int | None = None
+              ) -> list[dict[str, object]]:
+    """Fly each trap with each controller; one row per (trap, controller), traps in ``names`` order.
 
     Parameters
     ----------
     names : trap scenario names (default: every shipped ``traps/*``)
     ideal_nav : feed the autopilot the true state, so that an outcome is the field's, not the
         estimator's
+    controllers : the controllers to fly
+    vehicles : fleet size (None: the trap's own; else the trap scaled as ``--vehicles N`` scales it)
 
     Returns
     -------
@@ -67,8 +73,8 @@ def run_traps(names: list[str] | None = None, ideal_nav: bool = True) -> list[di
     """
     rows: list[dict[str, object]] = []
     for name in trap_names() if names is None else names:
-        base = load_scenario(name)
-        for kind in CONTROLLERS:
+        base = load_scenario(name).with_overrides(vehicles=vehicles)
+        for kind in controllers:
             rows.append(_fly(name, replace(base, controller=replace(base.controller, kind=kind)), kind.value,
                              ideal_nav))
     return rows
@@ -138,8 +144,16 @@ def _why(row: dict[str, object]) -> str:
     return ", ".join(parts)
 
 
-def verdict(apf: dict[str, object], iapf: dict[str, object]) -> str:
-    """One-line comparison of a trap's classic (``apf``) and improved (``iapf``) rows."""
+def verdict(apf: dict[str, object], iapf: dict[str, object], planned: dict[str, object] | None = None) -> str:
+    """One-line comparison of a trap's classic (``apf``) and improved (``iapf``) rows, and of its
+    ``planned`` row if there is one."""
+    text = _field_verdict(apf, iapf)
+    if planned is None:
+        return text
+    return f"{text}; planned {'passes' if planned['success'] else 'fails: ' + _why(planned)}"
+
+
+def _field_verdict(apf: dict[str, object], iapf: dict[str, object]) -> str:
     a, i = bool(apf["success"]), bool(iapf["success"])
     if a and i:
         return "both pass"
@@ -162,19 +176,21 @@ def _cell(value: object, fmt: str = "{:.1f}") -> str:
 
 
 def traps_markdown(rows: list[dict[str, object]]) -> str:
-    """Markdown table, one line per trap: apf and iapf metrics side by side, then the verdict.
+    """Markdown table, one line per trap: apf, iapf (and planned, if flown) metrics side by side,
+    then the verdict.
 
-    Rows from :func:`run_traps`; a trap missing either controller's row is an error (``KeyError``).
+    Rows from :func:`run_traps`; a trap missing the apf or iapf row is an error (``KeyError``).
     """
     by_trap: dict[str, dict[str, dict[str, object]]] = {}
     for row in rows:
         by_trap.setdefault(str(row["trap"]), {})[str(row["controller"])] = row
+    shown = [k.value for k in CONTROLLERS if any(row["controller"] == k.value for row in rows)]
     cols = ("success", "collisions", "stuck", "arrived", "min_obstacle_clearance_m", "time_to_target_s")
     short = ("ok", "coll", "stuck", "arrived", "clear m", "t s")
-    head = ["trap"] + [f"{c} {h}" for c in ("apf", "iapf") for h in short] + ["verdict"]
+    head = ["trap"] + [f"{c} {h}" for c in shown for h in short] + ["verdict"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for trap, pair in by_trap.items():
-        cells = [trap, *(_cell(pair[c][k]) for c in ("apf", "iapf") for k in cols),
-                 verdict(pair["apf"], pair["iapf"])]
+    for trap, by in by_trap.items():
+        cells = [trap, *(_cell(by[c][k]) if c in by else "-" for c in shown for k in cols),
+                 verdict(by["apf"], by["iapf"], by.get(ControllerKind.PLANNED.value))]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

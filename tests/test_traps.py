@@ -6,12 +6,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from common.scenario import SCENARIO_DIR, Controller, load_scenario
+from fleet.launcher import FleetOptions, run_fleet
 from lab.runner import run_lab
 from lab.traps import escapes_markdown, run_traps, stand_off, trap_names, traps_markdown, verdict
+from sim.truthlog import read_truth
 
 
 def _row(trap: str, controller: str, *, success: bool, stuck: int = 0, arrived: int = 1,
@@ -96,3 +100,64 @@ def test_escape_explanations_tell_a_minimum_from_a_closed_passage() -> None:
     assert "0/3 arrived in 400 s" in lines[1] and "passage the field closes" in lines[1]
     assert "8 m from each other" in lines[1]
     assert escapes_markdown([]) == "The improved field passes every designed trap.\n"
+
+
+#: Two vehicles abreast (12 m) at a pair of cylinders 15 m apart on their route: the planned
+#: controller plans at its first look (each vehicle its own way, then the lowest id's), and flies round.
+PLANNED_PAIR = """\
+name = "pair-planned"
+
+[world]
+seafloor_depth = 40.0
+
+[[world.obstacles]]
+kind = "cylinder"
+center = [45.0, 0.0]
+radius = 5.0
+
+[[world.obstacles]]
+kind = "cylinder"
+center = [45.0, 25.0]
+radius = 5.0
+
+[formation]
+shape = "line"
+spacing = 12.0
+
+[[vehicles]]
+start = [0.0, 6.5, 5.0]
+
+[[vehicles]]
+start = [0.0, 18.5, 5.0]
+
+[mission]
+waypoints = [[100.0, 12.5, 5.0]]
+
+[controller]
+kind = "planned"
+
+[sim]
+duration = 200.0
+seed = 3
+"""
+
+
+@pytest.mark.slow
+def test_the_planned_controller_flies_the_process_stack_as_the_lab_bit_for_bit(tmp_path: Path) -> None:
+    # The digests and plans go through the wire and the simulator's relay in the stack, as arrays
+    # in the lab: the same map, the same plan, the same flight, to the last bit.
+    path = tmp_path / "pair_planned.toml"
+    path.write_text(PLANNED_PAIR)
+    result = run_fleet(FleetOptions(scenario=str(path), run_dir=tmp_path / "run", mavlink_port_base=0,
+                                    mavlink_out=()), plots=False)
+    assert result.ok, result.exit_codes
+    truth = read_truth(tmp_path / "run")
+    lab_run = run_lab(load_scenario(path))
+    lab = lab_run.record
+    assert lab_run.summary["success"] is True and lab_run.summary["collisions"] == 0
+    assert float(lab.eta[:, 0, 1].min()) < -10.0  # it went round, not through the 15 m gap abreast
+    assert truth["t"].shape[0] == lab.t.shape[0]
+    np.testing.assert_array_equal(truth["eta"], lab.eta)
+    wall = {"wall_time_s", "real_time_factor", "sim", "fleet"}
+    assert {k: v for k, v in result.summary.items() if k not in wall} == \
+        {k: v for k, v in lab_run.summary.items() if k not in wall}

@@ -67,8 +67,8 @@ class SonarMap:
         p = p[np.isfinite(p[:, 0]) & np.isfinite(p[:, 1])]
         return self._add_cells(np.floor(p[:, :2] / CELL_M))
 
-    def add_scan(self, ranges: NDArray[np.floating], directions: FloatArray, position: FloatArray, theta: float,
-                 psi: float, band: float) -> int:
+    def add_scan(self, ranges: NDArray[np.floating], directions: FloatArray, position: FloatArray,
+                 theta: float, psi: float, band: float) -> int:
         """Mark the cells of one fan's returns in the vehicle's plane; how many were new.
 
         Every beam's return counts (the obstacle memory keeps only the nearest per bearing sector,
