@@ -25,11 +25,16 @@ Fleet benchmarks (:mod:`bench.bench_fleet`, real processes, about 10 of the 15 m
 * ``zenoh_neighbour_latency_ms_p50`` / ``_p99``: a NavState from one vehicle process to another's loop,
   beside the plain zenoh-python round trip ``zenoh_raw_rtt_ms_*`` of the same run
 
+Planner (:mod:`bench.bench_planner`): ``planner_replan_ms_max``, the worst CPU time of one re-plan
+of the planned controller on maps built to be its worst case (goal < 20 ms, inside one 10 Hz tick),
+and ``planner_call_ms_max``, of one planner call.
+
 MAVLink (:mod:`bench.bench_mavlink`): ``mission_upload_100_s`` (goal < 0.25 s) and
 ``telemetry_cpu_ms_per_s`` (goal < 20 ms/s) of one vehicle endpoint on loopback.
 
 ``python -m bench.run --only stack`` (or ``up``, ``latency``, ``realtime``, ``fleet``, ``plant``,
-``sonar``, ``lab``, ``sweep``, comma-separated) runs a subset and updates those figures in the file.
+``sonar``, ``lab``, ``sweep``, ``planner``, comma-separated) runs a subset and updates those figures in
+the file.
 """
 
 from __future__ import annotations
@@ -45,6 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from bench import bench_fleet, bench_mavlink
+from bench.bench_planner import bench_planner
 from bench.bench_sonar import bench_sonar
 from common.auv_model import VehicleParams
 from common.scenario import ControllerKind, load_scenario
@@ -91,7 +97,7 @@ def bench_sweep(runs: int = 60, jobs: int | None = None) -> float:
         return runs / (time.perf_counter() - t0) * 60.0
 
 
-GROUPS = ("plant", "sonar", "lab", "sweep", "mavlink", "stack", "up", "latency", "realtime")
+GROUPS = ("plant", "sonar", "lab", "sweep", "planner", "mavlink", "stack", "up", "latency", "realtime")
 #: ``--only fleet``: every fleet benchmark (bench/bench_fleet.py).
 FLEET = ("stack", "up", "latency", "realtime")
 
@@ -141,6 +147,10 @@ def main(argv: list[str] | None = None) -> int:
         results["sweep_500_runs_minutes"] = round(500 / float(results["sweep_runs_per_minute"]), 1)  # type: ignore[arg-type]
         print(f"sweep_runs_per_minute: {results['sweep_runs_per_minute']} "
               f"(500 runs in {results['sweep_500_runs_minutes']} min)", flush=True)
+    if "planner" in only:
+        results.update(bench_planner())
+        print(f"planner_replan_ms_max: {results['planner_replan_ms_max']} ms (one planner call at most "
+              f"{results['planner_call_ms_max']} ms)", flush=True)
     if "mavlink" in only:
         results["mission_upload_100_s"] = round(bench_mavlink.bench_mission_upload(), 3)
         results["telemetry_cpu_ms_per_s"] = round(bench_mavlink.bench_telemetry_cpu(), 2)

@@ -216,8 +216,8 @@ class RouteGuide:
 
     # ---- planning (leader only) ------------------------------------------------------------------
 
-    def _new_plan(self, sonar_map: SonarMap, centre: FloatArray, goal: FloatArray, item: int,
-                  version: int, status_if_none: RouteStatus) -> Plan:
+    def new_plan(self, sonar_map: SonarMap, centre: FloatArray, goal: FloatArray, item: int,
+                 version: int) -> Plan:
         """Plan from ``centre`` to ``goal`` (2,): at the formation's clearance and in a column; the
         formation keeps its shape unless only the column gets through, or its route is
         ``DETOUR_RATIO`` times (plus ``DETOUR_SLACK_M``) longer -- a gate ahead, not round the world."""
@@ -231,8 +231,7 @@ class RouteGuide:
                 pts = np.vstack([centre[None, :], res.route[:MAX_ROUTE_POINTS]])
                 routes.append((shape, pts, float(_arc(pts)[-1])))
         if not routes:
-            return Plan(self.row, version, item, status_if_none, self.shape, self.spacing, 0,
-                        centre[None, :].copy())
+            return self._plan_of(RouteStatus.NO_ROUTE, version, item, centre)
         shape, pts, length = routes[0]
         if len(routes) == 2 and shape is self.shape and length > DETOUR_RATIO * routes[1][2] + DETOUR_SLACK_M:
             shape, pts, length = routes[1]
@@ -298,7 +297,7 @@ class RouteGuide:
         """A new plan; a failed re-plan while already holding changes nothing (no new version)."""
         if stalled:
             self._stalls[item] = self._stalls.get(item, 0) + 1
-        plan = self._new_plan(sonar_map, centre, goal, item, version, RouteStatus.NO_ROUTE)
+        plan = self.new_plan(sonar_map, centre, goal, item, version)
         held = self.plan is not None and self.plan.status is RouteStatus.NO_ROUTE
         if plan.status is RouteStatus.NO_ROUTE and held:
             return

@@ -12,8 +12,8 @@ way ahead blocked, a new map revision on a blocked route), so D* Lite's incremen
 little for their memory.
 
 Bounds. A* stops after ``max_expansions`` cells (default :data:`MAX_EXPANSIONS`) and reports no
-route; a window of ``MAX_WINDOW``\\ :sup:`2` cells, the inflation (occupied cells times the disc) and
-the smoothing are linear in the window, so the worst case is a few milliseconds (``bench/``
+route; on a window of ``MAX_WINDOW``\\ :sup:`2` cells the inflation (an exact Euclidean distance
+transform) and the smoothing are linear in the window, so the worst case is a few milliseconds (``bench/``
 measures ``planner_replan_ms_max``). Every loop is compiled (:mod:`common.kernel`); :func:`warm_up`
 compiles each signature before flight.
 
@@ -41,26 +41,61 @@ _SQRT2 = math.sqrt(2.0)
 IntGrid = NDArray[np.int64]
 
 
+_FAR = 1e12  # squared cells: "no occupied cell in this row or column"
+
+
+@kernel
+def _distance_1d(f: FloatArray, out: FloatArray, v: NDArray[np.int64], z: FloatArray) -> None:
+    """``out[q] = min_p (q - p)^2 + f[p]`` over one line (Felzenszwalb & Huttenlocher's lower envelope
+    of parabolas); ``v`` and ``z`` are scratch of sizes n and n + 1."""
+    n = f.shape[0]
+    k = 0
+    v[0] = 0
+    z[0] = -np.inf
+    z[1] = np.inf
+    for q in range(1, n):
+        s = ((f[q] + q * q) - (f[v[k]] + v[k] * v[k])) / (2.0 * q - 2.0 * v[k])
+        while s <= z[k]:
+            k -= 1
+            s = ((f[q] + q * q) - (f[v[k]] + v[k] * v[k])) / (2.0 * q - 2.0 * v[k])
+        k += 1
+        v[k] = q
+        z[k] = s
+        z[k + 1] = np.inf
+    k = 0
+    for q in range(n):
+        while z[k + 1] < q:
+            k += 1
+        out[q] = (q - v[k]) * (q - v[k]) + f[v[k]]
+
+
 @kernel
 def inflate(grid: BoolArray, radius_cells: float) -> BoolArray:
-    """``grid`` (H, W) with every cell within ``radius_cells`` (centre to centre) of an occupied one set."""
+    """``grid`` (H, W) with every cell within ``radius_cells`` (centre to centre) of an occupied one set.
+
+    Through the exact squared Euclidean distance transform (two passes of :func:`_distance_1d`), so
+    the cost is linear in the window whatever the radius (a 16-vehicle line's clearance is 40 cells).
+    """
     h, w = grid.shape
-    out = grid.copy()
-    r = math.ceil(radius_cells)
+    m = max(h, w)
+    d2 = np.empty((h, w))
+    f, out = np.empty(m), np.empty(m)
+    v, z = np.empty(m, dtype=np.int64), np.empty(m + 1)
+    for j in range(w):
+        for i in range(h):
+            f[i] = 0.0 if grid[i, j] else _FAR
+        _distance_1d(f[:h], out[:h], v, z)
+        for i in range(h):
+            d2[i, j] = out[i]
     r2 = radius_cells * radius_cells
+    blocked = np.empty((h, w), dtype=np.bool_)
     for i in range(h):
         for j in range(w):
-            if not grid[i, j]:
-                continue
-            for di in range(-r, r + 1):
-                ii = i + di
-                if ii < 0 or ii >= h:
-                    continue
-                for dj in range(-r, r + 1):
-                    jj = j + dj
-                    if 0 <= jj < w and di * di + dj * dj <= r2:
-                        out[ii, jj] = True
-    return out
+            f[j] = d2[i, j]
+        _distance_1d(f[:w], out[:w], v, z)
+        for j in range(w):
+            blocked[i, j] = out[j] <= r2
+    return blocked
 
 
 @kernel

@@ -56,7 +56,9 @@ class SonarMap:
         self._own: list[tuple[int, int]] = []  # the cells this vehicle saw itself, in order
         self._unsent = 0  # index into _own of the first cell never sent
         self._rotation = 0  # index into _own of the next cell to send again
-        self.revision = 0  # counts the changes: a planner's answer stands while it is unchanged
+        self.revision = 0  # counts the changes
+        self._occupied = np.zeros((0, 2), dtype=np.int64)  # occupied() as of revision _occupied_at
+        self._occupied_at = 0
 
     def __len__(self) -> int:
         return len(self._cells)
@@ -136,8 +138,11 @@ class SonarMap:
         return np.array(out, dtype=np.int16).reshape(-1, 2)
 
     def occupied(self) -> NDArray[np.int64]:
-        """Every occupied cell (M, 2) int64 (north, east index), in the order learnt."""
-        return np.array(list(self._cells), dtype=np.int64).reshape(-1, 2)
+        """Every occupied cell (M, 2) int64 (north, east index), in the order learnt (do not modify)."""
+        if self._occupied_at != self.revision:
+            self._occupied = np.array(list(self._cells), dtype=np.int64).reshape(-1, 2)
+            self._occupied_at = self.revision
+        return self._occupied
 
     def is_occupied(self, north: float, east: float, radius: float = 0.0) -> bool:
         """Whether a cell within ``radius`` m of the point (``north``, ``east``) NED m is occupied."""
