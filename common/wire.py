@@ -233,8 +233,8 @@ class NavState:
     offset: tuple[float, float, float]  # corrected desired formation offset h_j, NED m
     flags: int = 0  # bit 0 arrived, bit 1 obstacle in view, bit 2 no position fix yet, 8..15 waypoint
     # The planned controller's blocks (vehicle/guidance/route_guide.py): at most DIGEST_MAX cells of
-    # the sender's sonar map, (K, 2) int16 (north, east) cell indices, and the route plan it flies.
-    digest: NDArray[np.int16] | None = None
+    # the sender's sonar map, (north, east) int16 cell indices, and the route plan it flies.
+    digest: tuple[tuple[int, int], ...] = ()
     plan: PlanBlock | None = None
 
 
@@ -256,7 +256,7 @@ class PlanBlock:
     shape: int  # FormationShape code
     spacing: float  # m
     leg: int  # index into points of the point the formation heads for
-    points: NDArray[np.float64]  # (K, 2) NED m
+    points: tuple[tuple[float, float], ...]  # (north, east) NED m
 
 
 #: Columns of FleetMission.items: a MISSION_ITEM_INT as stored (x, y degE7; z m, negative down).
@@ -363,13 +363,12 @@ def encode(msg: Message) -> bytes:
 
 
 def _nav_body(msg: NavState) -> bytes:
-    digest = (np.zeros((0, 2), dtype="<i2") if msg.digest is None
-              else np.ascontiguousarray(msg.digest, dtype="<i2").reshape(-1, 2))
+    digest = np.array(msg.digest, dtype="<i2").reshape(-1, 2)
     parts = [_NAV.pack(msg.step, msg.t, *msg.position, *msg.velocity, *msg.offset, msg.flags),
              _NAV_EXTRA.pack(digest.shape[0], msg.plan is not None), digest.tobytes()]
     if msg.plan is not None:
         p = msg.plan
-        pts = np.ascontiguousarray(p.points, dtype="<f8").reshape(-1, 2)
+        pts = np.array(p.points, dtype="<f8").reshape(-1, 2)
         parts += [_PLAN.pack(p.owner, p.version, p.item, p.status, p.shape, p.spacing, p.leg, pts.shape[0]),
                   pts.tobytes()]
     return b"".join(parts)
@@ -413,7 +412,7 @@ def _nav_state(vehicle: int, buf: bytes, off: int) -> tuple[NavState, int]:
         raise WireError(f"malformed digest block ({cells} cells, plan flag {has_plan})")
     if len(buf) < off + 4 * cells:
         raise WireError("truncated digest")
-    digest = np.frombuffer(buf, dtype="<i2", count=2 * cells, offset=off).reshape(cells, 2).astype(np.int16)
+    digest = np.frombuffer(buf, dtype="<i2", count=2 * cells, offset=off).reshape(cells, 2).tolist()
     off += 4 * cells
     plan = None
     if has_plan:
@@ -424,13 +423,14 @@ def _nav_state(vehicle: int, buf: bytes, off: int) -> tuple[NavState, int]:
             raise WireError("malformed plan block")
         if len(buf) < off + 16 * count:
             raise WireError("truncated plan")
-        points = np.frombuffer(buf, dtype="<f8", count=2 * count, offset=off).reshape(count, 2).copy()
+        points = np.frombuffer(buf, dtype="<f8", count=2 * count, offset=off).reshape(count, 2)
         off += 16 * count
         if not np.all(np.isfinite(points)):
             raise WireError("non-finite plan")
-        plan = PlanBlock(owner, version, item, status, shape, spacing, leg, points)
+        plan = PlanBlock(owner, version, item, status, shape, spacing, leg,
+                         tuple((n, e) for n, e in points.tolist()))
     state = NavState(vehicle, step, t, (xs[0], xs[1], xs[2]), (xs[3], xs[4], xs[5]), (xs[6], xs[7], xs[8]),
-                     flags, digest if cells else None, plan)
+                     flags, tuple((n, e) for n, e in digest), plan)
     return state, off
 
 

@@ -13,7 +13,7 @@ from vehicle.guidance.route_state import RouteEventKind, RouteStatus
 from vehicle.navigation.sonar_map import SonarMap
 
 GOAL = np.array([230.0, 0.0, 5.0])
-SLOT = np.zeros(3)
+SLOT = np.array([[0.0, -15.0, 0.0], [0.0, 0.0, 0.0], [0.0, 15.0, 0.0]])  # line abreast, course north
 
 
 def _guide(row: int = 0, n: int = 3) -> RouteGuide:
@@ -29,8 +29,12 @@ def _wall(gap: tuple[float, float] | None, north: float = 110.0, half: float = 1
     return m
 
 
-def _at(north: float, east: float = 0.0) -> np.ndarray:
-    return np.array([north, east, 5.0])
+def _at(north: float, east: float = 0.0, column: bool = False) -> np.ndarray:
+    """The three vehicles (3, 3) NED m about the centre (``north``, ``east``): abreast, or in trail."""
+    centre = np.array([north, east, 5.0])
+    if column:
+        return centre + np.array([[15.0, 0.0, 0.0], [0.0, 0.0, 0.0], [-15.0, 0.0, 0.0]])
+    return centre + SLOT
 
 
 def test_nothing_seen_flies_direct_without_events() -> None:
@@ -52,13 +56,14 @@ def test_a_gap_narrower_than_the_formation_is_passed_in_a_column_and_the_shape_r
     t, events, restored_at = 0.0, [], None
     for north in np.arange(41.0, 200.0, 1.0):
         t += 0.7
-        state, target = g.step(t, m, _at(north), GOAL, 0, True, True, [], SLOT)
+        state, target = g.step(t, m, _at(north, column=True), GOAL, 0, True, True, [], SLOT)
         events += [e.kind for e in state.events]
         if state.shape is FormationShape.LINE:
             restored_at = north
             break
     assert events == [RouteEventKind.SHAPE_RESTORED]
-    assert restored_at is not None and restored_at > 110.0 + 15.0 + 20.5 - 2.0  # the column's tail past it
+    # back abreast once the last vehicle's way to its slot is clear of the gate's posts
+    assert restored_at is not None and 110.0 < restored_at < 150.0
     assert state.status is RouteStatus.DIRECT and target is None
 
 
@@ -104,13 +109,13 @@ def test_the_plan_round_trips_the_wire_exactly() -> None:
     from common.wire import NavState  # noqa: PLC0415
 
     msg = NavState(1, 5, 0.5, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0,
-                   np.array([[3, -4], [5, 6]], dtype=np.int16), g.plan.to_block())
+                   ((3, -4), (5, 6)), g.plan.to_block())
     out = decode(encode(msg))
     assert isinstance(out, NavState) and isinstance(out.plan, PlanBlock)
     back = Plan.from_block(out.plan)
     assert back.key() == g.plan.key() and back.shape is g.plan.shape and back.status is g.plan.status
     np.testing.assert_array_equal(back.points, g.plan.points)
-    np.testing.assert_array_equal(out.digest, [[3, -4], [5, 6]])
+    assert out == msg and out.digest == ((3, -4), (5, 6))
 
 
 def test_no_route_holds_and_says_so_once() -> None:
@@ -121,6 +126,7 @@ def test_no_route_holds_and_says_so_once() -> None:
     assert [e.kind for e in state.events] == [RouteEventKind.NO_ROUTE]
     assert target is not None
     np.testing.assert_allclose(target.target[:2], [60.0, 0.0])  # holds where it is
+    np.testing.assert_allclose(target.offset, SLOT[0])  # in its own slot
     for k in range(1, 40):
         state, target = g.step(0.5 * k, m, _at(60.0), GOAL, 0, True, True, [], SLOT)
         assert state.status is RouteStatus.NO_ROUTE and not state.events and state.version == 1

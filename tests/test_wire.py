@@ -15,7 +15,11 @@ import numpy as np
 import pytest
 
 from common.wire import (
+    DIGEST_MAX,
     MAGIC,
+    PLAN_POINTS_MAX,
+    PLAN_SHAPE_MAX,
+    PLAN_STATUS_MAX,
     VERSION,
     ActuatorCommand,
     Clock,
@@ -24,6 +28,7 @@ from common.wire import (
     Kind,
     Message,
     NavState,
+    PlanBlock,
     Sample,
     SensorBundle,
     SimStatus,
@@ -69,6 +74,11 @@ def _bundle(rng: np.random.Generator, *, with_sonar: bool = True, rows: int = 3)
 
 _NAV_1 = NavState(1, 41, 4.1, (1.0, -2.0, 5.0), (1.5, 0.1, -0.01), (0.0, 15.0, 0.0), (7 << 16) | 3)
 _NAV_64 = NavState(64, 40, 4.0, (-1e3, 2e3, 0.0), (0.0, 0.0, 0.0), (-5.0, 0.0, 0.0), 0xFFFFFFFF)
+#: A planned controller's NavState: a map digest and a route plan block.
+_PLAN = PlanBlock(owner=0, version=7, item=2, status=1, shape=1, spacing=15.0, leg=1,
+                  points=((10.0, -2.5), (95.0, 11.0), (230.0, 0.0)))
+_NAV_PLANNED = NavState(2, 41, 4.1, (1.0, -2.0, 5.0), (1.5, 0.1, -0.01), (0.0, 15.0, 0.0), 3,
+                        ((55, -3), (-32768, 32767)), _PLAN)
 
 
 def _empty_bundle() -> SensorBundle:
@@ -94,6 +104,8 @@ def _all_messages() -> list[Message]:
         ActuatorCommand(vehicle=2, step=41, tau=(15.0, -20.0, 0.5, -1e-3, 10.0)),
         ActuatorCommand(vehicle=5, step=7, tau=(0.0, 0.0, 0.0, 0.0, 0.0), arrived=True),
         ActuatorCommand(vehicle=1, step=41, tau=(1.0, 0.0, 0.0, 0.0, 0.0), state=_NAV_1),
+        ActuatorCommand(vehicle=2, step=41, tau=(1.0, 0.0, 0.0, 0.0, 0.0), state=_NAV_PLANNED),
+        _NAV_PLANNED,
         NavState(vehicle=4, step=9, t=0.9, position=(1.0, -2.0, 5.0), velocity=(1.5, 0.1, -0.01),
                  offset=(0.0, 15.0, 0.0), flags=3),
         _bundle(rng),
@@ -220,6 +232,37 @@ def test_non_finite_relayed_state_is_rejected() -> None:
         decode(encode(replace(_empty_bundle(), neighbours=(bad,))))
     with pytest.raises(WireError, match="non-finite"):
         decode(encode(ActuatorCommand(1, 41, (0.0,) * 5, state=bad)))  # type: ignore[arg-type]
+
+
+def test_digest_and_plan_are_relayed_with_the_neighbours() -> None:
+    out = decode(encode(replace(_empty_bundle(), neighbours=(_NAV_1, _NAV_PLANNED, _NAV_64))))
+    assert isinstance(out, SensorBundle) and out.neighbours == (_NAV_1, _NAV_PLANNED, _NAV_64)
+
+
+@pytest.mark.parametrize("bad, needle", [
+    (replace(_NAV_PLANNED, digest=((1, 2),) * (DIGEST_MAX + 1)), "malformed digest"),
+    (replace(_NAV_PLANNED, plan=replace(_PLAN, status=PLAN_STATUS_MAX + 1)), "malformed plan"),
+    (replace(_NAV_PLANNED, plan=replace(_PLAN, shape=PLAN_SHAPE_MAX + 1)), "malformed plan"),
+    (replace(_NAV_PLANNED, plan=replace(_PLAN, leg=3)), "malformed plan"),
+    (replace(_NAV_PLANNED, plan=replace(_PLAN, points=())), "malformed plan"),
+    (replace(_NAV_PLANNED, plan=replace(_PLAN, points=((0.0, 0.0),) * (PLAN_POINTS_MAX + 1))),
+     "malformed plan"),
+    (replace(_NAV_PLANNED, plan=replace(_PLAN, spacing=0.0)), "malformed plan"),
+    (replace(_NAV_PLANNED, plan=replace(_PLAN, spacing=math.nan)), "malformed plan"),
+    (replace(_NAV_PLANNED, plan=replace(_PLAN, points=((0.0, 0.0), (0.0, math.inf)))), "non-finite plan"),
+])
+def test_malformed_digest_or_plan_is_rejected(bad: NavState, needle: str) -> None:
+    relayed = replace(_empty_bundle(), neighbours=(bad,))
+    for msg in (bad, ActuatorCommand(2, 41, (0.0,) * 5, state=bad), relayed):
+        with pytest.raises(WireError, match=needle):
+            decode(encode(msg))  # type: ignore[arg-type]
+
+
+def test_plan_flag_other_than_zero_or_one_is_rejected() -> None:
+    buf = bytearray(encode(_NAV_1))
+    buf[-1] = 2  # the plan flag, after a digest of no cells
+    with pytest.raises(WireError, match="malformed digest"):
+        decode(bytes(buf))
 
 
 def test_sonar_nan_is_kept_as_nan_and_float32() -> None:

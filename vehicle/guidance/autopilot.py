@@ -43,7 +43,7 @@ from vehicle.guidance.potential_field import (
 )
 from vehicle.guidance.route_guide import PLANNED_REPULSION_K, Plan, RouteGuide, planned_stand_off
 from vehicle.guidance.route_state import RouteState, RouteStatus
-from vehicle.navigation.sonar_map import CellArray, SonarMap
+from vehicle.navigation.sonar_map import Cells, SonarMap
 
 _DEPTH_GAIN = 0.2  # 1/s, k_z of the depth-hold velocity
 _MAX_DEPTH_RATE = 0.5  # m/s
@@ -80,7 +80,7 @@ class FleetView:
     # What the ``planned`` controller hears besides (N,): each neighbour's plan and sonar-map digest
     # of its last message (None: none, or not heard), and the sim time of the tick, s.
     plans: tuple[Plan | None, ...] | None = None
-    digests: tuple[CellArray | None, ...] | None = None
+    digests: tuple[Cells | None, ...] | None = None
     t: float = 0.0
 
 
@@ -504,14 +504,14 @@ class FormationAutopilot:
             pos[row] = eta[i, :3]
             inside = member.copy()
             inside[row] = True
-            centre = pos[inside].mean(axis=0)
+            pos[~inside] = np.nan
             leader = int(np.flatnonzero(inside)[0]) == row
             heard: list[Plan | None] = []
             if fleet.plans is not None:
                 heard = [fleet.plans[j] for j in range(n) if j != row and fleet.known[j]]
             item = int(self.wp[i])
-            state, target = guide.step(fleet.t, smap, centre, self.waypoints[item], item, item == last,
-                                       leader, heard, self.slots[item, row])
+            state, target = guide.step(fleet.t, smap, pos, self.waypoints[item], item, item == last,
+                                       leader, heard, self.slots[item])
             if state.status is RouteStatus.ITEM_BLOCKED and item < last:
                 self.wp[i] = item + 1  # given up: on to the next item (its guide starts afresh)
                 target = None

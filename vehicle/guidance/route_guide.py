@@ -7,8 +7,9 @@ tick it turns the agreed route into a target for the row (:class:`RouteTarget`) 
 
 Events that plan (the leader only, at most every ``CHECK_S`` s of sim time):
 
-* the straight way from the formation centre to the user's item is blocked on the map at the
-  formation's clearance (half-width plus stand-off), or the remaining planned route is;
+* the way is blocked: the formation, flown by the law as it is (each member to its slot about the
+  centre, then the shape along the centre's straight line to the user's item), would pass closer to
+  a seen cell than one vehicle's clearance; or the remaining planned route would;
 * no progress: the centre has not come ``PROGRESS_M`` closer to its target in ``STALL_S`` s;
 * the user's item lies inside an obstacle: on an occupied cell, or enclosed by seen cells (no way
   out of it even for a lone vehicle) -- it is given up (``ITEM_BLOCKED``), the formation goes on to
@@ -16,10 +17,12 @@ Events that plan (the leader only, at most every ``CHECK_S`` s of sim time):
 * after ``MAX_STALLS`` re-plans for want of progress to one item, it is given up the same way:
   the formation never circles an obstacle for ever.
 
-Width counts: the leader plans with the formation's clearance first; if no route fits, with one
-vehicle's stand-off and the formation in a column; if none either, ``NO_ROUTE``: the formation holds
-(and tries again when the map has changed). After the gap -- the rest of the way to the item clear at
-the formation's clearance -- the scenario's shape is restored.
+Width counts: the leader plans the centre's route with the formation's clearance (its half-width plus
+one vehicle's) and, with one vehicle's, for the formation in a column; the formation keeps its shape
+unless only the column gets through or the shape's way round is much longer (a gate ahead, not a
+wall's end far off); if neither exists, ``NO_ROUTE``: the formation holds (and tries again as the map
+grows). After the gap -- the way clear for the formation in its own shape, as above -- the law flies
+the scenario's shape again.
 
 Agreement. Only the leader -- the lowest fleet row alive in the formation -- plans; its plan is a
 :class:`Plan` block in its NavState, versioned (one more than any version it has heard). Every
@@ -96,13 +99,13 @@ class Plan:
     def to_block(self) -> PlanBlock:
         """The plan as the NavState carries it."""
         return PlanBlock(self.owner, self.version, self.item, self.status.value, _SHAPES.index(self.shape),
-                         self.spacing, self.leg, self.points)
+                         self.spacing, self.leg, tuple((n, e) for n, e in self.points.tolist()))
 
     @classmethod
     def from_block(cls, b: PlanBlock) -> Plan:
         """The plan a neighbour's NavState carried (the wire checked its ranges)."""
         return cls(b.owner, b.version, b.item, RouteStatus(b.status), _SHAPES[b.shape], b.spacing, b.leg,
-                   np.ascontiguousarray(b.points, dtype=np.float64))
+                   np.array(b.points, dtype=np.float64).reshape(-1, 2))
 
 
 @dataclass(frozen=True)
@@ -247,8 +250,24 @@ class RouteGuide:
         self.plan_ms_max = max(self.plan_ms_max, res.cpu_ms)
         return res.route is None
 
+    def _way_clear(self, cells: FloatArray, positions: FloatArray, centre: FloatArray, goal: FloatArray,
+                   slots: FloatArray, relaxed: bool) -> bool:
+        """Whether the law may fly the formation to ``goal`` (2,) itself: it holds its shape all the
+        way (the consensus), so each member (N, 3) (NaN rows: not members) goes to its slot
+        ``slots`` (N, 3) about the ``centre`` (2,), then along the centre's straight line to the goal;
+        each of those legs must keep one vehicle's clearance on the map."""
+        clearance = self.single_clearance - _CHECK_TOLERANCE
+        for k in range(positions.shape[0]):
+            if not np.isfinite(positions[k, 0]):
+                continue
+            here = centre + slots[k, :2]
+            if not (_segment_clear(cells, positions[k, :2], here, clearance, relaxed)
+                    and _segment_clear(cells, here, goal + slots[k, :2], clearance, relaxed)):
+                return False
+        return True
+
     def _lead(self, t: float, sonar_map: SonarMap, centre: FloatArray, goal: FloatArray, item: int,
-              heard: list[Plan | None]) -> None:
+              heard: list[Plan | None], positions: FloatArray, slots: FloatArray) -> None:
         """The leader's look at the map: plan, restore the shape or give the item up, on the module's
         events; a decision is a new plan version, which every vehicle then flies."""
         if t < self._next_check:
@@ -264,20 +283,17 @@ class RouteGuide:
             self.plan = self._plan_of(RouteStatus.ITEM_BLOCKED, version, item, centre)
             return
         cells = (sonar_map.occupied().astype(np.float64) + 0.5) * CELL_M
-        wide = self.wide_clearance - _CHECK_TOLERANCE
         stalled = t - self._progress[1] >= STALL_S
         if p is None or p.status is RouteStatus.DIRECT:
-            if stalled or not _segment_clear(cells, centre, goal, wide):
+            if stalled or not self._way_clear(cells, positions, centre, goal, slots, relaxed=True):
                 self._replan(sonar_map, centre, goal, item, version, stalled)
             return
         if p.status is RouteStatus.NO_ROUTE:
             self._replan(sonar_map, centre, goal, item, version, False)
             return
-        # DETOUR: back to the straight way once it is clear for the whole formation (for a column,
-        # from its tail on); else a new plan when the rest of the route is blocked or no way is made.
-        back = self._tail_point(centre) if p.shape is not self.shape else centre
-        if (_segment_clear(cells, centre, goal, wide, relaxed=False)
-                and _segment_clear(cells, back, goal, wide, relaxed=False)):
+        # DETOUR: back to the straight way (and the formation's own shape) once every vehicle's way to
+        # its slot is clear; else a new plan when the rest of the route is blocked or no way is made.
+        if self._way_clear(cells, positions, centre, goal, slots, relaxed=False):
             self.plan = self._plan_of(RouteStatus.DIRECT, version, item, centre)
             return
         clearance = self.wide_clearance if p.shape is self.shape else self.single_clearance
@@ -304,24 +320,10 @@ class RouteGuide:
         self.plan = plan
         self._progress = (math.inf, 0.0)
 
-    def _tail_point(self, centre: FloatArray) -> FloatArray:
-        """Where the tail of the column flown is: back along the route from ``centre``."""
-        p = self.plan
-        assert p is not None
-        half = 0.5 * (self.n - 1) * p.spacing
-        pts = p.points
-        arc = _arc(pts)
-        leg = min(max(p.leg, 1), pts.shape[0] - 1)
-        d = pts[leg] - pts[leg - 1]
-        ll = float(d @ d)
-        u = float(np.clip((centre - pts[leg - 1]) @ d / ll, 0.0, 1.0)) if ll > 0.0 else 0.0
-        tail, _ = _point_at(pts, arc, arc[leg - 1] + u * math.sqrt(ll) - half)
-        return tail
-
     # ---- every tick -----------------------------------------------------------------------------
 
-    def step(self, t: float, sonar_map: SonarMap, centre: FloatArray, goal: FloatArray, item: int,
-             last_item: bool, leader: bool, heard: list[Plan | None], own_slot: FloatArray
+    def step(self, t: float, sonar_map: SonarMap, positions: FloatArray, goal: FloatArray, item: int,
+             last_item: bool, leader: bool, heard: list[Plan | None], slots: FloatArray
              ) -> tuple[RouteState, RouteTarget | None]:
         """One tick of the behaviour.
 
@@ -329,25 +331,27 @@ class RouteGuide:
         ----------
         t : sim time, s
         sonar_map : the row's map (its own returns and its neighbours' digests)
-        centre : (3,) the formation centre as this row estimates it (its own and the neighbours'
-            positions), NED m
+        positions : (N, 3) the formation's members as this row knows them (its own estimate, the
+            neighbours' last messages; NaN rows: not in the formation), NED m
         goal : (3,) the user's current item, NED m
         item : its index; ``last_item``: whether it is the mission's last
         leader : whether this row is the lowest alive in the formation
         heard : the neighbours' plans of the last tick (None: none, or not heard)
-        own_slot : (3,) the row's slot of the law's own table at this item (for holding), NED m
+        slots : (N, 3) the law's own slots at this item, NED m
 
         Returns
         -------
         The route state, and the row's target when the route overrides the law's (None: the law
         flies the user's item with its own slots).
         """
-        c2, g2 = np.asarray(centre[:2], dtype=np.float64), np.asarray(goal[:2], dtype=np.float64)
+        members = np.isfinite(positions[:, 0])
+        c2 = positions[members, :2].mean(axis=0)
+        g2 = np.asarray(goal[:2], dtype=np.float64)
         if item != self._item:
             self._item, self.plan, self._progress, self._next_check = item, None, (math.inf, t), t
         self._adopt(heard, item)
         if leader:
-            self._lead(t, sonar_map, c2, g2, item, heard)
+            self._lead(t, sonar_map, c2, g2, item, heard, positions, slots)
         target: RouteTarget | None = None
         p = self.plan
         status = RouteStatus.DIRECT if p is None else p.status
@@ -358,7 +362,7 @@ class RouteGuide:
         elif p is not None and (p.status is RouteStatus.NO_ROUTE
                                 or (p.status is RouteStatus.ITEM_BLOCKED and last_item)):
             hold = np.array([p.points[0, 0], p.points[0, 1], goal[2]])
-            target = RouteTarget(hold, np.asarray(own_slot, dtype=np.float64).copy(), 0.0)
+            target = RouteTarget(hold, np.asarray(slots[self.row], dtype=np.float64).copy(), 0.0)
             aim = p.points[0]
         dist = float(np.hypot(*(aim - c2)))
         if dist < self._progress[0] - PROGRESS_M:
@@ -388,10 +392,12 @@ class RouteGuide:
         if leg != p.leg:
             self.plan = Plan(p.owner, p.version, p.item, p.status, p.shape, p.spacing, leg, pts)
         total = float(arc[-1])
-        carrot_s = min(s_c + LOOKAHEAD_M, total)
-        carrot, _ = _point_at(pts, arc, carrot_s)
         slots = formation_offsets(self.n, p.shape, p.spacing, 0.0)
         along, lateral = float(slots[self.row, 0]), float(slots[self.row, 1])
+        # The carrot stops where the formation's head reaches the route's end: a column ends on the
+        # route, its head at the goal, not strung out past it.
+        carrot_s = min(s_c + LOOKAHEAD_M, total - max(float(slots[:, 0].max()), 0.0))
+        carrot, _ = _point_at(pts, arc, carrot_s)
         on_route, heading = _point_at(pts, arc, carrot_s + along)
         mine = on_route + lateral * np.array([-heading[1], heading[0]])
         offset = np.array([mine[0] - carrot[0], mine[1] - carrot[1], 0.0])

@@ -36,6 +36,7 @@ DIGEST_CELLS = 12  #: cells per NavState digest at most (48 bytes)
 _INT16 = 32767
 
 CellArray = NDArray[np.int16]  # (K, 2) cell indices (north, east)
+Cells = CellArray | tuple[tuple[int, int], ...]  # a digest as an array, or as the wire carries it
 
 
 def cell_of(north: float, east: float) -> tuple[int, int]:
@@ -112,7 +113,7 @@ class SonarMap:
             self.revision += 1
         return new
 
-    def merge(self, cells: CellArray) -> int:
+    def merge(self, cells: Cells) -> int:
         """Merge a neighbour's digest (K, 2) cell indices; how many cells were new."""
         new = 0
         for n, e in np.asarray(cells).reshape(-1, 2).tolist():

@@ -58,7 +58,7 @@ from vehicle.guidance.route_planner import warm_up as warm_planner
 from vehicle.mavlink.link import MavlinkSettings
 from vehicle.mavlink.mission_server import MissionItem
 from vehicle.navigation.front_end import LAUNCH_POSITION_STD, NavOutput, VehicleNav
-from vehicle.navigation.sonar_map import CellArray
+from vehicle.navigation.sonar_map import Cells
 from vehicle.operator.commander import NavSnapshot
 from vehicle.operator.modes import FlightMode
 from vehicle.process.operations import MAVLINK_TAG, Operations
@@ -502,7 +502,7 @@ class VehicleNode:
         known = np.zeros(self.n, dtype=bool)
         member = np.zeros(self.n, dtype=bool)
         plans: list[Plan | None] = [None] * self.n
-        digests: list[CellArray | None] = [None] * self.n
+        digests: list[Cells | None] = [None] * self.n
         mission = self._mission_version[0] & _MISSION_MASK
         for sender, by_step in self._nav.items():
             # Lockstep waited for step - 1 exactly. A lost message leaves the neighbour unknown, as in
@@ -560,9 +560,10 @@ class VehicleNode:
         if self.ops.in_formation:
             flags |= FLAG_IN_FORMATION
         flags |= (wp & 0xFF) << WAYPOINT_SHIFT | (self._mission_version[0] & _MISSION_MASK) << MISSION_SHIFT
-        digest, plan = None, None
+        digest: tuple[tuple[int, int], ...] = ()
+        plan = None
         if self.autopilot.guides is not None:  # the planned controller shares its map and its plan
-            digest = self.nav.map.digest()
+            digest = tuple((n, e) for n, e in self.nav.map.digest().tolist())
             own = self.autopilot.guides[0].plan
             plan = None if own is None else own.to_block()
         state = wire.NavState(self.id, bundle.step, bundle.t, _vec3(nav.eta[:3]),
