@@ -32,10 +32,11 @@ one gone) goes on from the fleet's latest version. Progress along a plan (its ``
 same way: the most advanced wins. So the vehicles never split round one obstacle in opposite
 directions.
 
-Following a plan. The slots bend with the route: a slot ``along`` ahead of and ``lateral`` to the
-centre (the shape's offsets for a course of 0) is flown at the route point ``along`` ahead of the
-centre's carrot, shifted ``lateral`` along that point's normal -- a column follows the route's
-turns one behind the other, every vehicle inside the clearance the route was planned with. The carrot
+Following a plan. A column follows the route itself: the slot ``along`` ahead of the centre (the
+shape's offsets for a course of 0) is flown at the route point ``along`` ahead of the centre's
+carrot, so the vehicles take the route's turns one behind the other, each inside the one-vehicle
+clearance the route was planned with. A shape with width turns as one about the carrot, to the
+route's course there, inside the clearance of its half-width the route was planned with. The carrot
 is ``LOOKAHEAD_M`` along the route from the centre's projection on it, close enough not to cut a
 corner through the clearance; the law brakes on the remaining route length, not on the carrot.
 
@@ -397,9 +398,13 @@ class RouteGuide:
         # The carrot stops where the formation's head reaches the route's end: a column ends on the
         # route, its head at the goal, not strung out past it.
         carrot_s = min(s_c + LOOKAHEAD_M, total - max(float(slots[:, 0].max()), 0.0))
-        carrot, _ = _point_at(pts, arc, carrot_s)
-        on_route, heading = _point_at(pts, arc, carrot_s + along)
-        mine = on_route + lateral * np.array([-heading[1], heading[0]])
+        carrot, course = _point_at(pts, arc, carrot_s)
+        if np.any(slots[:, 1] != 0.0):
+            # A shape with width turns as one about the carrot: the slots keep their distances (bent
+            # along the route, an inner wing would run into the centre's slot at a sharp turn).
+            mine = carrot + along * course + lateral * np.array([-course[1], course[0]])
+        else:
+            mine, _ = _point_at(pts, arc, carrot_s + along)  # a column follows the route itself
         offset = np.array([mine[0] - carrot[0], mine[1] - carrot[1], 0.0])
         # Brake on what is left of the route (the carrot runs ahead and would never let it stop).
         brake = max(total - carrot_s - along, 0.0) + float(np.hypot(*(carrot - c2)))
