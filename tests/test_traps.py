@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from common.scenario import SCENARIO_DIR, Controller, load_scenario
+from common.scenario import SCENARIO_DIR, Controller, ControllerKind, load_scenario
 from fleet.launcher import FleetOptions, run_fleet
 from lab.runner import run_lab
 from lab.traps import escapes_markdown, run_traps, stand_off, trap_names, traps_markdown, verdict
@@ -161,3 +161,15 @@ def test_the_planned_controller_flies_the_process_stack_as_the_lab_bit_for_bit(t
     wall = {"wall_time_s", "real_time_factor", "sim", "fleet"}
     assert {k: v for k, v in result.summary.items() if k not in wall} == \
         {k: v for k, v in lab_run.summary.items() if k not in wall}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", trap_names())
+def test_the_planned_controller_passes_every_trap(name: str) -> None:
+    # The default behaviour on every designed trap, with the estimators on (as shoal-lab run flies
+    # it): every vehicle through, no collision, the vehicles kept apart and off the obstacles.
+    sc = load_scenario(name)
+    s = run_lab(replace(sc, controller=replace(sc.controller, kind=ControllerKind.PLANNED))).summary
+    assert s["success"] is True and s["collisions"] == 0, s
+    assert s["min_obstacle_clearance_m"] > 2.0  # type: ignore[operator]
+    assert s["min_separation_m"] is None or s["min_separation_m"] > 3.0  # type: ignore[operator]
