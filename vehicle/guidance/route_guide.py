@@ -159,6 +159,19 @@ def _arc(points: FloatArray) -> FloatArray:
     return np.concatenate([[0.0], np.cumsum(seg)])
 
 
+def _along_route(points: FloatArray, arc: FloatArray, q: FloatArray) -> float:
+    """Arc length (m) of the point of the polyline ``points`` (K, 2) nearest to ``q`` (2,)."""
+    best, best_s = math.inf, 0.0
+    for k in range(points.shape[0] - 1):
+        d = points[k + 1] - points[k]
+        ll = float(d @ d)
+        u = float(np.clip((q - points[k]) @ d / ll, 0.0, 1.0)) if ll > 0.0 else 0.0
+        gap = float(np.hypot(*(points[k] + u * d - q)))
+        if gap < best:
+            best, best_s = gap, float(arc[k]) + u * math.sqrt(ll)
+    return best_s
+
+
 def _point_at(points: FloatArray, arc: FloatArray, s: float) -> tuple[FloatArray, FloatArray]:
     """The point (2,) at arc length ``s`` along ``points`` (straight on past either end) and the unit
     direction (2,) of travel there."""
@@ -359,7 +372,7 @@ class RouteGuide:
         shape, spacing = (self.shape, self.spacing) if p is None else (p.shape, p.spacing)
         aim = g2
         if p is not None and p.status is RouteStatus.DETOUR:
-            target, aim = self._follow(c2, goal)
+            target, aim = self._follow(c2, goal, positions[members, :2])
         elif p is not None and (p.status is RouteStatus.NO_ROUTE
                                 or (p.status is RouteStatus.ITEM_BLOCKED and last_item)):
             hold = np.array([p.points[0, 0], p.points[0, 1], goal[2]])
@@ -374,8 +387,10 @@ class RouteGuide:
         self._state = state
         return state, target
 
-    def _follow(self, c2: FloatArray, goal: FloatArray) -> tuple[RouteTarget, FloatArray]:
-        """The row's target along the plan's route and the route point the centre heads for."""
+    def _follow(self, c2: FloatArray, goal: FloatArray, members: FloatArray
+                ) -> tuple[RouteTarget, FloatArray]:
+        """The row's target along the plan's route and the route point the centre heads for;
+        ``members`` (M, 2) NED m, the formation's positions."""
         p = self.plan
         assert p is not None
         pts = p.points
@@ -395,16 +410,25 @@ class RouteGuide:
         total = float(arc[-1])
         slots = formation_offsets(self.n, p.shape, p.spacing, 0.0)
         along, lateral = float(slots[self.row, 0]), float(slots[self.row, 1])
-        # The carrot stops where the formation's head reaches the route's end: a column ends on the
-        # route, its head at the goal, not strung out past it.
-        carrot_s = min(s_c + LOOKAHEAD_M, total - max(float(slots[:, 0].max()), 0.0))
-        carrot, course = _point_at(pts, arc, carrot_s)
         if np.any(slots[:, 1] != 0.0):
             # A shape with width turns as one about the carrot: the slots keep their distances (bent
-            # along the route, an inner wing would run into the centre's slot at a sharp turn).
+            # along the route, an inner wing would run into the centre's slot at a sharp turn). The
+            # carrot stops where the formation's head reaches the route's end.
+            carrot_s = min(s_c + LOOKAHEAD_M, total - max(float(slots[:, 0].max()), 0.0))
+            carrot, course = _point_at(pts, arc, carrot_s)
             mine = carrot + along * course + lateral * np.array([-course[1], course[0]])
         else:
-            mine, _ = _point_at(pts, arc, carrot_s + along)  # a column follows the route itself
+            # A column follows the route itself, its head the carrot ahead of the most advanced member
+            # (the rest in trail behind it, on the way already come): a long column forms up before a
+            # gap instead of its head's slot pulling a vehicle into the wall beside it. Its head stops
+            # at the route's end.
+            head = float(slots[:, 0].max())
+            s_front = max([s_c] + [min(_along_route(pts, arc, q), s_c + 2.0 * head + LOOKAHEAD_M)
+                                   for q in members])
+            carrot_s = min(s_front + LOOKAHEAD_M, total)
+            carrot, course = _point_at(pts, arc, carrot_s)
+            along -= head
+            mine, _ = _point_at(pts, arc, carrot_s + along)
         offset = np.array([mine[0] - carrot[0], mine[1] - carrot[1], 0.0])
         # Brake on what is left of the route (the carrot runs ahead and would never let it stop).
         brake = max(total - carrot_s - along, 0.0) + float(np.hypot(*(carrot - c2)))
