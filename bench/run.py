@@ -29,12 +29,16 @@ Planner (:mod:`bench.bench_planner`): ``planner_replan_ms_max``, the worst CPU t
 of the planned controller on maps built to be its worst case (goal < 20 ms, inside one 10 Hz tick),
 and ``planner_call_ms_max``, of one planner call.
 
+Dask (:mod:`bench.bench_cluster`): ``cluster_sweep_speedup_2_workers``, a paper sweep on a cluster of
+two single-threaded ``dask worker`` processes over one, on this machine in the same run (goal >= 1.7
+on a quiet machine), with both throughputs and the load average.
+
 MAVLink (:mod:`bench.bench_mavlink`): ``mission_upload_100_s`` (goal < 0.25 s) and
 ``telemetry_cpu_ms_per_s`` (goal < 20 ms/s) of one vehicle endpoint on loopback.
 
 ``python -m bench.run --only stack`` (or ``up``, ``latency``, ``realtime``, ``fleet``, ``plant``,
-``sonar``, ``lab``, ``sweep``, ``planner``, comma-separated) runs a subset and updates those figures in
-the file.
+``sonar``, ``lab``, ``sweep``, ``planner``, ``cluster``, comma-separated) runs a subset and updates
+those figures in the file.
 """
 
 from __future__ import annotations
@@ -50,6 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from bench import bench_fleet, bench_mavlink
+from bench.bench_cluster import bench_cluster_speedup
 from bench.bench_planner import bench_planner
 from bench.bench_sonar import bench_sonar
 from common.auv_model import VehicleParams
@@ -97,7 +102,8 @@ def bench_sweep(runs: int = 60, jobs: int | None = None) -> float:
         return runs / (time.perf_counter() - t0) * 60.0
 
 
-GROUPS = ("plant", "sonar", "lab", "sweep", "planner", "mavlink", "stack", "up", "latency", "realtime")
+GROUPS = ("plant", "sonar", "lab", "sweep", "planner", "cluster", "mavlink", "stack", "up", "latency",
+          "realtime")
 #: ``--only fleet``: every fleet benchmark (bench/bench_fleet.py).
 FLEET = ("stack", "up", "latency", "realtime")
 
@@ -151,6 +157,12 @@ def main(argv: list[str] | None = None) -> int:
         results.update(bench_planner())
         print(f"planner_replan_ms_max: {results['planner_replan_ms_max']} ms (one planner call at most "
               f"{results['planner_call_ms_max']} ms)", flush=True)
+    if "cluster" in only:
+        results.update(bench_cluster_speedup())
+        print(f"cluster_sweep_speedup_2_workers: {results['cluster_sweep_speedup_2_workers']} "
+              f"({results['cluster_sweep_runs_per_minute_1_worker']} -> "
+              f"{results['cluster_sweep_runs_per_minute_2_workers']} runs/min; load average "
+              f"{results['cluster_sweep_load_average']})", flush=True)
     if "mavlink" in only:
         results["mission_upload_100_s"] = round(bench_mavlink.bench_mission_upload(), 3)
         results["telemetry_cpu_ms_per_s"] = round(bench_mavlink.bench_telemetry_cpu(), 2)

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from common.mavlink.mission_item import MissionItem
 from common.scenario import load_scenario
 from vehicle.guidance.autopilot import Route, formation_slots
-from vehicle.mavlink.mission_server import MissionItem
 from vehicle.operator.commander import (
     Commander,
     Failsafe,
@@ -109,7 +109,8 @@ def test_mission_items_become_the_route() -> None:
     np.testing.assert_array_equal(r.hold, [20.0, 30.0, 0.0])
     radius = SC.mission.acceptance_radius
     np.testing.assert_array_equal(r.acceptance, [3.0, radius, radius])
-    np.testing.assert_array_equal(r.speed, [np.nan, 0.9, 0.9])  # NaN: the controller's cruise speed
+    # NaN: the controller's cruise speed; 0.9 as the wire's float32 carries it
+    np.testing.assert_array_equal(r.speed, [np.nan, np.float32(0.9), np.float32(0.9)])
     c = commander()
     c.set_mission(items, np.zeros(3))
     assert c.waypoint_of(1) == 1 and c.seq_of(1) == 2 and c.waypoint_of(3) == 2
@@ -138,9 +139,10 @@ def test_hold_modes_hold_this_vehicle_where_it_is() -> None:
         np.testing.assert_allclose(target, expected, atol=1e-9)
 
 
-@pytest.mark.parametrize("action, mode", [(1, FlightMode.AUTO), (2, FlightMode.POSHOLD),
-                                          (3, FlightMode.SURFACE)])
+@pytest.mark.parametrize("action, mode", [(1, FlightMode.AUTO), (2, FlightMode.AUTO),
+                                          (3, FlightMode.DEPTH_HOLD), (4, FlightMode.SURFACE)])
 def test_gcs_loss_failsafe(action: int, mode: FlightMode) -> None:
+    """FS_GCS_ENABLE as ArduSub reads it: 1 warn, 2 disarm, 3 depth hold, 4 surface."""
     c = commander(FS_GCS_ENABLE=action, FS_GCS_TIMEOUT=5.0)
     c.arm(True, nav())
     c.set_mode(FlightMode.AUTO, nav())
@@ -151,8 +153,9 @@ def test_gcs_loss_failsafe(action: int, mode: FlightMode) -> None:
     assert not c.failsafes
     c.check(105.1, nav(), False, 1.0)
     assert c.failsafes == {Failsafe.GCS_LOSS} and c.mode is mode
-    what = {1: "", 2: ": holding position", 3: ": surfacing"}[action]
+    what = {1: "", 2: ": disarming", 3: ": holding depth", 4: ": surfacing"}[action]
     assert (Severity.CRITICAL, "failsafe: ground-station link lost" + what) in c.messages
+    assert c.armed is (action != 2)
     c.gcs_heartbeat(106.0)
     assert not c.failsafes and c.mode is mode and "ground-station link back" in texts(c)
 
@@ -164,13 +167,13 @@ def test_low_battery_failsafe_latches_and_holds() -> None:
     c.check(0.0, nav(), False, 0.25)
     assert not c.failsafes
     c.check(1.0, nav(), False, 0.19)
-    assert c.failsafes == {Failsafe.LOW_BATTERY} and c.mode is FlightMode.POSHOLD
+    assert c.failsafes == {Failsafe.LOW_BATTERY} and c.mode is FlightMode.SURFACE  # FS_BATT_ENABLE 3
     c.check(2.0, nav(), False, 0.19)
-    assert texts(c).count("failsafe: battery low: holding position") == 1
+    assert texts(c).count("failsafe: battery low: surfacing") == 1
 
 
 def test_estimator_divergence_surfaces_and_clears_with_hysteresis() -> None:
-    c = commander(FS_EKF_THRESH=10.0)
+    c = commander(SH_EKF_SIGMA=10.0)
     c.arm(True, nav())
     c.set_mode(FlightMode.AUTO, nav())
     c.check(0.0, nav(std=12.0), False, 1.0)

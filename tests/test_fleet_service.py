@@ -14,7 +14,6 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
@@ -27,9 +26,14 @@ from fleet import cli as fleet_cli
 from fleet.launcher import clear_run_dir
 from fleet.process import last_line
 from sim.truthlog import read_truth
+from tests.waiting import ended, wait_for
 from vehicle.process.node import read_nav
 
 WAIT_S = 90.0  # wall s for any one condition, generous for a loaded 2-core machine
+
+# A fleet of processes: one such test at a time on the two cores (make test: -n 2 --dist loadgroup),
+# with the kernels compiled beforehand.
+pytestmark = [pytest.mark.xdist_group("fleet"), pytest.mark.usefixtures("compiled_kernels")]
 
 #: Three vehicles line abreast on a long, open route: long enough in sim time that a vehicle killed
 #: early and started again rejoins a formation still under way, even in lockstep.
@@ -98,14 +102,7 @@ class Launcher:
         return json.loads((self.run_dir / "fleet.json").read_text())  # type: ignore[no-any-return]
 
     def wait_for(self, what: str, cond: Callable[[], bool], timeout: float = WAIT_S) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if cond():
-                return
-            if self.proc.poll() is not None and not cond():
-                pytest.fail(f"launcher ended ({self.proc.returncode}) before {what}:\n{self.logs()}")
-            time.sleep(0.05)  # polling interval of the condition, not a wait for an outcome
-        pytest.fail(f"no {what} within {timeout} s:\n{self.logs()}")
+        wait_for(what, cond, timeout, abort=ended(self.proc, "launcher"), logs=self.logs)
 
     def wait_manifest(self) -> dict[str, Any]:
         self.wait_for("fleet.json", (self.run_dir / "fleet.json").exists)
@@ -190,6 +187,7 @@ def nav_error_after(run_dir: Path, vehicle: int, t0: float) -> float:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(10 * WAIT_S)  # nine waits of WAIT_S each, and the stops
 def test_up_serves_until_stopped_and_leaves_no_process(tmp_path: Path, pair_scenario: Callable[..., Path]
                                                       ) -> None:
     # Three vehicles from a two-vehicle file: the third start is generated.
@@ -259,13 +257,12 @@ def test_killed_launcher_takes_its_children_along(tmp_path: Path, pair_scenario:
         pids = [m["sim"]["pid"], *(v["pid"] for v in m["vehicles"])]
         fl.proc.kill()
         fl.proc.wait()
-        deadline = time.monotonic() + 30.0
-        while [p for p in pids if alive(p)] and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert not [p for p in pids if alive(p)], "children outlived a SIGKILLed launcher"
+        wait_for("the children's end after the launcher's SIGKILL", lambda: not [p for p in pids if alive(p)],
+                 30.0)
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(4 * WAIT_S + 300.0)  # four waits of WAIT_S, the run's end (240 s), the stops
 @pytest.mark.parametrize("clock", ["lockstep", "realtime"])
 def test_killed_vehicle_is_dropped_restarted_and_rejoins(tmp_path: Path, long_route: Callable[..., Path],
                                                          clock: str) -> None:
@@ -315,6 +312,7 @@ def test_killed_vehicle_is_dropped_restarted_and_rejoins(tmp_path: Path, long_ro
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(3 * WAIT_S + 300.0)  # three waits of WAIT_S, the run's end (240 s), the stops
 def test_killed_simulator_is_held_through_and_resumed(tmp_path: Path, long_route: Callable[..., Path]
                                                       ) -> None:
     run_dir = tmp_path / "sim"

@@ -18,10 +18,12 @@ import pytest
 from test_gcs_support import FakeVehicle
 
 import gcs  # noqa: F401
+from common.mavlink.signing import key_from_passphrase
 from gcs.cli import main
-from gcs.client import GroundStation, NoReply
+from gcs.connection import GroundStation
+from gcs.errors import NoReply
 from gcs.mission_files import read_mission, renumber, waypoint
-from gcs.signing import key_from_passphrase
+from tests.waiting import ended, wait_for
 
 M_CSV = "lat,lon,depth,speed\n47.3977419,8.5455938,5,1.5\n47.3987419,8.5465938,6.5,1.5\n47.3997,8.547,3,1.2\n"
 M_WPL = ("QGC WPL 110\n"
@@ -357,7 +359,7 @@ def test_silent_mission_partner_times_out_per_the_spec(vehicle: FakeVehicle) -> 
     with GroundStation([vehicle.endpoint]) as g:
         g.wait_for_vehicles([3], timeout=5)
         h = g.vehicle(3)
-        h.mission_timeout, h.mission_retries = 0.1, 2
+        h.mission.timeout, h.mission.retries = 0.1, 2
         with pytest.raises(NoReply, match="no MISSION_REQUEST for the mission upload after 3 tries"):
             h.upload_mission([waypoint(0, 47, 8, 5)])
     assert vehicle.exchange("MISSION_COUNT") == [("rx", "MISSION_COUNT")] * 3
@@ -477,10 +479,8 @@ def test_watch_exits_cleanly_on_ctrl_c_or_sigterm(tmp_path: Path, vehicle: FakeV
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
     try:
         # The CLI is up once its GCS heartbeat made it a client of the vehicle.
-        deadline = time.monotonic() + 20
-        while not vehicle.conn.clients and proc.poll() is None and time.monotonic() < deadline:
-            vehicle._stop.wait(0.05)
-        assert vehicle.conn.clients
+        wait_for("the CLI as a client of the vehicle", lambda: vehicle.conn.clients, 20.0,
+                 abort=ended(proc, "shoal-gcs watch"))
         proc.send_signal(sig)
         _out, err = proc.communicate(timeout=20)
     finally:

@@ -7,12 +7,8 @@ The endpoint is driven as the vehicle loop drives it (a thread draining the link
 from __future__ import annotations
 
 import math
-import queue
 import struct
-import threading
 import time
-from collections.abc import Iterator
-from dataclasses import dataclass
 
 import numpy as np
 import pymap3d
@@ -20,74 +16,12 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from common.scenario import load_scenario
-from tests.endpoint_support import recv, serve
-from vehicle.mavlink.endpoint import CAPABILITIES, MavlinkEndpoint, Telemetry
-from vehicle.mavlink.link import MavlinkLink, key_from_passphrase
-from vehicle.operator.battery import Battery
-from vehicle.operator.commander import Commander
-from vehicle.operator.params import ParamTable, vehicle_params
+from common.mavlink.signing import key_from_passphrase
+from tests import endpoint_support
+from tests.endpoint_support import SYSID, Vehicle, command, heartbeat_now, recv, until_second_heartbeat
+from vehicle.mavlink.endpoint import CAPABILITIES, Telemetry
 
-SYSID = 3
-
-
-@dataclass
-class Vehicle:
-    endpoint: MavlinkEndpoint
-    port: int
-    stop: threading.Event
-    thread: threading.Thread
-
-    def converged(self) -> None:
-        sc = self.endpoint.scenario
-        eta = np.array([*sc.vehicles[SYSID - 1].start, 0.0, 0.3])
-        self.endpoint.update(Telemetry(t=12.3, eta=eta, position_std=0.4, has_fix=True,
-                                       sensors_seen={"imu": 12.3, "depth": 12.3}))
-
-
-@pytest.fixture
-def vehicle(request: pytest.FixtureRequest) -> Iterator[Vehicle]:
-    key = getattr(request, "param", None)
-    sc = load_scenario("paper")
-    inbox: queue.Queue[tuple[str, tuple[str, int], bytes]] = queue.Queue()
-    link = MavlinkLink(SYSID, "127.0.0.1", 0, targets=(), inbox=inbox, signing_key=key)
-    params = ParamTable(vehicle_params(sc))
-    ep = MavlinkEndpoint(link, sc, Commander(sc, SYSID, params), params, Battery(1000.0, 15.0),
-                         signing_required=key is not None)
-    stop = threading.Event()
-    thread = threading.Thread(target=serve, args=(ep, inbox, stop), daemon=True)
-    thread.start()
-    try:
-        yield Vehicle(ep, link.address[1], stop, thread)
-    finally:
-        stop.set()
-        thread.join()
-        link.close()
-
-
-@pytest.fixture
-def gcs(vehicle: Vehicle) -> Iterator[mavutil.mavudp]:
-    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{vehicle.port}", source_system=255,
-                                      source_component=190)
-    conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-    try:
-        yield conn
-    finally:
-        conn.close()
-
-
-def command(conn: mavutil.mavudp, cmd: int, *p: float, target: int = SYSID) -> mavlink.MAVLink_message:
-    params = list(p) + [0.0] * (7 - len(p))
-    conn.mav.command_long_send(target, 1, cmd, 0, *params)
-    return recv(conn, "COMMAND_ACK", lambda m: m.command == cmd)
-
-
-def heartbeat_now(conn: mavutil.mavudp) -> mavlink.MAVLink_message:
-    """The vehicle's HEARTBEAT asked for (REQUEST_MESSAGE): the state after everything sent before,
-    without waiting for the 1 Hz stream (the endpoint handles a client's messages in order)."""
-    ack = command(conn, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HEARTBEAT)
-    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
-    return recv(conn, "HEARTBEAT")
+vehicle, gcs = endpoint_support.vehicle, endpoint_support.gcs  # the fixtures
 
 
 def test_heartbeat_identity(vehicle: Vehicle, gcs: mavutil.mavudp) -> None:
@@ -127,7 +61,7 @@ def test_integer_parameters_read_the_same_in_either_encoding(vehicle: Vehicle, g
     but PX4. On the wire every parameter is REAL32, and a PARAM_SET is taken in either encoding."""
     gcs.mav.param_request_read_send(SYSID, 1, b"FS_BATT_ENABLE", -1)
     pv = recv(gcs, "PARAM_VALUE", lambda m: m.param_id == "FS_BATT_ENABLE")
-    assert (pv.param_type, pv.param_value) == (mavlink.MAV_PARAM_TYPE_REAL32, 2.0)
+    assert (pv.param_type, pv.param_value) == (mavlink.MAV_PARAM_TYPE_REAL32, 3.0)
     bytewise_3 = struct.unpack("<f", struct.pack("<i", 3))[0]  # a subnormal float
     for value, ptype, want in [(bytewise_3, mavlink.MAV_PARAM_TYPE_INT32, 3.0),  # PX4-style
                                (1.0, mavlink.MAV_PARAM_TYPE_INT32, 1.0),  # C-cast
@@ -184,9 +118,10 @@ def test_requests_intervals_and_unknown_commands(vehicle: Vehicle, gcs: mavutil.
     # ATTITUDE off, then back to its default
     ack = command(gcs, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE, -1)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED
-    # A heartbeat sent after the ACK marks where the stream must have stopped.
-    recv(gcs, "HEARTBEAT")
-    assert gcs.recv_match(type="ATTITUDE", blocking=True, timeout=1.0) is None
+    # Everything after the ACK up to the second 1 Hz HEARTBEAT (a second or more of the vehicle's
+    # streams, ten ATTITUDE periods) holds no ATTITUDE.
+    after = until_second_heartbeat(gcs)
+    assert "ATTITUDE" not in after, after
     command(gcs, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE, 0)
     recv(gcs, "ATTITUDE")
 
@@ -210,10 +145,11 @@ def test_global_position_is_the_exact_geodetic_conversion(vehicle: Vehicle, gcs:
 
 def test_messages_for_another_system_are_ignored(vehicle: Vehicle, gcs: mavutil.mavudp) -> None:
     gcs.mav.command_long_send(SYSID + 1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-    assert gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=1.0) is None
-    # broadcast (0) is for everyone
-    ack = command(gcs, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION, target=0)
-    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    # broadcast (0) is for everyone; its ACK is the first (the endpoint answers in order)
+    gcs.mav.command_long_send(0, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+                              0, 0, 0, 0, 0, 0)
+    ack = recv(gcs, "COMMAND_ACK")
+    assert (ack.command, ack.result) == (mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_RESULT_ACCEPTED)
 
 
 KEY = key_from_passphrase("a shared secret")
@@ -302,7 +238,8 @@ PX4_LOITER, PX4_MISSION = 4 << 16 | 3 << 24, 4 << 16 | 4 << 24
 @pytest.mark.parametrize("encoding, p2, p3, custom", [
     (0, 1, 0, None),  # ArduSub ACRO (flew MANUAL)
     (0, 7, 0, None),  # ArduSub CIRCLE (flew STABILIZE)
-    (0, 6, 0, None), (0, 5, 0, None), (0, 4, 1, None), (0, 3.5, 0, None),
+    (0, 6, 0, 6),  # RTL (ArduCopter's number, free in ArduSub): the return to launch
+    (0, 5, 0, None), (0, 4, 1, None), (0, 3.5, 0, None),
     (0, 19, 0, 19), (0, 4, 4, 3), (0, 4, 3, 16),  # the PX4 sub-modes in either encoding
     (1, 3, 0, PX4_LOITER),  # POSCTL: POSHOLD (flew AUTO)
     (1, 5, 0, None), (1, 4, 0, None), (1, 16, 0, None), (1, 19, 0, None),

@@ -16,15 +16,14 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from common.mavlink.mission_item import MissionItem, has_location
 from vehicle.mavlink.mission_server import (
     BROADCAST,
     DEFAULT_COMMANDS,
     NO_MISSION_TOTAL,
-    MissionItem,
     MissionLimits,
     MissionRejectedError,
     MissionServer,
-    has_location,
     item_reached_message,
     mission_current_message,
     mission_to_route,
@@ -148,9 +147,15 @@ def to_vehicle(item: MissionItem) -> mavlink.MAVLink_mission_item_int_message:
 # Expected messages from the vehicle.
 
 
-def e_request(seq: int, to: Hashable = GCS, ids: tuple[int, int] = GCS_IDS) -> Sent:
-    return (to, "MISSION_REQUEST_INT",
+def e_request(seq: int, to: Hashable = GCS, ids: tuple[int, int] = GCS_IDS, *, legacy: bool = False) -> Sent:
+    return (to, "MISSION_REQUEST" if legacy else "MISSION_REQUEST_INT",
             {"target_system": ids[0], "target_component": ids[1], "seq": seq, "mission_type": 0})
+
+
+def e_retry(k: int, seq: int = 0) -> Sent:
+    """The ``k``-th re-request (1-based) of an upload whose client has sent no item yet: the float
+    MISSION_REQUEST and MISSION_REQUEST_INT alternate (the spec's fallback for older clients)."""
+    return e_request(seq, legacy=k % 2 == 1)
 
 
 def e_ack(result: int, mt: int = 0, to: Hashable = GCS, ids: tuple[int, int] = GCS_IDS) -> Sent:
@@ -433,6 +438,14 @@ def test_last_item_repeated_after_the_ack_is_acked_again() -> None:
         e_ack(M.MAV_MISSION_ERROR, to=OTHER, ids=OTHER_IDS)]
 
 
+def test_last_item_with_a_nan_yaw_repeated_is_acked_again() -> None:
+    # NaN (keep the heading) equals NaN in a MissionItem: the repeat is the same item.
+    link = Link()
+    items = [wp(0, current=1, params=(0.0, 2.0, 0.0, math.nan))]
+    upload(link, items)
+    assert link.send(to_vehicle(items[0])) == [e_ack(M.MAV_MISSION_ACCEPTED)]
+
+
 def test_error_ack_from_the_uploader_cancels_silently() -> None:
     link = Link()
     old = mission(1)
@@ -466,7 +479,7 @@ def test_timeout_re_requests_retries_times_then_cancels_and_keeps_the_old_missio
     assert link.poll(10.2) == []
     for k in range(1, 6):
         assert link.poll(10.0 + 0.25 * k - 0.01) == []
-        assert link.poll(10.0 + 0.25 * k) == [e_request(0)]
+        assert link.poll(10.0 + 0.25 * k) == [e_retry(k)]
     assert link.poll(11.49) == []
     assert link.poll(11.5) == [e_ack(M.MAV_MISSION_OPERATION_CANCELLED)]
     assert not link.server.busy
@@ -478,7 +491,7 @@ def test_timeout_re_requests_retries_times_then_cancels_and_keeps_the_old_missio
 def test_progress_resets_the_retries() -> None:
     link = Link()
     assert link.send(count(2), 0.0) == [e_request(0)]
-    assert link.poll(0.25) == [e_request(0)]
+    assert link.poll(0.25) == [e_retry(1)]
     assert link.send(to_vehicle(wp(0)), 0.375) == [e_request(1)]
     assert link.poll(0.5) == []
     for k in range(1, 6):
@@ -491,14 +504,14 @@ def test_a_re_request_restarts_the_timer() -> None:
     assert link.send(count(2), 0.0) == [e_request(0)]
     assert link.send(to_vehicle(wp(1)), 0.125) == [e_request(0)]  # out of order: asked again now
     assert link.poll(0.25) == []
-    assert link.poll(0.375) == [e_request(0)]
+    assert link.poll(0.375) == [e_retry(1)]
 
 
 def test_timeout_and_retries_are_configurable() -> None:
     link = Link(item_timeout=0.5, retries=1)
     assert link.send(count(1), 0.0) == [e_request(0)]
     assert link.poll(0.25) == []
-    assert link.poll(0.5) == [e_request(0)]
+    assert link.poll(0.5) == [e_retry(1)]
     assert link.poll(1.0) == [e_ack(M.MAV_MISSION_OPERATION_CANCELLED)]
     link = Link(retries=0)
     assert link.send(count(1), 0.0) == [e_request(0)]
@@ -521,8 +534,11 @@ def test_download_is_stateless_any_order_repeats_and_legacy_requests() -> None:
     assert link.send(request_int(2)) == [e_item(items[2], 0)]
     assert link.send(request_int(0)) == [e_item(items[0], 1)]
     assert link.send(request_int(2)) == [e_item(items[2], 0)]
-    # Legacy MISSION_REQUEST is answered with MISSION_ITEM_INT.
-    assert link.send(M.MAVLink_mission_request_message(SYSID, 1, 1, 0)) == [e_item(items[1], 0)]
+    # Legacy MISSION_REQUEST is answered in kind, with a float MISSION_ITEM.
+    [(to, kind, got)] = link.send(M.MAVLink_mission_request_message(SYSID, 1, 1, 0))
+    assert (to, kind) == (GCS, "MISSION_ITEM")
+    assert {k: v for k, v in got.items() if k not in ("x", "y")} == \
+        {k: v for k, v in e_item(items[1], 0)[2].items() if k not in ("x", "y")}
     assert link.send(request_int(3)) == [e_ack(M.MAV_MISSION_INVALID_SEQUENCE)]
     assert link.send(M.MAVLink_mission_request_message(SYSID, 1, 9, 0)) == [
         e_ack(M.MAV_MISSION_INVALID_SEQUENCE)]
@@ -801,10 +817,10 @@ def test_validate_item_limits_and_representability() -> None:
     assert validate_item(wp(0, depth=5.0), shallow) == M.MAV_MISSION_ACCEPTED
     assert validate_item(wp(0, depth=5.5), shallow) == M.MAV_MISSION_INVALID_PARAM7
     assert validate_item(replace(wp(0), mission_type=1), LIMITS) == M.MAV_MISSION_UNSUPPORTED
-    assert validate_item(replace(speed(0), param4=1e39), LIMITS) == M.MAV_MISSION_INVALID_PARAM4
-    assert validate_item(replace(speed(0), x=2**31), LIMITS) == M.MAV_MISSION_INVALID_PARAM5_X
-    assert validate_item(replace(speed(0), y=-(2**31) - 1), LIMITS) == M.MAV_MISSION_INVALID_PARAM6_Y
-    assert validate_item(replace(speed(0), z=-1e39), LIMITS) == M.MAV_MISSION_INVALID_PARAM7
+    # What MISSION_ITEM_INT cannot carry is no MissionItem at all: refused when it is made.
+    for bad in ({"param4": 1e39}, {"x": 2**31}, {"y": -(2**31) - 1}, {"z": -1e39}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            replace(speed(0), **bad)
     assert validate_item(replace(speed(0), z=math.nan), LIMITS) == M.MAV_MISSION_ACCEPTED  # reserved
 
 

@@ -17,9 +17,15 @@ import numpy as np
 import pytest
 
 from sim.truthlog import read_truth
-from tests.netns import NetnsPair, can_create, wait_for
+from tests.netns import NetnsPair, can_create
+from tests.waiting import wait_for
 
 CUT_S = 5.0
+DURATION_S = 300.0  # sim s; the lockstep clock waits out the cut, so the run always spans it
+
+# A fleet of processes: one such test at a time on the two cores (make test: -n 2 --dist loadgroup),
+# with the kernels compiled beforehand.
+pytestmark = [pytest.mark.xdist_group("fleet"), pytest.mark.usefixtures("compiled_kernels")]
 
 
 def _rows(run_dir: Path) -> int:
@@ -30,14 +36,15 @@ def _rows(run_dir: Path) -> int:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(600)  # its waits: 60 + 120 + 10 + 180 + 60 s, and the namespaces' set-up
 def test_a_five_second_cut_between_simulator_and_vehicles(tmp_path: Path,
                                                           pair_scenario: Callable[..., Path]) -> None:
     reason = can_create()
     if reason:
         pytest.skip(reason)
     # Long in sim time, and not ended by arrival: the clock is still running when the link is cut,
-    # however fast the lockstep goes.
-    scenario = str(pair_scenario(duration=600.0))
+    # however fast the lockstep goes (the cut follows the first truth rows within a look, 50 ms).
+    scenario = str(pair_scenario(duration=DURATION_S))
     run_dir = tmp_path / "run"
     logs = tmp_path / "logs"
     logs.mkdir()
@@ -54,15 +61,15 @@ def test_a_five_second_cut_between_simulator_and_vehicles(tmp_path: Path,
             sim = net.run("a", [sys.executable, "-m", "sim.cli", *common, "--listen", sim_ep,
                                 "--start-timeout", "60", "--no-stop-when-arrived"], stdout=log("sim"),
                                stderr=subprocess.STDOUT)
-            wait_for(lambda: net.listening("a", 7447), 60.0, "the simulator to listen")
+            wait_for("the simulator listening", lambda: net.listening("a", 7447), 60.0)
             vehicles = [net.run("b", [sys.executable, "-m", "vehicle.process.cli", *common, "--id", str(i),
                                       "--connect", sim_ep, "--listen", net.endpoint("b", 0),
                                       "--mavlink-port", "0", "--no-mavlink-out", "--arm-on-start"],
                                 stdout=log(f"vehicle{i}"), stderr=subprocess.STDOUT) for i in (1, 2)]
-            wait_for(lambda: _rows(run_dir) > 0, 120.0, "the run under way (its first truth rows)")
+            wait_for("the run under way (its first truth rows)", lambda: _rows(run_dir) > 0, 120.0)
             net.cut()
             cut_at = time.monotonic()
-            wait_for(lambda: time.monotonic() - cut_at >= CUT_S, CUT_S + 5.0, "the cut to last 5 s")
+            wait_for("the cut lasting 5 s", lambda: time.monotonic() - cut_at >= CUT_S, CUT_S + 5.0)
             net.restore()
             assert sim.wait(timeout=180) == 0
             assert [v.wait(timeout=60) for v in vehicles] == [0, 0]
@@ -75,4 +82,4 @@ def test_a_five_second_cut_between_simulator_and_vehicles(tmp_path: Path,
     stats = json.loads((run_dir / "sim_stats.json").read_text())
     assert stats["ended_by"] == "duration" and stats["dead_vehicles"] == [], stats
     steps = read_truth(run_dir)["step"]
-    np.testing.assert_array_equal(steps, np.arange(6001))  # every tick of the 600 s, once, in order
+    np.testing.assert_array_equal(steps, np.arange(round(DURATION_S * 10) + 1))  # every tick, once, in order

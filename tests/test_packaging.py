@@ -38,8 +38,11 @@ _NOT_PASSED = ("PYTHONPATH", "PYTHONHOME", "PYTHONSTARTUP", "VIRTUAL_ENV", "NUMB
 FLEET_TIMEOUT_S = 480.0  # wall s for shoal-fleet: a first compile of every kernel, then 30 s of sim time
 
 # The first test also waits for the venv (pip installs numpy, scipy, numba, ... into it: half a
-# minute alone, minutes on a loaded 2-core machine); every step has a timeout of its own.
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
+# minute alone, minutes on a loaded 2-core machine); every step has a timeout of its own, and the
+# test's timeout is above their sum: the venv's 240 + 120 + 600 + 60 s and a test's own (at most
+# FLEET_TIMEOUT_S and its stops). One worker builds the venv and runs all of the module's tests
+# (make test: --dist loadgroup).
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(1600), pytest.mark.xdist_group("packaging")]
 
 
 @dataclass(frozen=True)
@@ -102,9 +105,11 @@ def venv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Venv]:
     root = base / "venv"
     _run([sys.executable, "-m", "venv", str(root)], cwd=base, timeout=120)
     probe = Venv(root, root)
-    # The user's `pip install .`: the wheel and whatever its metadata asks for, nothing else.
-    _run([str(probe.python), "-m", "pip", "install", "--quiet", str(wheel)], cwd=base, env=_env(probe),
-         timeout=600)
+    # The user's `pip install .`: the wheel and whatever its metadata asks for, nothing else. Without
+    # byte-compiling every installed module (scipy's, pymavlink's dialects, ...: most of the install's
+    # time on two cores): Python compiles what the tests import, as it would the user's.
+    _run([str(probe.python), "-m", "pip", "install", "--quiet", "--no-compile", str(wheel)], cwd=base,
+         env=_env(probe), timeout=600)
     purelib = _run([str(probe.python), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
                    cwd=base, env=_env(probe), timeout=60)
     yield Venv(root, Path(purelib.stdout.strip()).resolve())

@@ -33,6 +33,10 @@ from vehicle.process import cli as vehicle_cli
 _WALL = {"wall_time_s", "real_time_factor", "sim", "fleet"}
 RUN_TIMEOUT_S = 40.0  # wall s for one short run, generous for a loaded 2-core machine
 
+# A fleet of processes: one such test at a time on the two cores (make test: -n 2 --dist loadgroup),
+# with the kernels compiled beforehand.
+pytestmark = [pytest.mark.xdist_group("fleet"), pytest.mark.usefixtures("compiled_kernels")]
+
 
 class Stack:
     """A simulator and its vehicles as subprocesses, with logs in ``run_dir/logs``."""
@@ -308,6 +312,46 @@ def test_lab_runner_flies_the_process_stack_bit_for_bit(tmp_path: Path,
     np.testing.assert_array_equal(truth["tau"][1:rows], lab.tau[:rows - 1])
 
 
+#: An acoustic medium that exercises every part of it on the pair's 10 m spacing: a 1 s TDMA cycle,
+#: 3-5 ticks of delay (0.15 s + r / 50 m/s), a 50 % range between the two and a broadcast loss.
+ACOUSTIC_COMMS = """
+[comms]
+medium = "acoustic"
+tdma_period = 1.0
+latency = 0.15
+sound_speed = 50.0
+loss_range_50 = 11.0
+loss_range_width = 2.0
+loss_probability = 0.1
+timeout = 3.0
+"""
+
+
+@pytest.mark.slow
+def test_lab_runner_flies_the_process_stack_bit_for_bit_over_an_acoustic_medium(
+        tmp_path: Path, pair_scenario: Callable[..., Path]) -> None:
+    # The simulator plays the medium (TDMA slots, delays, range loss) and each vehicle process
+    # predicts and ages its neighbours; the lab runner does both through the same code. Lockstep
+    # makes the delayed deliveries deterministic, so the truth must be identical to the last tick.
+    ideal = pair_scenario(duration=200.0)
+    path = pair_scenario(duration=200.0, name="pair_acoustic.toml")
+    path.write_text(path.read_text() + ACOUSTIC_COMMS)
+    lab_run = run_lab(load_scenario(path))
+    lab = lab_run.record
+    # the medium does change the flight (else this test would prove nothing about it)
+    assert not np.array_equal(run_lab(load_scenario(ideal)).record.eta[:200], lab.eta[:200])
+    result = run_fleet(FleetOptions(scenario=str(path), run_dir=tmp_path / "run", mavlink_port_base=0,
+                                    mavlink_out=()), plots=False)
+    assert result.ok, result.exit_codes
+    truth = read_truth(tmp_path / "run")
+    assert result.summary["sim"]["ended_by"] == "arrived"  # type: ignore[index]
+    assert truth["t"].shape[0] == lab.t.shape[0]
+    assert {k: v for k, v in result.summary.items() if k not in _WALL} == \
+        {k: v for k, v in lab_run.summary.items() if k not in _WALL}
+    np.testing.assert_array_equal(truth["eta"], lab.eta)
+    np.testing.assert_array_equal(truth["tau"][1:], lab.tau[:-1])
+
+
 @pytest.mark.parametrize("flags, needle", [
     (["--speed", "-1"], "--speed"), (["--speed", "nan"], "--speed"), (["--duration", "0"], "--duration"),
     (["--duration", "inf"], "--duration"), (["--start-timeout", "-1"], "--start-timeout"),
@@ -326,6 +370,7 @@ def test_sim_cli_rejects_bad_flags_in_one_line(flags: list[str], needle: str,
     assert len(err.strip().splitlines()) == 1, err
 
 
+@pytest.mark.slow
 def test_a_resuming_simulator_clocks_the_resumed_step_while_it_waits(
         tmp_path: Path, pair_scenario: Callable[..., Path]) -> None:
     # A restarted simulator waits for the vehicles before its first tick, repeating the Clock: that
@@ -404,6 +449,7 @@ class HandVehicles:
         self.session.close()
 
 
+@pytest.mark.slow
 def test_a_cut_between_two_answers_is_waited_out_and_a_silent_vehicle_among_talking_ones_is_not(
         tmp_path: Path, pair_scenario: Callable[..., Path], free_endpoint: str) -> None:
     """Lockstep: a link cut that falls after vehicle 1 answered step 10 and before vehicle 2 did. No

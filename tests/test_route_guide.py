@@ -51,7 +51,10 @@ def test_a_gap_narrower_than_the_formation_is_passed_in_a_column_and_the_shape_r
     assert state.status is RouteStatus.DETOUR and state.shape is FormationShape.COLUMN
     kinds = [e.kind for e in state.events]
     assert kinds == [RouteEventKind.REPLANNED, RouteEventKind.SHAPE_CHANGED]
-    assert target is not None and abs(target.target[1]) < 9.0  # through the gap, not round the wall
+    assert target is not None and g.plan is not None
+    crossing = [p for p in g.plan.points if 95.0 <= p[0] <= 125.0]
+    assert all(abs(p[1]) < 9.0 for p in crossing)  # through the gap, not round the wall
+    assert np.all(np.abs(np.interp(110.0, g.plan.points[:, 0], g.plan.points[:, 1])) < 9.0)
     # The formation flies the route: no new plan, no event, until its tail is clear of the wall.
     t, events, restored_at = 0.0, [], None
     for north in np.arange(41.0, 200.0, 1.0):
@@ -74,10 +77,10 @@ def test_the_column_slots_follow_the_route_one_behind_the_other() -> None:
         g = _guide(row)
         _, target = g.step(0.0, m, _at(80.0), GOAL, 0, True, True, [], SLOT)
         assert target is not None
-        targets.append(target.target + target.offset)
-    pts = np.array(targets)
-    assert np.all(np.abs(pts[:, 1]) < 9.0)  # every slot inside the gap's width
-    np.testing.assert_allclose(np.diff(pts[:, 0]), [-15.0, -15.0], atol=0.5)  # in trail, 15 m apart
+        targets.append(target.offset)
+    slots = np.array(targets)  # about the column's head, on the route
+    assert np.all(np.abs(slots[:, 1]) < 1.0)  # one behind the other on the (straight) route
+    np.testing.assert_allclose(np.diff(slots[:, 0]), [-15.0, -15.0], atol=0.5)  # in trail, 15 m apart
 
 
 def test_the_formation_flies_the_latest_plan_and_of_equal_versions_the_lowest_owners() -> None:

@@ -38,7 +38,9 @@ carrot, so the vehicles take the route's turns one behind the other, each inside
 clearance the route was planned with. A shape with width turns as one about the carrot, to the
 route's course there, inside the clearance of its half-width the route was planned with. The carrot
 is ``LOOKAHEAD_M`` along the route from the centre's projection on it, close enough not to cut a
-corner through the clearance; the law brakes on the remaining route length, not on the carrot.
+corner through the clearance; the target the law flies is moved on along each row's way to its
+route point by what is left of the route (at most ``BRAKE_REACH_M``), since the law brakes on the
+distance to its target: full speed along the route, a stop at its end.
 
 Everything is a function of the sim time, the estimates and the messages, so the lab and the process
 stack guide alike bit for bit.
@@ -71,6 +73,7 @@ MAX_STALLS = 4  #: re-plans for want of progress to one item before it is given 
 DETOUR_RATIO = 1.3  #: a route in shape this much longer than the column's is not taken ...
 DETOUR_SLACK_M = 40.0  #: ... beyond this many metres
 LOOKAHEAD_M = 8.0  #: m, the carrot's lead along the route
+BRAKE_REACH_M = 25.0  #: m, braking distance the route target keeps ahead (cruise speed at 0.05 m/s^2)
 REACHED_M = 6.0  #: m, a route point is passed within this of the centre
 MAX_ROUTE_POINTS = 12  #: route points a plan carries at most
 ITEM_MARGIN_M = 2.5  #: m, an item this close to an occupied cell is inside the obstacle
@@ -113,12 +116,11 @@ class Plan:
 class RouteTarget:
     """What the law flies for one row this tick when a route is active.
 
-    ``target`` (3,) NED m is the centre's carrot, ``offset`` (3,) the row's slot about it (the
-    target of the row is their sum), ``brake_m`` the distance left to brake over, m."""
+    ``target`` (3,) NED m is the formation centre's target, ``offset`` (3,) the row's slot about it:
+    the row flies to their sum."""
 
     target: FloatArray
     offset: FloatArray
-    brake_m: float
 
 
 def stand_off(gamma2: float, repulsion_k: float, attraction: float, radius: float) -> float:
@@ -372,11 +374,11 @@ class RouteGuide:
         shape, spacing = (self.shape, self.spacing) if p is None else (p.shape, p.spacing)
         aim = g2
         if p is not None and p.status is RouteStatus.DETOUR:
-            target, aim = self._follow(c2, goal, positions[members, :2])
+            target, aim = self._follow(c2, goal, positions[members, :2], positions[self.row, :2])
         elif p is not None and (p.status is RouteStatus.NO_ROUTE
                                 or (p.status is RouteStatus.ITEM_BLOCKED and last_item)):
             hold = np.array([p.points[0, 0], p.points[0, 1], goal[2]])
-            target = RouteTarget(hold, np.asarray(slots[self.row], dtype=np.float64).copy(), 0.0)
+            target = RouteTarget(hold, np.asarray(slots[self.row], dtype=np.float64).copy())
             aim = p.points[0]
         dist = float(np.hypot(*(aim - c2)))
         if dist < self._progress[0] - PROGRESS_M:
@@ -387,10 +389,10 @@ class RouteGuide:
         self._state = state
         return state, target
 
-    def _follow(self, c2: FloatArray, goal: FloatArray, members: FloatArray
+    def _follow(self, c2: FloatArray, goal: FloatArray, members: FloatArray, own: FloatArray
                 ) -> tuple[RouteTarget, FloatArray]:
         """The row's target along the plan's route and the route point the centre heads for;
-        ``members`` (M, 2) NED m, the formation's positions."""
+        ``members`` (M, 2) NED m, the formation's positions, ``own`` (2,) the row's."""
         p = self.plan
         assert p is not None
         pts = p.points
@@ -430,9 +432,14 @@ class RouteGuide:
             along -= head
             mine, _ = _point_at(pts, arc, carrot_s + along)
         offset = np.array([mine[0] - carrot[0], mine[1] - carrot[1], 0.0])
-        # Brake on what is left of the route (the carrot runs ahead and would never let it stop).
-        brake = max(total - carrot_s - along, 0.0) + float(np.hypot(*(carrot - c2)))
-        return RouteTarget(np.array([carrot[0], carrot[1], goal[2]]), offset, brake), pts[leg]
+        # The law brakes on the distance to its target: the target is moved on past the row's route
+        # point, along the row's way to it, by what is left of the route beyond it (at most
+        # BRAKE_REACH_M), so that the row keeps its speed on the route and stops at its end.
+        way = mine - own
+        dist = float(np.hypot(*way))
+        extra = min(max(total - carrot_s - along, 0.0), BRAKE_REACH_M)
+        centre = carrot + (way / dist * extra if dist > 1e-6 else 0.0)
+        return RouteTarget(np.array([centre[0], centre[1], goal[2]]), offset), pts[leg]
 
     def _events(self, status: RouteStatus, item: int, shape: FormationShape, plan: Plan | None
                 ) -> tuple[RouteEvent, ...]:
