@@ -29,7 +29,9 @@ from sim.engine import SimEngine
 from sim.truthlog import write_world
 from vehicle.guidance.autopilot import AutopilotOutput, FleetView, FormationAutopilot
 from vehicle.guidance.neighbour_prediction import NEVER, neighbour_known, predict_positions
+from vehicle.guidance.route_guide import Plan
 from vehicle.navigation.front_end import VehicleNav
+from vehicle.navigation.sonar_map import CellArray
 
 STALL_END_S = 3.0 * STUCK_TIME_S  # s every unarrived vehicle must sit still before a run is ended
 
@@ -67,8 +69,9 @@ class LabResult:
     engine: SimEngine
 
 
-#: A navigation message in the lab's acoustic medium: step, position, velocity, offset, waypoint.
-_Message = tuple[int, FloatArray, FloatArray, FloatArray, int]
+#: A navigation message in the lab's acoustic medium: step, position, velocity, offset, waypoint,
+#: and the planned controller's plan and sonar-map digest.
+_Message = tuple[int, FloatArray, FloatArray, FloatArray, int, Plan | None, CellArray | None]
 
 
 class _AcousticFleet:
@@ -96,31 +99,36 @@ class _AcousticFleet:
         self.wp = np.zeros((n, n), dtype=int)
         self.msg_step = np.full((n, n), NEVER)
         self.lost_step = np.full((n, n), NEVER)
+        self.plan: list[list[Plan | None]] = [[None] * n for _ in range(n)]
+        self.digest: list[list[CellArray | None]] = [[None] * n for _ in range(n)]
 
-    def views(self, step: int) -> list[FleetView]:
-        """Each vehicle's fleet view at ``step``, from what the medium has delivered to it by then."""
+    def views(self, step: int, t: float) -> list[FleetView]:
+        """Each vehicle's fleet view at ``step`` (sim time ``t`` s), from what the medium has
+        delivered to it by then."""
         for r in range(self.n):
-            for sender, (sent, pos, vel, off, wp) in self.channel.receive(r + 1, step):
+            for sender, (sent, pos, vel, off, wp, plan, digest) in self.channel.receive(r + 1, step):
                 j = sender - 1
                 if message_lost(self.seed, sender, sent, self.loss):
                     self.lost_step[r, j] = max(self.lost_step[r, j], sent)
                 elif sent > self.msg_step[r, j]:
                     self.msg_step[r, j] = sent
                     self.pos[r, j], self.vel[r, j], self.off[r, j], self.wp[r, j] = pos, vel, off, wp
+                    self.plan[r][j], self.digest[r][j] = plan, digest
         known = neighbour_known(self.msg_step, self.lost_step, step, self.stale_steps)
         pred = predict_positions(self.pos, self.vel, np.where(known, self.msg_step, NEVER), step, self.dt)
         k3 = known[:, :, None]
         return [FleetView(np.where(k3[r], pred[r], self.default_pos), np.where(k3[r], self.vel[r], 0.0),
                           np.where(k3[r], self.off[r], self.default_off), np.where(known[r], self.wp[r], 0),
-                          known[r].copy(), known[r].copy())
+                          known[r].copy(), known[r].copy(), tuple(self.plan[r]), tuple(self.digest[r]), t)
                 for r in range(self.n)]
 
     def send(self, step: int, position: FloatArray, velocity: FloatArray, out: AutopilotOutput,
-             truth_position: FloatArray) -> None:
+             truth_position: FloatArray, plans: list[Plan | None], digests: list[CellArray | None]) -> None:
         """Every vehicle's message of ``step`` into the water (each in its slot only); the ranges are
         the true ones, ``truth_position`` (N, 3) NED m."""
         for i in range(self.n):
-            msg = (step, position[i].copy(), velocity[i].copy(), out.offset[i].copy(), int(out.waypoint[i]))
+            msg = (step, position[i].copy(), velocity[i].copy(), out.offset[i].copy(), int(out.waypoint[i]),
+                   plans[i], digests[i])
             self.channel.send(i + 1, step, msg, truth_position)
 
 
@@ -164,11 +172,14 @@ def run_lab(
     rows = np.arange(n)
     autopilot = FormationAutopilot(scenario, rows, params)
     navs = [VehicleNav(scenario, i, ideal=ideal_nav) for i in range(n)]
+    autopilot.attach_maps([nav.map for nav in navs])
     loss = scenario.comms.loss_probability
     acoustic = (_AcousticFleet(scenario, engine.seed, autopilot.slots[0])
                 if scenario.comms.medium is CommsMedium.ACOUSTIC else None)
     pilots = ([FormationAutopilot(scenario, np.array([i]), params) for i in range(n)]
               if acoustic is not None else [])
+    for i, pilot in enumerate(pilots):
+        pilot.attach_maps([navs[i].map])
     steps = round(scenario.sim.duration * scenario.sim.control_rate) + 1
     rec = RunRecord.allocate(steps, n)
     # Last navigation message of every vehicle, as its neighbours receive it.
@@ -177,6 +188,9 @@ def run_lab(
     msg_off = autopilot.slots[0].copy()
     msg_wp = np.zeros(n, dtype=int)
     msg_known = np.zeros(n, dtype=bool)
+    # The planned controller's blocks of the messages: each vehicle's plan and sonar-map digest.
+    msg_plan: list[Plan | None] = [None] * n
+    msg_digest: list[CellArray | None] = [None] * n
     result = engine.initial()
     settled_since: float | None = None
     still_ticks = np.zeros(n, dtype=np.int64)
@@ -201,11 +215,18 @@ def run_lab(
         if acoustic is None:
             heard = (np.array([not message_lost(engine.seed, j + 1, k - 1, loss) for j in range(n)])
                      if loss > 0.0 else msg_known)
-            fleet = FleetView(msg_pos, msg_vel, msg_off, msg_wp, msg_known & heard)
+            fleet = FleetView(msg_pos, msg_vel, msg_off, msg_wp, msg_known & heard, plans=tuple(msg_plan),
+                              digests=tuple(msg_digest), t=tr.t)
             out: AutopilotOutput = autopilot.step(eta, nu, vel, fleet, points)
+            if autopilot.guides is not None:
+                msg_plan = [g.plan for g in autopilot.guides]
+                msg_digest = [nav.map.digest() for nav in navs]
         else:
-            out = _step_each(pilots, eta, nu, vel, acoustic.views(k), points)
-            acoustic.send(k, eta[:, :3], vel, out, tr.eta[:, :3])
+            out = _step_each(pilots, eta, nu, vel, acoustic.views(k, tr.t), points)
+            guided = [p.guides is not None for p in pilots]
+            acoustic.send(k, eta[:, :3], vel, out, tr.eta[:, :3],
+                          [p.guides[0].plan if p.guides is not None else None for p in pilots],
+                          [navs[i].map.digest() if guided[i] else None for i in range(n)])
         rec.t[k], rec.eta[k], rec.nu[k], rec.tau[k] = tr.t, tr.eta, tr.nu, out.tau
         rec.est_pos[k], rec.offset[k], rec.obstacle_in_view[k] = eta[:, :3], out.offset, out.obstacle_in_view
         rec.rows = k + 1

@@ -52,10 +52,25 @@ def test_the_lab_flies_bit_for_bit_as_before_the_split(case: str) -> None:
 
 
 def test_planned_without_a_route_guide_flies_as_iapf() -> None:
-    paper = _cases()["paper_200s"]
-    assert paper.controller.kind is ControllerKind.IAPF
-    planned = paper.with_overrides(controller=ControllerKind.PLANNED)
-    assert _digest(run_lab(planned).record) == GOLDEN["paper_200s"]
+    # The lab attaches the route guide (the sonar maps) to a planned autopilot; without it, the
+    # planned autopilot is the improved field's, tick for tick.
+    scenario = load_scenario("paper")
+    rows = np.arange(scenario.n_vehicles)
+    iapf = FormationAutopilot(scenario, rows, P)
+    planned = FormationAutopilot(scenario.with_overrides(controller=ControllerKind.PLANNED), rows, P)
+    assert planned.gains == iapf.gains
+    starts = np.array([v.start for v in scenario.vehicles], dtype=float)
+    eta = np.zeros((rows.shape[0], 5))
+    eta[:, :3] = starts
+    nu = np.zeros_like(eta)
+    nu[:, 0] = 1.0
+    view = FleetView(starts, np.zeros_like(starts), iapf.slots[0].copy(), np.zeros(rows.shape[0], dtype=int),
+                     np.ones(rows.shape[0], dtype=bool))
+    for k in range(50):
+        eta[:, 0] += 0.1
+        a = iapf.step(eta, nu, nu[:, :3], view, [np.zeros((0, 3))] * rows.shape[0])
+        b = planned.step(eta, nu, nu[:, :3], view, [np.zeros((0, 3))] * rows.shape[0])
+        np.testing.assert_array_equal(a.tau, b.tau, err_msg=f"tick {k}")
 
 
 # ---- the planner hand-off -------------------------------------------------------------------------

@@ -15,7 +15,11 @@ import numpy as np
 import pytest
 
 from common.wire import (
+    DIGEST_MAX,
     MAGIC,
+    PLAN_POINTS_MAX,
+    PLAN_SHAPE_MAX,
+    PLAN_STATUS_MAX,
     VERSION,
     ActuatorCommand,
     Clock,
@@ -24,6 +28,7 @@ from common.wire import (
     Kind,
     Message,
     NavState,
+    PlanBlock,
     Sample,
     SensorBundle,
     SimStatus,
@@ -69,6 +74,11 @@ def _bundle(rng: np.random.Generator, *, with_sonar: bool = True, rows: int = 3)
 
 _NAV_1 = NavState(1, 41, 4.1, (1.0, -2.0, 5.0), (1.5, 0.1, -0.01), (0.0, 15.0, 0.0), (7 << 16) | 3)
 _NAV_64 = NavState(64, 40, 4.0, (-1e3, 2e3, 0.0), (0.0, 0.0, 0.0), (-5.0, 0.0, 0.0), 0xFFFFFFFF)
+#: A planned controller's NavState: a map digest and a route plan block.
+_PLAN = PlanBlock(owner=0, version=7, item=2, status=1, shape=1, spacing=15.0, leg=1,
+                  points=((10.0, -2.5), (95.0, 11.0), (230.0, 0.0)))
+_NAV_PLANNED = NavState(2, 41, 4.1, (1.0, -2.0, 5.0), (1.5, 0.1, -0.01), (0.0, 15.0, 0.0), 3,
+                        ((55, -3), (-32768, 32767)), _PLAN)
 
 
 def _empty_bundle() -> SensorBundle:
@@ -94,6 +104,8 @@ def _all_messages() -> list[Message]:
         ActuatorCommand(vehicle=2, step=41, tau=(15.0, -20.0, 0.5, -1e-3, 10.0)),
         ActuatorCommand(vehicle=5, step=7, tau=(0.0, 0.0, 0.0, 0.0, 0.0), arrived=True),
         ActuatorCommand(vehicle=1, step=41, tau=(1.0, 0.0, 0.0, 0.0, 0.0), state=_NAV_1),
+        ActuatorCommand(vehicle=2, step=41, tau=(1.0, 0.0, 0.0, 0.0, 0.0), state=_NAV_PLANNED),
+        _NAV_PLANNED,
         NavState(vehicle=4, step=9, t=0.9, position=(1.0, -2.0, 5.0), velocity=(1.5, 0.1, -0.01),
                  offset=(0.0, 15.0, 0.0), flags=3),
         _bundle(rng),
@@ -169,27 +181,28 @@ def test_bundle_answered_mask_round_trips() -> None:
         assert out.answered == mask
 
 
-#: Golden payloads of wire VERSION 4 (2: the ActuatorCommand carries the arrival flag; 3: it carries
+#: Golden payloads of wire VERSION 5 (2: the ActuatorCommand carries the arrival flag; 3: it carries
 #: the vehicle's NavState, and a bundle the NavStates relayed to it; 4: SimStatus and VehicleStatus
-#: carry the process id). If a layout changes, these fail: bump VERSION with it, so that a peer of
+#: carry the process id; 5: the NavState carries a sonar-map digest and a route plan block).
+#: If a layout changes, these fail: bump VERSION with it, so that a peer of
 #: the other layout gets WireError("wire version ...") instead of a silently misparsed message.
 #: The NavState body of the golden payloads: step 9, t 0.9, position, velocity, offset, flags 0x100.
 _GOLDEN_NAV = ("09000000cdccccccccccec3f000000000000f03f00000000000000400000000000001440"
                "000000000000e03f00000000000000000000000000000000000000000000000000000000"
-               "00001440000000000000000000010000")
-GOLDEN_V4 = {
-    "clock": "534804010000000007000000000000000000e03f01",
-    "actuators": "534804030200000009000000000000000000f03f00000000000000c0000000000000e03f"
+               "00001440000000000000000000010000" "0000")
+GOLDEN_V5 = {
+    "clock": "534805010000000007000000000000000000e03f01",
+    "actuators": "534805030200000009000000000000000000f03f00000000000000c0000000000000e03f"
                  "000000000000000000000000000024400001" + _GOLDEN_NAV,
-    "sensors": "534804020300000005000000000000000000e03f0600000000000000" "080100" "0200" + _GOLDEN_NAV,
-    "vehicle_status": "5348040703000000" "02" "7800000000000000" "e338" "697a0000",
-    "sim_status": "5348040600000000" "07000000" "000000000000e03f" "0b00000000000000" "0400000000000000"
+    "sensors": "534805020300000005000000000000000000e03f0600000000000000" "080100" "0200" + _GOLDEN_NAV,
+    "vehicle_status": "5348050703000000" "02" "7800000000000000" "e338" "697a0000",
+    "sim_status": "5348050600000000" "07000000" "000000000000e03f" "0b00000000000000" "0400000000000000"
                   "6a7a0000",
 }
 
 
 def test_layout_matches_the_golden_payloads_of_this_version() -> None:
-    assert VERSION == 4, "new wire version: replace GOLDEN_V4 with the new layout's payloads"
+    assert VERSION == 5, "new wire version: replace GOLDEN_V5 with the new layout's payloads"
     nav = NavState(2, 9, 0.9, (1.0, 2.0, 5.0), (0.5, 0.0, 0.0), (0.0, 5.0, 0.0), 1 << 8)
     bundle = replace(_empty_bundle(), vehicle=3, step=5, t=0.5, answered=6, neighbours=(nav,))
     got = {
@@ -199,8 +212,8 @@ def test_layout_matches_the_golden_payloads_of_this_version() -> None:
         "vehicle_status": encode(VehicleStatus(3, VehicleState.ACTIVE, 120, 14563, 31337)).hex(),
         "sim_status": encode(SimStatus(7, 0.5, 0b1011, 0b0100, 31338)).hex(),
     }
-    assert got == GOLDEN_V4
-    for hexed in GOLDEN_V4.values():
+    assert got == GOLDEN_V5
+    for hexed in GOLDEN_V5.values():
         assert encode(decode(bytes.fromhex(hexed))).hex() == hexed
 
 
@@ -219,6 +232,37 @@ def test_non_finite_relayed_state_is_rejected() -> None:
         decode(encode(replace(_empty_bundle(), neighbours=(bad,))))
     with pytest.raises(WireError, match="non-finite"):
         decode(encode(ActuatorCommand(1, 41, (0.0,) * 5, state=bad)))  # type: ignore[arg-type]
+
+
+def test_digest_and_plan_are_relayed_with_the_neighbours() -> None:
+    out = decode(encode(replace(_empty_bundle(), neighbours=(_NAV_1, _NAV_PLANNED, _NAV_64))))
+    assert isinstance(out, SensorBundle) and out.neighbours == (_NAV_1, _NAV_PLANNED, _NAV_64)
+
+
+@pytest.mark.parametrize("bad, needle", [
+    (replace(_NAV_PLANNED, digest=((1, 2),) * (DIGEST_MAX + 1)), "malformed digest"),
+    (replace(_NAV_PLANNED, plan=replace(_PLAN, status=PLAN_STATUS_MAX + 1)), "malformed plan"),
+    (replace(_NAV_PLANNED, plan=replace(_PLAN, shape=PLAN_SHAPE_MAX + 1)), "malformed plan"),
+    (replace(_NAV_PLANNED, plan=replace(_PLAN, leg=3)), "malformed plan"),
+    (replace(_NAV_PLANNED, plan=replace(_PLAN, points=())), "malformed plan"),
+    (replace(_NAV_PLANNED, plan=replace(_PLAN, points=((0.0, 0.0),) * (PLAN_POINTS_MAX + 1))),
+     "malformed plan"),
+    (replace(_NAV_PLANNED, plan=replace(_PLAN, spacing=0.0)), "malformed plan"),
+    (replace(_NAV_PLANNED, plan=replace(_PLAN, spacing=math.nan)), "malformed plan"),
+    (replace(_NAV_PLANNED, plan=replace(_PLAN, points=((0.0, 0.0), (0.0, math.inf)))), "non-finite plan"),
+])
+def test_malformed_digest_or_plan_is_rejected(bad: NavState, needle: str) -> None:
+    relayed = replace(_empty_bundle(), neighbours=(bad,))
+    for msg in (bad, ActuatorCommand(2, 41, (0.0,) * 5, state=bad), relayed):
+        with pytest.raises(WireError, match=needle):
+            decode(encode(msg))  # type: ignore[arg-type]
+
+
+def test_plan_flag_other_than_zero_or_one_is_rejected() -> None:
+    buf = bytearray(encode(_NAV_1))
+    buf[-1] = 2  # the plan flag, after a digest of no cells
+    with pytest.raises(WireError, match="malformed digest"):
+        decode(bytes(buf))
 
 
 def test_sonar_nan_is_kept_as_nan_and_float32() -> None:
@@ -534,7 +578,7 @@ def _random_records(rng: np.random.Generator) -> bytes:
 _SAMPLE_SIZE = {int(k): 8 * empty_samples(k).shape[1] for k in Sample
                 if k not in (Sample.SONAR, Sample.NEIGHBOURS)}
 #: Body sizes of the fixed-size kinds; for the others, the size of the fixed part and of one row.
-_FIXED = {Kind.CLOCK: 13, Kind.NAV: 88, Kind.STATUS: 32, Kind.VEHICLE_STATUS: 15, Kind.COMMAND: 62,
+_FIXED = {Kind.CLOCK: 13, Kind.NAV: 90, Kind.STATUS: 32, Kind.VEHICLE_STATUS: 15, Kind.COMMAND: 62,
           Kind.ACTUATORS: 46}
 _ROWS = {Kind.TRUTH: (14, 12, 120), Kind.MISSION: (38, 36, 104)}  # fixed part, offset of the count, row
 
@@ -547,7 +591,7 @@ def _random_body(kind: Kind, rng: np.random.Generator) -> bytes:
     if kind is Kind.SENSORS:
         return _random_records(rng)
     if kind in _FIXED:
-        size = _FIXED[kind] + (88 * int(rng.integers(0, 2)) if kind is Kind.ACTUATORS else 0)
+        size = _FIXED[kind] + (_FIXED[Kind.NAV] * int(rng.integers(0, 2)) if kind is Kind.ACTUATORS else 0)
         body = bytearray(rng.integers(0, 256, size, dtype=np.uint8).tobytes())
         flags = {Kind.CLOCK: (12,), Kind.ACTUATORS: (44, 45)}.get(kind, ())
         for at in flags:  # a flag is 0 or 1 most of the time, so that some bodies decode
@@ -557,6 +601,9 @@ def _random_body(kind: Kind, rng: np.random.Generator) -> bytes:
             body[45] = int(size > _FIXED[kind]) if rng.random() < 0.8 else body[45]
         if kind is Kind.VEHICLE_STATUS and rng.random() < 0.8:
             body[0] = int(rng.integers(0, len(VehicleState)))
+        nav_at = {Kind.NAV: 0, Kind.ACTUATORS: _FIXED[Kind.ACTUATORS]}.get(kind)
+        if nav_at is not None and size >= nav_at + _FIXED[Kind.NAV] and rng.random() < 0.8:
+            body[nav_at + 88:nav_at + 90] = b"\0\0"  # a NavState without a digest or a plan
         return bytes(body)
     assert kind in _ROWS, f"no random {kind.name} body: add its sizes to _FIXED or _ROWS"
     fixed, at, row = _ROWS[kind]

@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from common.auv_model import BoolArray, FloatArray, IntArray, VehicleParams
-from common.scenario import Controller, Scenario
+from common.scenario import Controller, ControllerKind, Scenario
 from vehicle.guidance.consensus import adjacency, formation_offsets
 from vehicle.guidance.law import control_law_flat
 from vehicle.guidance.law_state import (
@@ -31,7 +31,9 @@ from vehicle.guidance.law_state import (
     new_memory,
     no_handoff,
 )
+from vehicle.guidance.route_guide import PLANNED_REPULSION_K, Plan, RouteGuide, planned_stand_off
 from vehicle.guidance.route_state import RouteState, RouteStatus
+from vehicle.navigation.sonar_map import Cells, SonarMap
 
 _R_N_BLOCK = 256  # draws of r_n per refill
 
@@ -48,6 +50,11 @@ class FleetView:
     # (N,) who flies the formation (armed, in a formation mode); None: every known vehicle. The
     # others are still kept clear of (F_in), but their slots do not pull (consensus).
     in_formation: BoolArray | None = None
+    # What the ``planned`` controller hears besides (N,): each neighbour's plan and sonar-map digest
+    # of its last message (None: none, or not heard), and the sim time of the tick, s.
+    plans: tuple[Plan | None, ...] | None = None
+    digests: tuple[Cells | None, ...] | None = None
+    t: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -170,6 +177,72 @@ class FormationAutopilot:
         # draws one by one).
         self._r_n = np.empty((0, r))  # (block, R)
         self._r_n_next = 0
+        # The planned controller's route guidance (attach_maps): one guide per row, on its sonar map.
+        self.guides: list[RouteGuide] | None = None
+        self.maps: list[SonarMap] = []
+
+    def attach_maps(self, maps: list[SonarMap]) -> None:
+        """Give each row its sonar map (R maps): the ``planned`` controller then leads the formation
+        along routes round what the maps hold (:mod:`vehicle.guidance.route_guide`), through
+        :meth:`lead`; any other controller ignores them.
+
+        Led, the law's repulsion is short-ranged and the auxiliary field off: the route keeps the
+        formation clear of what was seen, the field is the last resort under it (see
+        :data:`~vehicle.guidance.route_guide.PLANNED_REPULSION_K`)."""
+        sc = self._scenario
+        if sc.controller.kind is not ControllerKind.PLANNED:
+            return
+        self.maps = list(maps)
+        f = sc.formation
+        clearance = planned_stand_off(sc.controller)
+        self.guides = [RouteGuide(int(row), sc.n_vehicles, f.shape, f.spacing, clearance,
+                                  float(sc.mission.acceptance_radius)) for row in self.rows]
+        self.gains = self._guided_gains(law_gains(sc))
+
+    def _guided_gains(self, g: LawGains) -> LawGains:
+        """The law's gains with route guidance attached."""
+        if self.guides is None:
+            return g
+        return g._replace(iapf=False, repulsion_k=PLANNED_REPULSION_K)
+
+    def _guide(self, eta: FloatArray, fleet: FleetView) -> None:
+        """Each row's route guide for this tick, into the hand-off (:meth:`lead`)."""
+        assert self.guides is not None
+        n = fleet.position.shape[0]
+        member = fleet.known.copy() if fleet.in_formation is None else fleet.known & fleet.in_formation
+        last = self.waypoints.shape[0] - 1
+        for i, (guide, row) in enumerate(zip(self.guides, self.rows, strict=True)):
+            smap = self.maps[i]
+            if fleet.digests is not None:
+                for j in range(n):
+                    d = fleet.digests[j]
+                    if j != row and fleet.known[j] and d is not None:
+                        smap.merge(d)
+            pos = fleet.position.copy()
+            pos[row] = eta[i, :3]
+            inside = member.copy()
+            inside[row] = True
+            pos[~inside] = np.nan
+            leader = int(np.flatnonzero(inside)[0]) == row
+            heard: list[Plan | None] = []
+            if fleet.plans is not None:
+                heard = [fleet.plans[j] for j in range(n) if j != row and fleet.known[j]]
+            item = int(self.wp[i])
+            table = self.slots[item]
+            state, target = guide.step(fleet.t, smap, pos, self.waypoints[item], item, item == last,
+                                       leader, heard, table)
+            if state.status is RouteStatus.ITEM_BLOCKED and item < last:
+                self.wp[i] = item + 1  # given up: on to the next item (its guide starts afresh)
+                self.memory.held[i] = 0.0
+                target = None
+            if target is None:  # the law flies the route itself (the events still reported)
+                direct = replace(state, status=RouteStatus.DIRECT,
+                                 target_ned=self.waypoints[self.wp[i]].copy())
+                self.lead(i, direct if state.events else None)
+                continue
+            flown = np.array(table, dtype=np.float64)
+            flown[row] = target.offset
+            self.lead(i, replace(state, target_ned=target.target), flown)
 
     @property
     def memory(self) -> LawMemory:
@@ -210,7 +283,7 @@ class FormationAutopilot:
         waypoint and the law's memory stay."""
         f = scenario.formation
         self._scenario = scenario
-        self.gains = law_gains(scenario)
+        self.gains = self._guided_gains(law_gains(scenario))
         self.graph = adjacency(scenario.n_vehicles, f.graph, shape=f.shape, degree=f.degree)
         self._no_graph = np.zeros_like(self.graph)
         self.slots = formation_slots(self.route, scenario)
@@ -287,6 +360,8 @@ class FormationAutopilot:
             self._r_n_next = 0
         r_n = self._r_n[self._r_n_next]
         self._r_n_next += 1
+        if self.guides is not None:
+            self._guide(eta, fleet)
         # The records' fields in order (LawFleet, LawRoute, LawPerception, Handoff, LawMemory).
         tau, offset, arrived, in_view, force = control_law_flat(
             self.gains, self.params.coefficients, self.tau_max, self.rows, eta, nu, _c(velocity_ned),
