@@ -44,7 +44,7 @@ def test_no_position_and_no_arming_before_a_fix(vehicle: Vehicle, gcs: Any) -> N
     st = recv(gcs, "SYS_STATUS")
     assert st.onboard_control_sensors_present & PREARM and not st.onboard_control_sensors_health & PREARM
     ack = command(gcs, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)
-    assert ack.result == mavlink.MAV_RESULT_DENIED
+    assert ack.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED  # provided, once there is a fix
     ack = command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert ack.result == mavlink.MAV_RESULT_DENIED
     assert recv(gcs, "STATUSTEXT").text == "arming refused: no position estimate yet"

@@ -6,7 +6,8 @@ COMMAND_ACK, to its sender (0 ACCEPTED, 2 DENIED, 3 UNSUPPORTED, ...), and a req
 follows its ACK. A STATUSTEXT goes with a refusal only where an operator must act on it (arming,
 mode, mission and formation commands); a request a ground station makes on its own -- a message
 the vehicle does not provide (REQUEST_MESSAGE: DENIED, the message id being an invalid parameter of
-a supported command), MAV_CMD_REQUEST_PROTOCOL_VERSION (UNSUPPORTED; QGroundControl then reads
+a supported command; TEMPORARILY_REJECTED for one it provides but cannot fill yet, a position
+before the first fix), MAV_CMD_REQUEST_PROTOCOL_VERSION (UNSUPPORTED; QGroundControl then reads
 AUTOPILOT_VERSION's MAVLINK2 bit), an unknown command (UNSUPPORTED), a refused message interval --
 is answered by its ACK alone, as ArduPilot and PX4 do.
 
@@ -68,8 +69,8 @@ FORMATION_COMMANDS = frozenset({mavlink.MAV_CMD_MISSION_START, mavlink.MAV_CMD_D
 _LEGACY_REQUESTS = {mavlink.MAV_CMD_GET_HOME_POSITION: mavlink.MAVLINK_MSG_ID_HOME_POSITION,
                     mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
 
-#: ``provide(msgid, params)``: the messages answering a request for ``msgid``, or None if it is not
-#: provided.
+#: ``provide(msgid, params)``: the messages answering a request for ``msgid``; None if it is not
+#: provided, empty if it is but has no content now.
 Provider = Callable[[int, tuple[float, ...]], list[Any] | None]
 #: ``standard(mode_id)``: the flight mode a standard mode id names, or None.
 StandardLookup = Callable[[int], FlightMode | None]
@@ -123,8 +124,11 @@ class CommandService:
             msgid = _whole(p[0]) if msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE \
                 else _LEGACY_REQUESTS[msg.command]
             found = None if msgid is None else self.provide(msgid, p)
-            result, reason = (_DENIED, None) if found is None else (_ACCEPTED, None)
-            replies = found or []
+            if found is None:
+                result = _DENIED
+            else:  # provided, but with nothing to say yet (a position before the first fix)
+                result = _ACCEPTED if found else mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+            reason, replies = None, found or []
         elif msg.command == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
             msgid = _whole(p[0])
             ok = msgid is not None and 0 <= msgid <= 0xFFFF

@@ -229,7 +229,7 @@ class MavlinkEndpoint:
 
     def _provide(self, msgid: int, p: tuple[float, ...]) -> list[Any] | None:
         """The messages answering a request for ``msgid`` (REQUEST_MESSAGE params ``p``); None if
-        the vehicle does not provide it."""
+        the vehicle does not provide it, empty if it has no content now."""
         if msgid == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return [self.mav.autopilot_version_encode(CAPABILITIES, FIRMWARE_VERSION, 0, 0, 0, [0] * 8,
                                                       [0] * 8, [0] * 8, 0, 0, self.sysid)]
@@ -238,9 +238,9 @@ class MavlinkEndpoint:
             return self.modes.available(int(index)) if float(index).is_integer() else None
         if msgid == MSG_AVAILABLE_MODES_MONITOR:
             return [self.modes.monitor()]
-        if msgid in _ALWAYS or (msgid in self.builder.builders and self.builder.available(msgid)):
+        if msgid in _ALWAYS or msgid in self.builder.builders:
             msg = self._stream_message(msgid)
-            return None if msg is None else [msg]
+            return [] if msg is None else [msg]  # empty: a position before the first fix
         return None
 
     # ---- receiving ---------------------------------------------------------------------------------
