@@ -128,3 +128,21 @@ def test_landed_state_from_the_vehicles_depth(vehicle: Vehicle, gcs: Any) -> Non
     state(vehicle, eta=np.array([0.0, 0.0, 0.1, 0.0, 0.0]))  # at the surface
     recv(gcs, "EXTENDED_SYS_STATE", lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND,
          timeout=5.0)
+
+
+def test_sensors_present_are_those_the_scenario_fits_and_healthy_those_that_reported(vehicle: Vehicle,
+                                                                                      gcs: Any) -> None:
+    """Present and enabled: every sensor the paper scenario fits; healthy: the IMU and the depth
+    sensor, the two that reported in the last second (GPS, DVL, AHRS and sonar did not)."""
+    state(vehicle, sensors_seen={"imu": 19.9, "depth": 19.8, "dvl": 10.0})
+    gyro = mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    st = recv(gcs, "SYS_STATUS", lambda m: m.onboard_control_sensors_health & gyro, timeout=5.0)
+    fitted = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+              | mavlink.MAV_SYS_STATUS_AHRS | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+              | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_SENSOR_OPTICAL_FLOW
+              | mavlink.MAV_SYS_STATUS_SENSOR_PROXIMITY)
+    assert st.onboard_control_sensors_present & fitted == fitted
+    assert st.onboard_control_sensors_enabled == st.onboard_control_sensors_present
+    healthy = st.onboard_control_sensors_health & fitted
+    assert healthy == (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                       | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)

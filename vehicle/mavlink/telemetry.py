@@ -36,10 +36,10 @@ ArduSub sends it: absolute pressure in hPa of the water column at that depth.
 
 SYS_STATUS sensor bits: IMU as 3D_GYRO and 3D_ACCEL, AHRS as AHRS, the depth sensor as
 ABSOLUTE_PRESSURE, GPS as GPS, the DVL as OPTICAL_FLOW (the nearest common bit: a velocity over
-ground sensor), the sonar as PROXIMITY; present and enabled always, healthy when that sensor's
-samples arrived in the last second (GPS: while at the surface). GEOFENCE is healthy (there is no
-fence to breach) but neither present nor enabled. PREARM_CHECK is present and enabled, healthy when
-the commander's arming checks pass. ``load`` is the vehicle loop's share of one core (per mille),
+ground sensor), the sonar as PROXIMITY; present and enabled when the scenario fits it (a rate above
+0), healthy when that sensor's samples arrived in the last second (GPS: while at the surface).
+GEOFENCE is healthy (there is no fence to breach) but neither present nor enabled. PREARM_CHECK is present and enabled, healthy when
+the commander's arming checks pass. ``load`` is the vehicle process's share of one core (per mille),
 ``drop_rate_comm`` the share of received frames the link dropped (centi-percent) and
 ``errors_comm`` their number.
 """
@@ -419,10 +419,19 @@ class TelemetryBuilder:
         return NavSnapshot(t.t, np.asarray(t.eta[:3]), np.asarray(t.velocity_ned), t.position_std, True,
                            variance)
 
-    def sys_status(self) -> Any:
+    def _present(self) -> int:
+        """The sensors the scenario fits (a rate above 0), the battery and the pre-arm check."""
+        s = self.scenario.sensors
+        rates = {"imu": min(s.imu_accel.rate, s.imu_gyro.rate), "ahrs": s.ahrs.rate, "depth": s.depth.rate,
+                 "gps": s.gps.rate, "dvl": s.dvl.rate, "sonar": s.sonar.rate}
         present = _BATTERY_BIT | _PREARM_BIT
-        for bits in _SENSOR_BITS.values():
-            present |= bits
+        for name, bits in _SENSOR_BITS.items():
+            if rates[name] > 0.0:
+                present |= bits
+        return present
+
+    def sys_status(self) -> Any:
+        present = self._present()
         b, s = self.battery, self.stats
         received = s.messages_in + s.bad_frames
         drop = round(10_000 * s.bad_frames / received) if received else 0
