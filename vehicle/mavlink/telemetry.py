@@ -38,8 +38,9 @@ SYS_STATUS sensor bits: IMU as 3D_GYRO and 3D_ACCEL, AHRS as AHRS, the depth sen
 ABSOLUTE_PRESSURE, GPS as GPS, the DVL as OPTICAL_FLOW (the nearest common bit: a velocity over
 ground sensor), the sonar as PROXIMITY; present and enabled when the scenario fits it (a rate above
 0), healthy when that sensor's samples arrived in the last second (GPS: while at the surface).
-GEOFENCE is healthy (there is no fence to breach) but neither present nor enabled. PREARM_CHECK is present and enabled, healthy when
-the commander's arming checks pass. ``load`` is the vehicle process's share of one core (per mille),
+GEOFENCE is healthy (there is no fence to breach) but neither present nor enabled. PREARM_CHECK is
+present and enabled, healthy when the commander's arming checks pass. ``load`` is the vehicle
+process's share of one core (per mille),
 ``drop_rate_comm`` the share of received frames the link dropped (centi-percent) and
 ``errors_comm`` their number.
 """
