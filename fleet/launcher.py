@@ -239,10 +239,13 @@ class Fleet:
             launcher_pid=os.getpid(),
             sim=ProcessEntry(self.sim.pid, self._state["sim"].value, self.sim.cmd),
             zenoh={"endpoints": [self.endpoint], "prefix": self.opts.prefix},
-            # A dead process has no vehicle state (its last status would read as a live one's).
+            # A vehicle state is the running process's own: a dead process has none, and one started
+            # again has none until it reports (its predecessor's last status would read as its own --
+            # "active" while it is still starting, deaf to MAVLink).
             vehicles=[VehicleEntry(pid=c.pid, state=self._state[c.name].value, cmd=c.cmd, sysid=i,
                                    vehicle_state=(states[i].name.lower() if i in states
                                                   and self._state[c.name] in _LIVE
+                                                  and self.watch.pids.get(i) == c.pid
                                                   else None),
                                    mavlink_port=self.watch.mavlink_ports.get(i))
                       for i, c in enumerate(self.vehicles, start=1)])

@@ -1,19 +1,24 @@
 """A vehicle node's view of its neighbours under faults, on a real (loopback) Zenoh session: a
 neighbour not heard for ``[comms] timeout`` leaves the consensus graph, one that restarted without a
-position fix is not used, and one heard again comes back."""
+position fix is not used, and one heard again comes back; a vehicle without a fix still serves its
+mission over MAVLink."""
 
 from __future__ import annotations
 
 import dataclasses
 import itertools
+import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
 
 from common import wire
 from common.scenario import load_scenario
 from common.zenoh_config import ZenohSettings
+from tests.endpoint_support import recv
 from tests.waiting import wait_for
 from vehicle.mavlink.link import MavlinkSettings
 from vehicle.process.node import _SENSORS, FLAG_IN_FORMATION, FLAG_NO_FIX, MISSION_SHIFT, VehicleNode
@@ -100,3 +105,42 @@ def test_a_member_flying_another_mission_makes_a_vehicle_ask_for_it(pair_scenari
         for node, session in ((v1, s1), (v2, s2)):
             node.close()
             session.close()
+
+
+def test_a_vehicle_without_a_fix_answers_a_mission_download(pair_scenario: Callable[..., Path]) -> None:
+    """A vehicle that joined a run under way and has no position fix yet (INITIALISING) still serves
+    its mission over real UDP MAVLink: a ground station may download a mission from a vehicle
+    that does not know where it is."""
+    session = ZenohSettings(listen=("tcp/127.0.0.1:0",)).open()
+    node = VehicleNode(load_scenario(pair_scenario()), 1, session, sim_timeout=600.0,
+                       mavlink=MavlinkSettings(port=0, targets=()))
+    stop = threading.Event()
+    loop = threading.Thread(target=node.run, args=(stop,), daemon=True)
+    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{node.ops.port}", source_system=255,
+                                      source_component=190)
+    try:
+        loop.start()
+        # A bundle of a run under way, without GPS or USBL: the node's Zenoh callback would queue it so.
+        empty = {k: wire.empty_samples(wire.Sample[k.upper()])
+                 for k in ("imu", "dvl", "depth", "ahrs", "gps", "usbl")}
+        bundle = wire.SensorBundle(1, 500, 50.0, **empty)
+        node._inbox.put((_SENSORS, wire.key_sensors(1), wire.encode(bundle)))
+        wait_for("the node initialising", lambda: node.state is wire.VehicleState.INITIALISING, 10.0)
+        items = len(node.ops.commander.mission)
+        assert items > 0
+
+        def counted() -> bool:
+            conn.mav.mission_request_list_send(1, 1, mavlink.MAV_MISSION_TYPE_MISSION)
+            msg = conn.recv_match(type="MISSION_COUNT", blocking=True, timeout=0.5)
+            return msg is not None and msg.count == items
+
+        wait_for("MISSION_COUNT from the initialising vehicle", counted, 10.0, interval=0.0)
+        conn.mav.mission_request_int_send(1, 1, 0, mavlink.MAV_MISSION_TYPE_MISSION)
+        first = recv(conn, "MISSION_ITEM_INT")
+        assert first.seq == 0
+        assert node.state is wire.VehicleState.INITIALISING and node.stats.steps == 1
+    finally:
+        stop.set()
+        loop.join(timeout=10.0)
+        conn.close()
+        session.close()
