@@ -22,7 +22,8 @@ FORBIDDEN: dict[str, tuple[str, ...]] = {
     "common.mavlink": ("sim", "vehicle", "gcs", "lab", "fleet", "zenoh"),
     "sim": ("vehicle", "gcs", "lab", "fleet", "pymavlink"),
     "gcs": ("vehicle", "sim", "lab", "fleet", "zenoh"),
-    "vehicle.guidance": ("vehicle.navigation", "vehicle.operator", "vehicle.mavlink", "vehicle.process",
+    # guidance reads what navigation knows (the route guide plans on the sonar map), never the reverse
+    "vehicle.guidance": ("vehicle.operator", "vehicle.mavlink", "vehicle.process",
                          "pymavlink", "zenoh", "common.mavlink", "sim", "gcs", "lab", "fleet"),
     "vehicle.navigation": ("vehicle.guidance", "vehicle.operator", "vehicle.mavlink", "vehicle.process",
                            "pymavlink", "zenoh", "common.mavlink", "sim", "gcs", "lab", "fleet"),
