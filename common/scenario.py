@@ -162,7 +162,9 @@ class Mission:
 class Controller:
     """Gains of the APF-consensus law; the laws and corrections are documented in ``vehicle/``."""
 
-    kind: ControllerKind = ControllerKind.IAPF
+    # planned for a file that names no kind (and so for --vehicles N fleets of such a file); the
+    # shipped paper scenario names iapf, so the paper's figures stay the paper's
+    kind: ControllerKind = ControllerKind.PLANNED
     gamma: float = 1.0  # repulsive coefficient of eq. (19), paper value
     kappa: float = 0.1  # attractive coefficient of eq. (25), m/s^2, paper value
     lam: float = 1.0  # lambda of eq. (25), m, paper value

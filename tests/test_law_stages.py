@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from common.auv_model import VehicleParams
-from common.scenario import ControllerKind, FormationShape, Scenario, load_scenario
+from common.scenario import ControllerKind, FormationShape, Scenario, load_scenario, parse_scenario
 from lab.runner import RunRecord, run_lab
 from vehicle.guidance.autopilot import AutopilotOutput, FleetView, FormationAutopilot, Route
 from vehicle.guidance.route_state import RouteEvent, RouteEventKind, RouteState, RouteStatus
@@ -56,6 +56,15 @@ def test_planned_without_a_route_guide_flies_as_iapf() -> None:
     assert paper.controller.kind is ControllerKind.IAPF
     planned = paper.with_overrides(controller=ControllerKind.PLANNED)
     assert _digest(run_lab(planned).record) == GOLDEN["paper_200s"]
+
+
+def test_planned_is_the_default_and_the_paper_keeps_naming_iapf() -> None:
+    bare = parse_scenario({"world": {"seafloor_depth": 40.0}, "vehicles": [{"start": [0.0, 0.0, 5.0]}],
+                           "mission": {"waypoints": [[50.0, 0.0, 5.0]]}})
+    assert bare.controller.kind is ControllerKind.PLANNED
+    assert bare.with_overrides(vehicles=6).controller.kind is ControllerKind.PLANNED  # --vehicles N
+    for vehicles in (None, 16):  # the file names iapf: --vehicles N keeps it
+        assert load_scenario("paper").with_overrides(vehicles=vehicles).controller.kind is ControllerKind.IAPF
 
 
 # ---- the planner hand-off -------------------------------------------------------------------------

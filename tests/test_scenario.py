@@ -93,7 +93,7 @@ def test_minimal_document_fills_defaults() -> None:
     assert s.n_vehicles == 2
     assert s.world.seafloor_depth == 40.0
     assert s.world.random_obstacles is None
-    assert s.controller.kind is ControllerKind.IAPF
+    assert s.controller.kind is ControllerKind.PLANNED  # a file that names no controller
     assert s.mission.acceptance_radius == 5.0
     assert s.vehicles[0].heading == 0.0
 
