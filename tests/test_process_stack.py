@@ -175,7 +175,8 @@ def test_lockstep_run_is_bit_identical(tmp_path: Path, pair_scenario: Callable[.
 @pytest.mark.slow
 def test_sim_survives_malformed_payloads(tmp_path: Path, pair_scenario: Callable[..., Path],
                                          free_endpoint: str) -> None:
-    scenario = pair_scenario(duration=80.0)  # long enough for the garbage to arrive mid-run (see below)
+    # long enough for the garbage to arrive mid-run (see below), short of the pair's arrival (71 s)
+    scenario = pair_scenario(duration=60.0)
     good_nav = wire.NavState(1, 3, 0.3, (0.0, 0.0, 5.0), (0.0, 0.0, 0.0), (0.0, -5.0, 0.0))
     good_act = wire.encode(wire.ActuatorCommand(1, 3, (1.0, 0.0, 0.0, 0.0, 0.0), state=good_nav))
     wrong_version = good_act[:2] + bytes([wire.VERSION + 1]) + good_act[3:]
@@ -196,7 +197,7 @@ def test_sim_survives_malformed_payloads(tmp_path: Path, pair_scenario: Callable
         assert codes == {"sim": 0, "v1": 0, "v2": 0}, s.logs()
     st = stats(tmp_path / "run")
     assert st["ended_by"] == "duration", st
-    assert st["steps"] == 800
+    assert st["steps"] == 600
     assert int(st["dropped_payloads"]) > 0  # type: ignore[call-overload]
     assert st["dead_vehicles"] == []
 
