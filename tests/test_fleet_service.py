@@ -288,9 +288,11 @@ def test_killed_vehicle_is_dropped_restarted_and_rejoins(tmp_path: Path, long_ro
             fl.wait_for("the restart", lambda: fl.manifest()["vehicles"][1]["state"] == "restarted")
             restarted = fl.manifest()["vehicles"][1]
             assert restarted["pid"] == (hand.pid if hand else restarted["pid"]) != victim["pid"]
-            # Still starting (its imports alone take longer than a look): no vehicle state of its
-            # own yet, and not the dead one's "active" either.
-            assert restarted["vehicle_state"] != "active", restarted
+            if hand is None:
+                # Started again by the launcher and still starting (its imports alone take longer than
+                # a look): no vehicle state of its own yet, and not the dead one's "active" either.
+                # (An adopted one is adopted on its own first status.)
+                assert restarted["vehicle_state"] != "active", restarted
             assert restarted["cmd"] == victim["cmd"]
             assert fl.wait_exit(240.0) == 0, fl.logs()
         finally:
