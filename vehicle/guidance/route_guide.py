@@ -76,7 +76,7 @@ LOOKAHEAD_M = 8.0  #: m, the carrot's lead along the route
 BRAKE_REACH_M = 15.0  #: m the route target keeps ahead beyond the carrot (cruise speed at 0.05 m/s^2)
 REACHED_M = 6.0  #: m, a route point is passed within this of the centre
 MAX_ROUTE_POINTS = 12  #: route points a plan carries at most
-ITEM_MARGIN_M = 2.5  #: m, an item this close to an occupied cell is inside the obstacle
+ITEM_MARGIN_M = 0.5  #: m, an item this close to an occupied cell is inside the obstacle
 _CHECK_TOLERANCE = CELL_M  # m: a planned route runs on its clearance's edge; the check allows a cell
 
 
@@ -207,6 +207,8 @@ class RouteGuide:
         self.plan: Plan | None = None  # the plan flown (and repeated to the neighbours)
         self._next_check = 0.0
         self._progress = (math.inf, 0.0)  # (best distance to the target, m; sim time of it, s)
+        self._now = 0.0  # sim time of the tick, s
+        self._aim = np.full(2, np.nan)  # the point the centre headed for last tick
         self._stalls: dict[int, int] = {}  # item -> re-plans for want of progress to it
         self._state: RouteState | None = None
         self._item = -1
@@ -228,7 +230,7 @@ class RouteGuide:
                             p.leg, best.points)
         if best is not self.plan:
             self.plan = best
-            self._progress = (math.inf, 0.0)
+            self._progress = (math.inf, self._now)
 
     def _latest_version(self, heard: list[Plan | None]) -> int:
         return max([p.version for p in heard if p is not None] + [self.plan.version if self.plan else 0])
@@ -295,7 +297,10 @@ class RouteGuide:
         version = self._latest_version(heard) + 1
         if float(np.hypot(*(goal - centre))) <= self.acceptance:
             return
-        if self._item_blocked(sonar_map, goal, centre) or self._stalls.get(item, 0) >= MAX_STALLS:
+        # (the enclosure is tested from the leader itself: the formation's centre may lie inside an
+        # obstacle the vehicles pass on both sides, a vehicle never does)
+        own = positions[self.row, :2]
+        if self._item_blocked(sonar_map, goal, own) or self._stalls.get(item, 0) >= MAX_STALLS:
             self.plan = self._plan_of(RouteStatus.ITEM_BLOCKED, version, item, centre)
             return
         cells = (sonar_map.occupied().astype(np.float64) + 0.5) * CELL_M
@@ -334,7 +339,7 @@ class RouteGuide:
         if plan.status is RouteStatus.NO_ROUTE and held:
             return
         self.plan = plan
-        self._progress = (math.inf, 0.0)
+        self._progress = (math.inf, self._now)
 
     # ---- every tick -----------------------------------------------------------------------------
 
@@ -360,6 +365,7 @@ class RouteGuide:
         The route state, and the row's target when the route overrides the law's (None: the law
         flies the user's item with its own slots).
         """
+        self._now = t
         members = np.isfinite(positions[:, 0])
         c2 = positions[members, :2].mean(axis=0)
         g2 = np.asarray(goal[:2], dtype=np.float64)
@@ -381,8 +387,9 @@ class RouteGuide:
             target = RouteTarget(hold, np.asarray(slots[self.row], dtype=np.float64).copy())
             aim = p.points[0]
         dist = float(np.hypot(*(aim - c2)))
-        if dist < self._progress[0] - PROGRESS_M:
-            self._progress = (dist, t)
+        if dist < self._progress[0] - PROGRESS_M or not np.array_equal(aim, self._aim):
+            self._progress = (dist, t)  # progress, or a new point to head for: the clock restarts
+        self._aim = np.array(aim, dtype=np.float64)
         state = RouteState(status, item, np.array([aim[0], aim[1], goal[2]]) if target is None else
                            target.target, shape, spacing, 0 if p is None else p.version,
                            self._events(status, item, shape, p))
