@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+import common
 from common.auv_model import VehicleParams
 from common.scenario import ControllerKind, FormationShape, Scenario, load_scenario, parse_scenario
 from lab.runner import RunRecord, run_lab
@@ -23,7 +25,8 @@ def _cases() -> dict[str, Scenario]:
     lossy = paper.with_overrides(controller=ControllerKind.APF, duration=120.0)
     lossy = replace(lossy, comms=replace(lossy.comms, loss_probability=0.2))
     cup = load_scenario("traps/u_shape")
-    cup = replace(cup, controller=replace(cup.controller, stall_escape_time=10.0))
+    # iapf by name: the shipped traps fly the default controller (planned) as they are
+    cup = replace(cup, controller=replace(cup.controller, kind=ControllerKind.IAPF, stall_escape_time=10.0))
     return {"paper_200s": paper.with_overrides(duration=200.0), "paper_apf_lossy": lossy,
             "u_shape_escape": cup.with_overrides(duration=200.0)}
 
@@ -80,6 +83,12 @@ def test_planned_is_the_default_and_the_paper_keeps_naming_iapf() -> None:
     assert bare.with_overrides(vehicles=6).controller.kind is ControllerKind.PLANNED  # --vehicles N
     for vehicles in (None, 16):  # the file names iapf: --vehicles N keeps it
         assert load_scenario("paper").with_overrides(vehicles=vehicles).controller.kind is ControllerKind.IAPF
+    # The traps name no controller: flown as they are, they fly the default (the lab's trap study
+    # flies each controller by name).
+    traps = sorted((Path(common.__file__).parent / "scenarios" / "traps").glob("*.toml"))
+    assert len(traps) >= 8
+    for path in traps:
+        assert load_scenario(str(path)).controller.kind is ControllerKind.PLANNED, path.name
 
 
 # ---- the planner hand-off -------------------------------------------------------------------------

@@ -31,7 +31,8 @@ from sim.truthlog import read_truth
 from vehicle.process.node import read_nav
 
 ROOT = Path(__file__).resolve().parents[1]
-SHIPPED = ["paper", "traps/line", "traps/narrow_gap", "traps/neighbour_path", "traps/u_shape"]
+SHIPPED = ["paper", "paper_acoustic", "traps/deep_cup", "traps/dense_field", "traps/gate_half", "traps/line",
+           "traps/narrow_gap", "traps/neighbour_path", "traps/u_shape", "traps/wall_opening"]
 #: Environment variables that would make an installed command see the checkout, or that the test
 #: process (conftest) set and a user's shell does not have.
 _NOT_PASSED = ("PYTHONPATH", "PYTHONHOME", "PYTHONSTARTUP", "VIRTUAL_ENV", "NUMBA_DISABLE_JIT", "MAVLINK20")

@@ -71,7 +71,7 @@ def test_u_shape_cup_holds_both_fields_and_the_stall_escape_lets_the_improved_on
     # Correction 4 (virtual obstacles where the vehicle stalls) fills the cup until its mouth is the
     # way on: the vehicle backs out, goes round and arrives.
     sc = load_scenario("traps/u_shape")
-    escape = replace(sc, controller=replace(sc.controller, stall_escape_time=10.0))
+    escape = replace(sc, controller=replace(sc.controller, kind=ControllerKind.IAPF, stall_escape_time=10.0))
     out = run_lab(escape, ideal_nav=True).summary
     assert out["success"] is True and out["collisions"] == 0
     assert out["min_obstacle_clearance_m"] > 5.0  # type: ignore[operator]
@@ -169,7 +169,8 @@ def test_the_planned_controller_passes_every_trap(name: str) -> None:
     # The default behaviour on every designed trap, with the estimators on (as shoal-lab run flies
     # it): every vehicle through, no collision, the vehicles kept apart and off the obstacles.
     sc = load_scenario(name)
-    s = run_lab(replace(sc, controller=replace(sc.controller, kind=ControllerKind.PLANNED))).summary
+    assert sc.controller.kind is ControllerKind.PLANNED  # the trap names none: the default flies it
+    s = run_lab(sc).summary
     assert s["success"] is True and s["collisions"] == 0, s
     # (the least measured: 0.9 m, traps/dense_field, a vehicle cut a post's corner on a DIRECT leg)
     assert s["min_obstacle_clearance_m"] > 0.5  # type: ignore[operator]
