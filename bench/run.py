@@ -4,6 +4,8 @@
 * ``sonar_ms_per_scan_200_obstacles``: one vehicle's fan against 200 obstacles (goal <= 0.5 ms)
 * ``lab_paper_rtf`` / ``lab_paper_rtf_ideal_nav``: real-time factor of the paper scenario in the lab
   runner with the estimators on / with perfect navigation (goals >= 200 / >= 1000)
+* ``lab_paper_rtf_planned`` / ``sweep_runs_per_minute_planned``: the same flown by the planned
+  controller, in the same run (goal: within 10 % of iapf's).
 * ``sweep_runs_per_minute``: paper-scenario sweep throughput with ``os.cpu_count()`` worker processes
   (goal: 500 runs < 10 min)
 * ``sonar_ms_per_scan_paper_4_vehicles``: the sonar of the paper scenario's four vehicles, one scan each
@@ -81,21 +83,23 @@ def bench_plant(n: int, steps: int = 2000) -> float:
     return float(np.median(batches))
 
 
-def bench_lab(ideal_nav: bool, repeats: int = 3) -> float:
-    """Real-time factor of the paper scenario in the lab runner: median of ``repeats`` runs after one
-    warm-up run (which loads, or on a fresh checkout compiles, the kernels)."""
-    scenario = load_scenario("paper")
+def bench_lab(ideal_nav: bool, repeats: int = 3, controller: ControllerKind = ControllerKind.IAPF) -> float:
+    """Real-time factor of the paper scenario in the lab runner, flown by ``controller`` (the paper
+    names iapf): median of ``repeats`` runs after one warm-up run (which loads, or on a fresh
+    checkout compiles, the kernels)."""
+    scenario = load_scenario("paper").with_overrides(controller=controller)
     rtf = [float(run_lab(scenario, ideal_nav=ideal_nav).summary["real_time_factor"])  # type: ignore[arg-type]
            for _ in range(repeats + 1)]
     return float(np.median(rtf[1:]))
 
 
-def bench_sweep(runs: int = 60, jobs: int | None = None) -> float:
-    """Paper-scenario sweep throughput, runs per minute, in the study's configuration (improved field,
+def bench_sweep(runs: int = 60, jobs: int | None = None, controller: ControllerKind = ControllerKind.IAPF
+                ) -> float:
+    """Paper-scenario sweep throughput, runs per minute, in the study's configuration (``controller``,
     ideal navigation, the scenario's 50 Hz physics), ``jobs`` worker processes (default:
     ``os.cpu_count()``), worker start-up included."""
     jobs = jobs or os.cpu_count() or 1
-    tasks = make_tasks("paper", [ControllerKind.IAPF.value], list(range(1000, 1000 + runs)), [], True)
+    tasks = make_tasks("paper", [controller.value], list(range(1000, 1000 + runs)), [], True)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         run_sweep(tasks, jobs, Path(tmp) / "runs.csv", progress=False)
@@ -148,11 +152,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"lab_paper_rtf: {results['lab_paper_rtf']}", flush=True)
         results["lab_paper_rtf_ideal_nav"] = round(bench_lab(ideal_nav=True), 1)
         print(f"lab_paper_rtf_ideal_nav: {results['lab_paper_rtf_ideal_nav']}", flush=True)
+        # The planned controller on the same maps in the same run (goal: within 10 % of iapf's).
+        planned = bench_lab(ideal_nav=False, controller=ControllerKind.PLANNED)
+        results["lab_paper_rtf_planned"] = round(planned, 1)
+        print(f"lab_paper_rtf_planned: {results['lab_paper_rtf_planned']}", flush=True)
     if "sweep" in only:
         results["sweep_runs_per_minute"] = round(bench_sweep(), 1)
         results["sweep_500_runs_minutes"] = round(500 / float(results["sweep_runs_per_minute"]), 1)  # type: ignore[arg-type]
         print(f"sweep_runs_per_minute: {results['sweep_runs_per_minute']} "
               f"(500 runs in {results['sweep_500_runs_minutes']} min)", flush=True)
+        results["sweep_runs_per_minute_planned"] = round(bench_sweep(controller=ControllerKind.PLANNED), 1)
+        print(f"sweep_runs_per_minute_planned: {results['sweep_runs_per_minute_planned']}", flush=True)
     if "planner" in only:
         results.update(bench_planner())
         print(f"planner_replan_ms_max: {results['planner_replan_ms_max']} ms (one planner call at most "
