@@ -111,7 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--scenario", default="paper", metavar="NAME|PATH",
                     help="scenario to sweep (default: %(default)s)")
     st.add_argument("--seeds", default="0..499", metavar="A..B[,C,...]",
-                    help="seeds of the apf/iapf sweep (default: %(default)s)")
+                    help="seeds of the planned/iapf/apf sweep (default: %(default)s)")
     st.add_argument("--sensitivity-seeds", default="0..19", metavar="A..B[,C,...]",
                     help="seeds per sensitivity point (default: %(default)s)")
     st.add_argument("--jobs", type=int, default=cpus, metavar="N",

@@ -39,6 +39,9 @@ SENSITIVITY: tuple[tuple[str, str, tuple[str, ...]], ...] = (
 )
 
 SUCCESS_GOAL = 0.98
+#: The planned controller's goals on the random maps: success, and time to target p50 against iapf's.
+PLANNED_SUCCESS_GOAL = 0.998
+PLANNED_TIME_RATIO_GOAL = 1.05
 
 
 @dataclass(frozen=True)
@@ -137,7 +140,7 @@ def run_energy(cfg: StudyConfig) -> dict[str, Any]:
 def run_study(cfg: StudyConfig) -> Path:
     """Run every part and write ``report.md``; returns its path."""
     cfg.run_dir.mkdir(parents=True, exist_ok=True)
-    controllers = [ControllerKind.IAPF.value, ControllerKind.APF.value]
+    controllers = [ControllerKind.PLANNED.value, ControllerKind.IAPF.value, ControllerKind.APF.value]
     rows = _sweep(cfg, controllers, cfg.seeds, cfg.overrides, cfg.run_dir / "sweep")
     agg = aggregate(rows)
     write_json(cfg.run_dir / "sweep" / "sweep.json",
@@ -165,6 +168,25 @@ def run_study(cfg: StudyConfig) -> Path:
     return report
 
 
+def planned_verdict(agg: dict[str, dict[str, Any]]) -> str:
+    """The planned controller against its goals on the random maps: at least
+    ``PLANNED_SUCCESS_GOAL`` success, no collision, time to target p50 at most
+    ``PLANNED_TIME_RATIO_GOAL`` times iapf's."""
+    planned, iapf = agg.get(ControllerKind.PLANNED.value, {}), agg.get(ControllerKind.IAPF.value, {})
+    rate, collisions = planned.get("success_rate"), planned.get("collision_rate")
+    t_p, t_i = (a.get("time_to_target_s") or {} for a in (planned, iapf))
+    if rate is None or collisions is None or "p50" not in t_p or "p50" not in t_i:
+        return "The planned controller: no runs to judge."
+    ratio = t_p["p50"] / t_i["p50"]
+    met = rate >= PLANNED_SUCCESS_GOAL and collisions == 0 and ratio <= PLANNED_TIME_RATIO_GOAL
+    slack = 100 * (PLANNED_TIME_RATIO_GOAL - 1)
+    return (f"Goal: the planned controller succeeds on at least {100 * PLANNED_SUCCESS_GOAL:.1f}% of the "
+            f"maps, with no collision, its time to target p50 within {slack:.0f}% "
+            f"of iapf's -- {'**met**' if met else '**not met**'} ({100 * rate:.1f}%, collisions in "
+            f"{100 * collisions:.1f}% of runs, p50 {t_p['p50']:.0f} s against {t_i['p50']:.0f} s: "
+            f"{ratio:.2f} times).")
+
+
 def write_report(cfg: StudyConfig, agg: dict[str, dict[str, Any]], traps: list[dict[str, object]],
                  energy: dict[str, Any], sens: list[dict[str, Any]], rows: list[dict[str, Any]],
                  escapes: list[dict[str, object]] | None = None) -> Path:
@@ -181,8 +203,8 @@ def write_report(cfg: StudyConfig, agg: dict[str, dict[str, Any]], traps: list[d
                   if any(r["trap"] == t and r["controller"] == "iapf" and r["success"] for r in traps)]
     seeds = f"{min(cfg.seeds)}..{max(cfg.seeds)}" if cfg.seeds else "-"
     lines = [
-        f"# Shoal evaluation: classic versus improved APF on `{cfg.scenario}`", "",
-        f"{len(cfg.seeds)} seeded obstacle fields (seeds {seeds}), both controllers; "
+        f"# Shoal evaluation: classic and improved APF, and the planned controller, on `{cfg.scenario}`", "",
+        f"{len(cfg.seeds)} seeded obstacle fields (seeds {seeds}), three controllers; "
         f"{'ideal navigation' if cfg.ideal_nav else 'estimators on'}; overrides: "
         f"`{' '.join(cfg.overrides) or 'none'}`. Tables: `sweep/runs.csv`, `sweep/sweep.json`, "
         "`study.json`.", "",
@@ -192,6 +214,7 @@ def write_report(cfg: StudyConfig, agg: dict[str, dict[str, Any]], traps: list[d
            f"**not met** ({rate_txt}). "
            f"Failed seeds (first 20): {fail_seeds}; rerun one with "
            f"`shoal-lab run --scenario {cfg.scenario} --seed N` to see its paths."),
+        "", planned_verdict(agg),
         "", "![rates](sweep/sweep_rates.png)", "", "![separation](sweep/sweep_separation.png)", "",
         "![time](sweep/sweep_time.png)", "",
         "## Designed traps", "", traps_markdown(traps), "",

@@ -45,3 +45,16 @@ def test_study_end_to_end_and_resumes(tmp_path: Path, monkeypatch: pytest.Monkey
     before = {p: p.stat().st_mtime_ns for p in tables}
     run_study(cfg)
     assert {p: p.stat().st_mtime_ns for p in tables} == before  # nothing re-run, nothing rewritten
+
+
+def _agg(rate: float, collisions: float, p50: float) -> dict[str, object]:
+    return {"success_rate": rate, "collision_rate": collisions, "time_to_target_s": {"p50": p50}}
+
+
+def test_planned_verdict_holds_the_controller_to_its_three_goals() -> None:
+    iapf = _agg(0.99, 0.0, 300.0)
+    assert "**met** (100.0%" in study.planned_verdict({"planned": _agg(1.0, 0.0, 315.0), "iapf": iapf})
+    # one goal missed each: success below 99.8 %, one collision, p50 more than 5 % slower
+    for planned in (_agg(0.996, 0.0, 250.0), _agg(1.0, 0.002, 250.0), _agg(1.0, 0.0, 315.5)):
+        assert "**not met**" in study.planned_verdict({"planned": planned, "iapf": iapf}), planned
+    assert study.planned_verdict({"iapf": iapf}) == "The planned controller: no runs to judge."
