@@ -63,7 +63,9 @@ def test_u_shape_cup_holds_both_fields_and_the_stall_escape_lets_the_improved_on
     # Observed: the lone vehicle flies into the 35 m cup and the classic field stops it ~12 m short
     # of the bottom; the improved field keeps it moving but does not leave the cup: there the field
     # has a true minimum, which no auxiliary push perpendicular to the travel can leave.
-    apf, iapf = run_traps(["traps/u_shape"])
+    rows = {r["controller"]: r for r in run_traps(["traps/u_shape"])}
+    apf, iapf = rows["apf"], rows["iapf"]
+    assert rows["planned"]["success"] is True and rows["planned"]["collisions"] == 0  # the default gets out
     assert apf["stuck"] is True and apf["arrived"] is False
     assert iapf["arrived"] is False
     assert apf["collisions"] == 0 and iapf["collisions"] == 0
