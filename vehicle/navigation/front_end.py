@@ -18,7 +18,7 @@ import numpy as np
 import pymap3d
 
 from common.auv_model import FloatArray
-from common.scenario import Scenario
+from common.scenario import ControllerKind, Scenario
 from common.wire import SensorBundle
 from vehicle.navigation.estimator import NavigationEstimator, to_eta_nu
 from vehicle.navigation.perception import ObstacleMemory
@@ -51,8 +51,10 @@ class VehicleNav:
             np.asarray(start.start, dtype=float), start.heading, initial_position_std=LAUNCH_POSITION_STD)
         self._ideal = ideal
         self.memory = ObstacleMemory(scenario.sensors.sonar)
-        # What the vehicle has seen for good (the memory forgets after memory_s): the route planner's map.
+        # What the vehicle has seen for good (the memory forgets after memory_s): the route planner's map,
+        # kept only where a route planner reads it (it costs as much as the rest of a lab tick).
         self.map = SonarMap()
+        self._mapping = scenario.controller.kind is ControllerKind.PLANNED
         self.radius = scenario.controller.influence_radius
 
     @classmethod
@@ -90,8 +92,9 @@ class VehicleNav:
             vel = est.velocity_ned
         if bundle.sonar is not None and bundle.sonar_t is not None:
             self.memory.add_scan(bundle.sonar_t, bundle.sonar.astype(np.float64), eta[:3], eta[3], eta[4])
-            self.map.add_scan(bundle.sonar, self.memory.directions, eta[:3], eta[3], eta[4],
-                              self.memory.vertical_band)
+            if self._mapping:
+                self.map.add_scan(bundle.sonar, self.memory.directions, eta[:3], eta[3], eta[4],
+                                  self.memory.vertical_band)
         return NavOutput(eta, nu, vel, self.memory.reference_points(bundle.t, eta[:3], self.radius))
 
     def _estimator_at_fix(self, bundle: SensorBundle) -> NavigationEstimator | None:
