@@ -9,6 +9,7 @@ after an interruption only runs what is missing.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -175,16 +176,18 @@ def planned_verdict(agg: dict[str, dict[str, Any]]) -> str:
     planned, iapf = agg.get(ControllerKind.PLANNED.value, {}), agg.get(ControllerKind.IAPF.value, {})
     rate, collisions = planned.get("success_rate"), planned.get("collision_rate")
     t_p, t_i = (a.get("time_to_target_s") or {} for a in (planned, iapf))
-    if rate is None or collisions is None or "p50" not in t_p or "p50" not in t_i:
+    if rate is None or collisions is None:
         return "The planned controller: no runs to judge."
-    ratio = t_p["p50"] / t_i["p50"]
+    timed = "p50" in t_p and "p50" in t_i  # a controller with no success has no time to target
+    ratio = t_p["p50"] / t_i["p50"] if timed else math.inf
     met = rate >= PLANNED_SUCCESS_GOAL and collisions == 0 and ratio <= PLANNED_TIME_RATIO_GOAL
     slack = 100 * (PLANNED_TIME_RATIO_GOAL - 1)
+    times = (f"p50 {t_p['p50']:.0f} s against {t_i['p50']:.0f} s: {ratio:.2f} times" if timed
+             else "no time to target to compare")
     return (f"Goal: the planned controller succeeds on at least {100 * PLANNED_SUCCESS_GOAL:.1f}% of the "
             f"maps, with no collision, its time to target p50 within {slack:.0f}% "
             f"of iapf's -- {'**met**' if met else '**not met**'} ({100 * rate:.1f}%, collisions in "
-            f"{100 * collisions:.1f}% of runs, p50 {t_p['p50']:.0f} s against {t_i['p50']:.0f} s: "
-            f"{ratio:.2f} times).")
+            f"{100 * collisions:.1f}% of runs, {times}).")
 
 
 def write_report(cfg: StudyConfig, agg: dict[str, dict[str, Any]], traps: list[dict[str, object]],

@@ -342,7 +342,7 @@ def test_a_study_runs_its_sweeps_on_the_cluster(clusters: list[DaskCluster], tin
         assert "## Sensitivity" in run_study(cfg).read_text()
     sweep_rows = read_table(cfg.run_dir / "sweep" / "runs.csv")
     assert sorted(r["key"] for r in sweep_rows) == sorted(
-        t.key for t in make_tasks(str(tiny), ["iapf", "apf"], [0, 1], (), True))
+        t.key for t in make_tasks(str(tiny), ["planned", "iapf", "apf"], [0, 1], (), True))
     tables = sorted((cfg.run_dir / "sensitivity").glob("*/runs.csv"))
     assert [len(read_table(t)) for t in tables] == [1, 1, 1]
     every = [r["key"] for t in tables for r in read_table(t)] + [r["key"] for r in sweep_rows]

@@ -38,8 +38,9 @@ def test_study_end_to_end_and_resumes(tmp_path: Path, monkeypatch: pytest.Monkey
         assert part in text
     for png in ("sweep/sweep_rates.png", "energy.png", "sensitivity.png"):
         assert (cfg.run_dir / png).stat().st_size > 1000
-    # 2 seeds x 2 controllers, then 3 axes x 2 values x 1 seed
-    assert len((cfg.run_dir / "sweep" / "runs.csv").read_text().splitlines()) == 1 + 4
+    # 2 seeds x 3 controllers (planned, iapf, apf), then 3 axes x 2 values x 1 seed
+    assert len((cfg.run_dir / "sweep" / "runs.csv").read_text().splitlines()) == 1 + 6
+    assert "Goal: the planned controller succeeds on at least 99.8%" in text
     tables = sorted((cfg.run_dir / "sensitivity").glob("*/runs.csv"))
     assert len(tables) == 6
     before = {p: p.stat().st_mtime_ns for p in tables}
@@ -58,3 +59,5 @@ def test_planned_verdict_holds_the_controller_to_its_three_goals() -> None:
     for planned in (_agg(0.996, 0.0, 250.0), _agg(1.0, 0.002, 250.0), _agg(1.0, 0.0, 315.5)):
         assert "**not met**" in study.planned_verdict({"planned": planned, "iapf": iapf}), planned
     assert study.planned_verdict({"iapf": iapf}) == "The planned controller: no runs to judge."
+    never = {"success_rate": 0.0, "collision_rate": 0.0, "time_to_target_s": None}
+    assert "**not met** (0.0%" in study.planned_verdict({"planned": never, "iapf": iapf})
