@@ -79,8 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "generated in its [fleet] start region (default: the scenario's fleet)")
     run.add_argument("--run-dir", type=directory, default=None,
                      help="output directory (default: runs/lab-<scenario>-<controller>-<seed>[-<N>v])")
-    run.add_argument("--ideal-nav", action="store_true",
-                     help="feed the autopilot the true state instead of the estimator's")
+    _add_ideal_nav(run)
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scenario field, repeatable (e.g. controller.stall_escape_time=10)")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
@@ -99,8 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--run-dir", type=directory, default=None, metavar="DIR",
                     help="output directory; an existing runs.csv there is resumed "
                          "(default: runs/sweep-<scenario name>)")
-    sw.add_argument("--ideal-nav", action="store_true",
-                    help="feed the autopilot the true state instead of the estimator's")
+    _add_ideal_nav(sw)
     sw.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="override a scenario field, VALUE in TOML syntax, repeatable "
                          "(e.g. sensors.sonar.max_range=40, world.current=[0.3,0,0])")
@@ -114,12 +112,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="seeds of the planned/iapf/apf sweep (default: %(default)s)")
     st.add_argument("--sensitivity-seeds", default="0..19", metavar="A..B[,C,...]",
                     help="seeds per sensitivity point (default: %(default)s)")
-    st.add_argument("--jobs", type=int, default=cpus, metavar="N",
-                    help=f"worker processes (default: {cpus}, the CPU count)")
+    _add_jobs(st, cpus)
     st.add_argument("--run-dir", type=directory, default=Path("runs/study"), metavar="DIR",
                     help="output directory; finished runs there are not redone (default: %(default)s)")
-    st.add_argument("--ideal-nav", action="store_true",
-                    help="feed the autopilot the true state instead of the estimator's")
+    _add_ideal_nav(st)
     st.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="override a scenario field for every run, repeatable (e.g. sim.physics_rate=10)")
     st.add_argument("--acoustic", action="store_true",
@@ -136,16 +132,24 @@ def build_parser() -> argparse.ArgumentParser:
                     help="ranges of 50 %% loss, m; inf for none (default: %(default)s)")
     ac.add_argument("--seeds", default="0..9", metavar="A..B[,C,...]",
                     help="seeds of every cell (default: %(default)s)")
-    ac.add_argument("--jobs", type=int, default=cpus, metavar="N",
-                    help=f"worker processes (default: {cpus}, the CPU count)")
+    _add_jobs(ac, cpus)
     ac.add_argument("--run-dir", type=directory, default=Path("runs/acoustic"), metavar="DIR",
                     help="output directory; finished runs there are not redone (default: %(default)s)")
-    ac.add_argument("--ideal-nav", action="store_true",
-                    help="feed the autopilot the true state instead of the estimator's")
+    _add_ideal_nav(ac)
     ac.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="override a scenario field for every run, repeatable")
     _add_cluster(ac)
     return p
+
+
+def _add_ideal_nav(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--ideal-nav", action="store_true",
+                        help="feed the autopilot the true state instead of the estimator's")
+
+
+def _add_jobs(parser: argparse.ArgumentParser, cpus: int) -> None:
+    parser.add_argument("--jobs", type=int, default=cpus, metavar="N",
+                        help=f"worker processes (default: {cpus}, the CPU count)")
 
 
 def _add_cluster(parser: argparse.ArgumentParser) -> None:
